@@ -1,0 +1,269 @@
+//! Kinematics at a pose x: edge lengths, the rigidity matrix R(x), inverse kinematics,
+//! loop-closure rows, the forward-kinematics Jacobian J(x) and task-space measures.
+//!
+//! Equations (SPEC §1, paper Eqs. 1–3 and 8):
+//! - L̇ = R(x) ẋ, row e = (i, j): n_e = (p_i − p_j)/‖p_i − p_j‖ at columns of i, −n_e at j;
+//! - L̇ = Bᵀ ḋ, inverse kinematics ḋ = (Bᵀ)⁺ R ẋ;
+//! - ẋ = [R; A_fixed]⁻¹ [Bᵀ; 0] ḋ = J(x) ḋ.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::builder::{numerical_rank, RANK_TOL};
+use crate::{ModelError, Result, Truss};
+
+/// The forward-kinematics Jacobian at a pose, with its rank diagnosis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Jacobian {
+    /// J(x): D·N rows × active rollers, metres of joint motion per metre of roller motion.
+    pub matrix: DMatrix<f64>,
+    /// Rank of [R; A_fixed] (D·N when the truss is rigid at x).
+    pub rank: usize,
+    /// True when [R; A_fixed] had more rows than columns and J was obtained by least squares
+    /// (over-braced trusses such as the triangular lattice).
+    pub least_squares: bool,
+}
+
+impl Truss {
+    /// Edge lengths L(x) (N_L, m).
+    pub fn edge_lengths(&self, x: &DVector<f64>) -> Result<DVector<f64>> {
+        self.check_pose(x)?;
+        let mut l = DVector::zeros(self.edges.len());
+        for (e, edge) in self.edges.iter().enumerate() {
+            let d = self.edge_vector(x, e);
+            let len = d.norm();
+            if len <= f64::EPSILON * 16.0 {
+                return Err(ModelError::ZeroLengthEdge {
+                    a: self.labels[edge.a].clone(),
+                    b: self.labels[edge.b].clone(),
+                });
+            }
+            l[e] = len;
+        }
+        Ok(l)
+    }
+
+    /// p_a − p_b of edge `e` as a length-D vector.
+    pub(crate) fn edge_vector(&self, x: &DVector<f64>, e: usize) -> nalgebra::Vector3<f64> {
+        let edge = self.edges[e];
+        let mut d = nalgebra::Vector3::zeros();
+        for k in 0..self.dim {
+            d[k] = x[self.dim * edge.a + k] - x[self.dim * edge.b + k];
+        }
+        d
+    }
+
+    /// Rigidity matrix R(x) (N_L × D·N) such that L̇ = R ẋ (paper Eq. 2).
+    pub fn rigidity_matrix(&self, x: &DVector<f64>) -> Result<DMatrix<f64>> {
+        let mut r = DMatrix::zeros(self.edges.len(), self.num_coords());
+        self.rigidity_matrix_into(x, &mut r)?;
+        Ok(r)
+    }
+
+    /// Write R(x) into a preallocated N_L × D·N matrix (no allocation; every entry overwritten).
+    pub fn rigidity_matrix_into(&self, x: &DVector<f64>, r: &mut DMatrix<f64>) -> Result<()> {
+        self.check_pose(x)?;
+        if r.nrows() != self.edges.len() || r.ncols() != self.num_coords() {
+            return Err(ModelError::SizeMismatch {
+                what: "rigidity matrix buffer".into(),
+                expected: self.edges.len() * self.num_coords(),
+                got: r.nrows() * r.ncols(),
+            });
+        }
+        r.fill(0.0);
+        for (e, edge) in self.edges.iter().enumerate() {
+            let d = self.edge_vector(x, e);
+            let len = d.norm();
+            if len <= f64::EPSILON * 16.0 {
+                return Err(ModelError::ZeroLengthEdge {
+                    a: self.labels[edge.a].clone(),
+                    b: self.labels[edge.b].clone(),
+                });
+            }
+            for k in 0..self.dim {
+                let n = d[k] / len;
+                r[(e, self.dim * edge.a + k)] = n;
+                r[(e, self.dim * edge.b + k)] = -n;
+            }
+        }
+        Ok(())
+    }
+
+    /// Directional derivative Ṙ[δ] = Σ_k δ_k ∂R/∂x_k (N_L × D·N): row e carries
+    /// ṅ_e = (I − n nᵀ)(δ_a − δ_b)/L_e at the columns of a and −ṅ_e at those of b.
+    pub fn rigidity_matrix_derivative(
+        &self,
+        x: &DVector<f64>,
+        direction: &DVector<f64>,
+    ) -> Result<DMatrix<f64>> {
+        self.check_pose(x)?;
+        if direction.len() != self.num_coords() {
+            return Err(ModelError::SizeMismatch {
+                what: "direction".into(),
+                expected: self.num_coords(),
+                got: direction.len(),
+            });
+        }
+        let lengths = self.edge_lengths(x)?;
+        let mut out = DMatrix::zeros(self.edges.len(), self.num_coords());
+        for (e, edge) in self.edges.iter().enumerate() {
+            let d = self.edge_vector(x, e);
+            let len = lengths[e];
+            let n = d / len;
+            let mut dd = nalgebra::Vector3::zeros();
+            for k in 0..self.dim {
+                dd[k] = direction[self.dim * edge.a + k] - direction[self.dim * edge.b + k];
+            }
+            let ndot = (dd - n * n.dot(&dd)) / len;
+            for k in 0..self.dim {
+                out[(e, self.dim * edge.a + k)] = ndot[k];
+                out[(e, self.dim * edge.b + k)] = -ndot[k];
+            }
+        }
+        Ok(out)
+    }
+
+    /// Inverse kinematics ḋ = (Bᵀ)⁺ R(x) ẋ (paper Eq. 4): roller velocities (m/s) for a joint
+    /// velocity ẋ (m/s).
+    pub fn inverse_kinematics(
+        &self,
+        x: &DVector<f64>,
+        xdot: &DVector<f64>,
+    ) -> Result<DVector<f64>> {
+        self.check_velocity(xdot)?;
+        let r = self.rigidity_matrix(x)?;
+        Ok(&self.roller_pinv * (r * xdot))
+    }
+
+    /// The matrix (Bᵀ)⁺ R(x) (active rollers × D·N) mapping ẋ to ḋ.
+    pub fn inverse_kinematics_matrix(&self, x: &DVector<f64>) -> Result<DMatrix<f64>> {
+        Ok(&self.roller_pinv * self.rigidity_matrix(x)?)
+    }
+
+    /// Loop-closure matrix A_loop (triangles × D·N): row t is the sum of triangle t's rows of R,
+    /// so A_loop ẋ is the rate of change of each tube's perimeter.
+    pub fn loop_matrix(&self, x: &DVector<f64>) -> Result<DMatrix<f64>> {
+        let r = self.rigidity_matrix(x)?;
+        Ok(self.loop_matrix_from(&r))
+    }
+
+    /// A_loop from an already computed R.
+    pub fn loop_matrix_from(&self, r: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut a = DMatrix::zeros(self.triangles.len(), self.num_coords());
+        for (e, edge) in self.edges.iter().enumerate() {
+            let mut row = a.row_mut(edge.triangle);
+            row += r.row(e);
+        }
+        a
+    }
+
+    /// [R; A_fixed] stacked ((N_L + D(D+1)/2) × D·N).
+    pub fn constraint_matrix(&self, r: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut k = DMatrix::zeros(r.nrows() + self.fixed.len(), self.num_coords());
+        k.rows_mut(0, r.nrows()).copy_from(r);
+        k.rows_mut(r.nrows(), self.fixed.len())
+            .copy_from(&self.fixed_matrix);
+        k
+    }
+
+    /// Forward-kinematics Jacobian J(x) = [R; A_fixed]⁻¹ [Bᵀ; 0] (paper Eq. 8), D·N × active
+    /// rollers. For minimally rigid trusses the system is square and solved by LU; over-braced
+    /// trusses are solved in the least-squares sense (flagged in [`Jacobian::least_squares`]).
+    /// A singular system (lost rigidity) is [`ModelError::SingularPose`].
+    pub fn jacobian(&self, x: &DVector<f64>) -> Result<Jacobian> {
+        let r = self.rigidity_matrix(x)?;
+        self.jacobian_with(&r, &self.roller_matrix)
+    }
+
+    /// J with a replaced roller-to-length map (used by the offset model: rhs = ∂L/∂ℓ · Bᵀ).
+    pub fn jacobian_with(&self, r: &DMatrix<f64>, rhs_top: &DMatrix<f64>) -> Result<Jacobian> {
+        let k = self.constraint_matrix(r);
+        let mut rhs = DMatrix::zeros(k.nrows(), rhs_top.ncols());
+        rhs.rows_mut(0, rhs_top.nrows()).copy_from(rhs_top);
+        let n = self.num_coords();
+        if k.nrows() == n {
+            let sv = k.clone().singular_values();
+            let smax = sv.max();
+            let smin = sv.min();
+            if smin <= RANK_TOL * smax.max(1.0) {
+                return Err(ModelError::SingularPose { sigma: smin });
+            }
+            let lu = k.lu();
+            let matrix = lu
+                .solve(&rhs)
+                .ok_or(ModelError::SingularPose { sigma: smin })?;
+            Ok(Jacobian {
+                matrix,
+                rank: n,
+                least_squares: false,
+            })
+        } else {
+            let rank = numerical_rank(&k);
+            if rank < n {
+                let sv = k.clone().singular_values();
+                return Err(ModelError::SingularPose { sigma: sv.min() });
+            }
+            let svd = k.svd(true, true);
+            let matrix = svd
+                .solve(&rhs, RANK_TOL)
+                .map_err(|_| ModelError::SingularPose { sigma: 0.0 })?;
+            Ok(Jacobian {
+                matrix,
+                rank,
+                least_squares: true,
+            })
+        }
+    }
+
+    /// Task Jacobian J_t: the D rows of J belonging to the target vertex (D × active rollers).
+    pub fn task_jacobian(&self, jacobian: &DMatrix<f64>) -> DMatrix<f64> {
+        jacobian.rows(self.dim * self.target, self.dim).into_owned()
+    }
+
+    /// Degraded Jacobian: J with the columns of the failed rollers (0-based) set to zero.
+    pub fn degraded_jacobian(
+        &self,
+        jacobian: &DMatrix<f64>,
+        failed: &[usize],
+    ) -> Result<DMatrix<f64>> {
+        let mut j = jacobian.clone();
+        for &i in failed {
+            if i >= j.ncols() {
+                return Err(ModelError::UnknownRoller {
+                    label: i + 1,
+                    count: j.ncols(),
+                });
+            }
+            j.column_mut(i).fill(0.0);
+        }
+        Ok(j)
+    }
+
+    fn check_velocity(&self, xdot: &DVector<f64>) -> Result<()> {
+        if xdot.len() != self.num_coords() {
+            return Err(ModelError::SizeMismatch {
+                what: "velocity ẋ".into(),
+                expected: self.num_coords(),
+                got: xdot.len(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Yoshikawa manipulability M = sqrt(det(J_t J_tᵀ)) of a task Jacobian (D × m).
+pub fn manipulability(task_jacobian: &DMatrix<f64>) -> f64 {
+    let g = task_jacobian * task_jacobian.transpose();
+    g.determinant().max(0.0).sqrt()
+}
+
+/// Condition number σ_max/σ_min of a task Jacobian (∞ when it has lost rank).
+pub fn condition_number(task_jacobian: &DMatrix<f64>) -> f64 {
+    let sv = task_jacobian.clone().singular_values();
+    let smax = sv.max();
+    let smin = sv.min();
+    if smin <= 0.0 || smin <= RANK_TOL * smax {
+        f64::INFINITY
+    } else {
+        smax / smin
+    }
+}

@@ -1,0 +1,48 @@
+#![doc = include_str!("../README.md")]
+
+mod builder;
+mod description;
+mod error;
+pub mod generators;
+mod kinematics;
+mod offset;
+mod presets;
+mod rigidity;
+mod truss;
+
+pub use builder::TrussBuilder;
+pub use description::TrussDescription;
+pub use error::{ModelError, Result};
+pub use kinematics::{condition_number, manipulability, Jacobian};
+pub use nalgebra;
+pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
+pub use rigidity::{RigiditySpectrum, CLUSTER_TOL};
+pub use truss::{Edge, FixedCoord, PhysicalLimits, Roller, Triangle, Truss};
+
+/// Build a truss from a preset name or a generator spec: `testbed-2d`, `octahedron-3d`,
+/// `strip-N`, `lattice-K`, `octahedron-chain-N`.
+pub fn named(name: &str) -> Result<Truss> {
+    if let Some(n) = name.strip_prefix("strip-") {
+        return generators::strip(parse_count(name, n)?);
+    }
+    if let Some(n) = name.strip_prefix("lattice-") {
+        return generators::lattice(parse_count(name, n)?);
+    }
+    if let Some(n) = name.strip_prefix("octahedron-chain-") {
+        return generators::octahedron_chain(parse_count(name, n)?);
+    }
+    preset(name).map_err(|_| ModelError::UnknownPreset {
+        name: name.to_string(),
+        valid: format!(
+            "{}, strip-N, lattice-K, octahedron-chain-N",
+            PRESET_NAMES.join(", ")
+        ),
+    })
+}
+
+fn parse_count(name: &str, n: &str) -> Result<usize> {
+    n.parse().map_err(|_| ModelError::BadGenerator {
+        generator: name.to_string(),
+        reason: format!("{n:?} is not a count"),
+    })
+}

@@ -1,0 +1,145 @@
+//! Rigidity margin: the singular values of R(x), σ_crit and its (sub)gradient.
+//!
+//! σ_crit is the (D(D+1)/2 + 1)-th smallest singular value of R counting the D(D+1)/2
+//! structural zeros (SPEC §1). For a minimally rigid truss R has fewer rows than columns and
+//! σ_crit is simply its smallest singular value.
+//!
+//! **Repeated values.** In symmetric poses σ_crit is repeated (testbed nominal: multiplicity 2;
+//! octahedron nominal: 5). There it is not differentiable: only one-sided directional
+//! derivatives exist, and for a cluster with orthonormal singular bases U_c, V_c they are the
+//! eigenvalues of the symmetric part of U_cᵀ Ṙ[δ] V_c; σ_crit's derivative along δ is the
+//! smallest of them ([`RigiditySpectrum::directional_derivative`]). The gradient
+//! [`RigiditySpectrum::gradient`] returns uᵀ(∂R/∂x)v for the singular pair the SVD picked: at a
+//! simple value the true gradient, at a repeated one an element of the Clarke generalised
+//! gradient, which depends on the arbitrary basis. Code that needs correctness there (the
+//! barrier) constrains every value of the cluster ([`RigiditySpectrum::cluster`],
+//! [`RigiditySpectrum::value_gradient`]).
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+use crate::{ModelError, Result, Truss};
+
+/// Default relative width of a near-degenerate cluster: values within
+/// `CLUSTER_TOL · max(σ_crit, 1)` of σ_crit belong to it.
+pub const CLUSTER_TOL: f64 = 1e-6;
+
+/// The SVD of R(x) with σ sorted ascending and the structural zeros skipped.
+#[derive(Debug, Clone)]
+pub struct RigiditySpectrum {
+    /// Non-structural singular values, ascending: `sigma[0]` is σ_crit.
+    pub sigma: DVector<f64>,
+    /// Left singular vectors (N_L entries each), matching `sigma`.
+    pub u: Vec<DVector<f64>>,
+    /// Right singular vectors (D·N entries each), matching `sigma`.
+    pub v: Vec<DVector<f64>>,
+    x: DVector<f64>,
+}
+
+impl RigiditySpectrum {
+    /// Compute the spectrum of R(x).
+    pub fn new(truss: &Truss, x: &DVector<f64>) -> Result<Self> {
+        let r = truss.rigidity_matrix(x)?;
+        Self::from_matrix(truss, x, r)
+    }
+
+    /// Compute the spectrum from an already computed R(x).
+    pub fn from_matrix(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
+        let n = truss.num_coords();
+        let m = r.nrows();
+        let svd = r.svd(true, true);
+        let (u, v_t) = match (svd.u, svd.v_t) {
+            (Some(u), Some(v_t)) => (u, v_t),
+            _ => return Err(ModelError::SingularPose { sigma: f64::NAN }),
+        };
+        let count = svd.singular_values.len();
+        let mut order: Vec<usize> = (0..count).collect();
+        order.sort_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]));
+        // Zeros implied by the shape (R has min(m, n) singular values; n − min are missing).
+        let implied = n - m.min(n);
+        let skip = truss.num_rigid_modes().saturating_sub(implied);
+        let kept: Vec<usize> = order.into_iter().skip(skip).collect();
+        if kept.is_empty() {
+            return Err(ModelError::SingularPose { sigma: 0.0 });
+        }
+        Ok(Self {
+            sigma: DVector::from_iterator(kept.len(), kept.iter().map(|&k| svd.singular_values[k])),
+            u: kept.iter().map(|&k| u.column(k).into_owned()).collect(),
+            v: kept.iter().map(|&k| v_t.row(k).transpose()).collect(),
+            x: x.clone(),
+        })
+    }
+
+    /// σ_crit (the rigidity margin).
+    pub fn sigma_crit(&self) -> f64 {
+        self.sigma[0]
+    }
+
+    /// Number of singular values in the cluster at σ_crit: those within
+    /// `rel_tol · max(σ_crit, 1)` of it (at least 1).
+    pub fn cluster(&self, rel_tol: f64) -> usize {
+        let s0 = self.sigma[0];
+        let width = rel_tol * s0.max(1.0);
+        self.sigma
+            .iter()
+            .take_while(|&&s| s - s0 <= width)
+            .count()
+            .max(1)
+    }
+
+    /// ∂σ_j/∂x = u_jᵀ (∂R/∂x) v_j for the j-th non-structural value (j = 0 is σ_crit).
+    /// Per vertex i: Σ over edges (i, b) of u_e (I − n nᵀ)(v_i − v_b)/L_e, negated for the
+    /// second vertex of each edge. Exact for a simple value; see the module docs otherwise.
+    pub fn value_gradient(&self, truss: &Truss, j: usize) -> DVector<f64> {
+        let dim = truss.dim();
+        let (u, v) = (&self.u[j], &self.v[j]);
+        let mut g = DVector::zeros(truss.num_coords());
+        for (e, edge) in truss.edges().iter().enumerate() {
+            let d = truss.edge_vector(&self.x, e);
+            let len = d.norm();
+            let n = d / len;
+            let mut dv = nalgebra::Vector3::zeros();
+            for k in 0..dim {
+                dv[k] = v[dim * edge.a + k] - v[dim * edge.b + k];
+            }
+            let w = (dv - n * n.dot(&dv)) * (u[e] / len);
+            for k in 0..dim {
+                g[dim * edge.a + k] += w[k];
+                g[dim * edge.b + k] -= w[k];
+            }
+        }
+        g
+    }
+
+    /// Gradient of σ_crit (see [`Self::value_gradient`]).
+    pub fn gradient(&self, truss: &Truss) -> DVector<f64> {
+        self.value_gradient(truss, 0)
+    }
+
+    /// One-sided directional derivative of σ_crit along `direction`, exact also at repeated
+    /// values: the smallest eigenvalue of sym(U_cᵀ Ṙ[δ] V_c) over the cluster (width `rel_tol`).
+    pub fn directional_derivative(
+        &self,
+        truss: &Truss,
+        direction: &DVector<f64>,
+        rel_tol: f64,
+    ) -> Result<f64> {
+        let k = self.cluster(rel_tol);
+        let rdot = truss.rigidity_matrix_derivative(&self.x, direction)?;
+        let mut m = DMatrix::zeros(k, k);
+        for a in 0..k {
+            let ra = rdot.transpose() * &self.u[a];
+            for b in 0..k {
+                m[(a, b)] = ra.dot(&self.v[b]);
+            }
+        }
+        let sym = (&m + m.transpose()) * 0.5;
+        Ok(SymmetricEigen::new(sym).eigenvalues.min())
+    }
+}
+
+impl Truss {
+    /// σ_crit(R(x)): the rigidity margin at pose x.
+    pub fn sigma_crit(&self, x: &DVector<f64>) -> Result<f64> {
+        Ok(RigiditySpectrum::new(self, x)?.sigma_crit())
+    }
+}

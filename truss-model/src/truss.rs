@@ -1,0 +1,226 @@
+//! The validated truss: topology, rollers, fixed coordinates, target and nominal geometry.
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Physical limits of the hardware (SPEC §1 "Physical limits").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhysicalLimits {
+    /// Shortest allowed tube segment between two rollers, m. Default 0.15.
+    pub length_min: f64,
+    /// Longest allowed tube segment, m. Default: the tube perimeter minus 2·`length_min`
+    /// of the shortest tube (the other two segments cannot be shorter). Infinity means unbounded.
+    pub length_max: f64,
+    /// Largest roller speed |ḋ_i|, m/s. Default 0.1.
+    pub roller_speed_max: f64,
+}
+
+impl Default for PhysicalLimits {
+    fn default() -> Self {
+        Self {
+            length_min: 0.15,
+            length_max: f64::INFINITY,
+            roller_speed_max: 0.1,
+        }
+    }
+}
+
+/// One tube: three vertex indices in order (a, b, c) and which corners hold an active roller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Triangle {
+    /// 0-based vertex indices of the corners, in tube order.
+    pub vertices: [usize; 3],
+    /// `active[k]` is true when corner k has a motorised roller.
+    pub active: [bool; 3],
+}
+
+/// An edge of the graph: a segment of exactly one tube.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Edge {
+    /// 0-based index of the first vertex (the row of R carries +n_e in its columns).
+    pub a: usize,
+    /// 0-based index of the second vertex.
+    pub b: usize,
+    /// 0-based triangle owning the edge.
+    pub triangle: usize,
+}
+
+/// An active roller: a corner of a triangle. Rollers are numbered in triangle order, corner
+/// order; labels in the CLI and docs are 1-based (R1 is index 0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Roller {
+    /// 0-based triangle index.
+    pub triangle: usize,
+    /// Corner within the triangle (0, 1, 2).
+    pub corner: usize,
+    /// 0-based vertex index the roller sits at.
+    pub vertex: usize,
+    /// Row of Bᵀ (edge index) whose length grows with positive ḋ: the edge leaving the vertex.
+    pub edge_out: usize,
+    /// Row of Bᵀ whose length shrinks with positive ḋ: the edge arriving at the vertex.
+    pub edge_in: usize,
+}
+
+/// One pinned coordinate of one vertex (a row of A_fixed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FixedCoord {
+    /// 0-based vertex index.
+    pub vertex: usize,
+    /// Axis: 0 = x, 1 = y, 2 = z.
+    pub axis: usize,
+}
+
+/// A validated isoperimetric truss. Construct it with [`crate::TrussBuilder`], a preset
+/// ([`crate::preset`]), a generator ([`crate::generators`]) or a TOML description
+/// ([`crate::TrussDescription`]); every constructor checks it (SPEC §1) so that a `Truss` value
+/// is always infinitesimally rigid at its nominal pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Truss {
+    pub(crate) name: String,
+    pub(crate) dim: usize,
+    pub(crate) labels: Vec<String>,
+    pub(crate) nominal: DVector<f64>,
+    pub(crate) triangles: Vec<Triangle>,
+    pub(crate) edges: Vec<Edge>,
+    pub(crate) rollers: Vec<Roller>,
+    pub(crate) fixed: Vec<FixedCoord>,
+    pub(crate) target: usize,
+    pub(crate) nominal_lengths: DVector<f64>,
+    pub(crate) roller_matrix: DMatrix<f64>,
+    pub(crate) roller_pinv: DMatrix<f64>,
+    pub(crate) fixed_matrix: DMatrix<f64>,
+    pub(crate) limits: PhysicalLimits,
+}
+
+impl Truss {
+    /// Name (preset name, generator description or file stem).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// Spatial dimension D (2 or 3).
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    /// Number of vertices N.
+    pub fn num_vertices(&self) -> usize {
+        self.labels.len()
+    }
+    /// Length of the configuration vector x, D·N.
+    pub fn num_coords(&self) -> usize {
+        self.dim * self.labels.len()
+    }
+    /// Number of edges N_L (three per triangle).
+    pub fn num_edges(&self) -> usize {
+        self.edges.len()
+    }
+    /// Number of active rollers.
+    pub fn num_rollers(&self) -> usize {
+        self.rollers.len()
+    }
+    /// Number of triangles (tubes).
+    pub fn num_triangles(&self) -> usize {
+        self.triangles.len()
+    }
+    /// Number of rigid-body modes D(D+1)/2 (3 in 2D, 6 in 3D).
+    pub fn num_rigid_modes(&self) -> usize {
+        self.dim * (self.dim + 1) / 2
+    }
+    /// Vertex labels, by 0-based index.
+    pub fn labels(&self) -> &[String] {
+        &self.labels
+    }
+    /// Nominal pose x_0, D·N, metres.
+    pub fn nominal_pose(&self) -> &DVector<f64> {
+        &self.nominal
+    }
+    /// Triangles (tubes) in order.
+    pub fn triangles(&self) -> &[Triangle] {
+        &self.triangles
+    }
+    /// Edges in SPEC order: triangle by triangle, (a,b), (b,c), (c,a).
+    pub fn edges(&self) -> &[Edge] {
+        &self.edges
+    }
+    /// Active rollers in triangle order, corner order.
+    pub fn rollers(&self) -> &[Roller] {
+        &self.rollers
+    }
+    /// Fixed coordinates (rows of A_fixed).
+    pub fn fixed(&self) -> &[FixedCoord] {
+        &self.fixed
+    }
+    /// 0-based target vertex.
+    pub fn target(&self) -> usize {
+        self.target
+    }
+    /// Nominal edge lengths L_0 (N_L, m).
+    pub fn nominal_lengths(&self) -> &DVector<f64> {
+        &self.nominal_lengths
+    }
+    /// Physical limits.
+    pub fn limits(&self) -> &PhysicalLimits {
+        &self.limits
+    }
+    /// Tube perimeter of triangle `t` (m): constant by construction.
+    pub fn perimeter(&self, t: usize) -> f64 {
+        (0..3).map(|k| self.nominal_lengths[3 * t + k]).sum()
+    }
+    /// Roller matrix Bᵀ (N_L × N_active): L̇ = Bᵀ ḋ. Constant (depends on topology only).
+    pub fn roller_matrix(&self) -> &DMatrix<f64> {
+        &self.roller_matrix
+    }
+    /// Left pseudoinverse (Bᵀ)⁺ (N_active × N_L), so that ḋ = (Bᵀ)⁺ L̇ for any feasible L̇.
+    pub fn roller_matrix_pinv(&self) -> &DMatrix<f64> {
+        &self.roller_pinv
+    }
+    /// Rigid-body matrix A_fixed (D(D+1)/2 × D·N): one unit row per fixed coordinate.
+    pub fn fixed_matrix(&self) -> &DMatrix<f64> {
+        &self.fixed_matrix
+    }
+    /// Index into x of coordinate `axis` of vertex `v`.
+    pub fn coord(&self, v: usize, axis: usize) -> usize {
+        self.dim * v + axis
+    }
+    /// Position of vertex `v` in pose `x` (D entries).
+    pub fn position<'a>(&self, x: &'a DVector<f64>, v: usize) -> &'a [f64] {
+        &x.as_slice()[self.dim * v..self.dim * (v + 1)]
+    }
+    /// Position of the target vertex in pose `x`.
+    pub fn target_position(&self, x: &DVector<f64>) -> DVector<f64> {
+        DVector::from_column_slice(self.position(x, self.target))
+    }
+    /// 1-based label of the roller with 0-based index `i` ("R1", …).
+    pub fn roller_label(i: usize) -> String {
+        format!("R{}", i + 1)
+    }
+    /// Convert 1-based roller labels (as on the command line) into 0-based indices.
+    pub fn roller_indices(&self, labels: &[usize]) -> crate::Result<Vec<usize>> {
+        labels
+            .iter()
+            .map(|&l| {
+                if l == 0 || l > self.rollers.len() {
+                    Err(crate::ModelError::UnknownRoller {
+                        label: l,
+                        count: self.rollers.len(),
+                    })
+                } else {
+                    Ok(l - 1)
+                }
+            })
+            .collect()
+    }
+    /// Check that a pose has the right size and finite entries.
+    pub fn check_pose(&self, x: &DVector<f64>) -> crate::Result<()> {
+        if x.len() != self.num_coords() {
+            return Err(crate::ModelError::SizeMismatch {
+                what: "pose x".into(),
+                expected: self.num_coords(),
+                got: x.len(),
+            });
+        }
+        match x.iter().position(|v| !v.is_finite()) {
+            Some(index) => Err(crate::ModelError::NonFinitePose { index }),
+            None => Ok(()),
+        }
+    }
+}
