@@ -217,6 +217,12 @@ pub enum ModelError {
         /// OS message.
         message: String,
     },
+    /// A vector of edge lengths has no realisation as joint positions.
+    #[error("edge lengths have no realisation: {reason}")]
+    NoRealisation {
+        /// Why (triangle inequality, Newton divergence, singular pose).
+        reason: String,
+    },
     /// The offset-model geometry has no solution (inset larger than the triangle allows).
     #[error("offset model: triangle T{triangle} has no tube triangle for inset r = {r} m")]
     OffsetInfeasible {

@@ -1,1 +1,30 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+
+mod context;
+pub mod defaults;
+mod error;
+mod nlp;
+mod objective;
+mod oracle;
+mod piece;
+mod pieces;
+mod problem;
+mod solution;
+mod solver;
+mod sparse;
+
+pub use context::{StepContext, StepInput};
+pub use error::{OptError, Result};
+pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn};
+pub use objective::{LengthRateObjective, Objective};
+pub use oracle::KktOracle;
+pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
+pub use pieces::{
+    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
+    RollerSpeedLimit, SoftMotion,
+};
+pub use problem::{PieceRows, Problem};
+pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};
+pub use solver::{NlpSolver, SolverSettings};
+pub use sparse::CscMatrix;
+pub use truss_model;

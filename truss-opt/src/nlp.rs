@@ -1,0 +1,289 @@
+//! [`NlpProblem`]: the backend-facing view of a problem, so that the same backends solve the
+//! truss step ([`crate::Problem`]) and classical test problems ([`GenericNlp`]).
+//!
+//! Form: min ½ zᵀPz + qᵀz + f(z)  s.t.  A_eq z = b_eq,  A_in z ≤ b_in,  g(z) ≥ 0,  h(z) = 0,
+//! where f (a nonlinear objective term) and h (nonlinear equalities) are absent from every
+//! truss problem and only appear in [`GenericNlp`].
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::{OptError, Result};
+
+/// What a backend sees. Shapes: P n×n (symmetric PSD), q n, A_eq m_eq×n, A_in m_in×n,
+/// g and its Jacobian m_g (×n), h and its Jacobian m_h (×n).
+pub trait NlpProblem {
+    /// Number of variables n.
+    fn num_vars(&self) -> usize;
+    /// Quadratic part P.
+    fn p(&self) -> &DMatrix<f64>;
+    /// Linear part q.
+    fn q(&self) -> &DVector<f64>;
+    /// Equality matrix A_eq.
+    fn a_eq(&self) -> &DMatrix<f64>;
+    /// Equality right-hand side.
+    fn b_eq(&self) -> &DVector<f64>;
+    /// Inequality matrix A_in (rows A z ≤ b).
+    fn a_ineq(&self) -> &DMatrix<f64>;
+    /// Inequality right-hand side.
+    fn b_ineq(&self) -> &DVector<f64>;
+    /// Number of nonlinear inequality rows g(z) ≥ 0.
+    fn num_nonlinear(&self) -> usize;
+    /// g(z) and its Jacobian.
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<()>;
+    /// Number of nonlinear equality rows h(z) = 0 (none in truss problems).
+    fn num_nonlinear_eq(&self) -> usize {
+        0
+    }
+    /// h(z) and its Jacobian.
+    fn nonlinear_eq(
+        &self,
+        _z: &DVector<f64>,
+        _h: &mut DVector<f64>,
+        _jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        Ok(())
+    }
+    /// Whether a nonlinear objective term f is present (none in truss problems).
+    fn has_nonlinear_objective(&self) -> bool {
+        false
+    }
+    /// f(z), writing ∇f(z) into `grad` (0 and untouched when absent).
+    fn nonlinear_objective(&self, _z: &DVector<f64>, _grad: &mut DVector<f64>) -> Result<f64> {
+        Ok(0.0)
+    }
+    /// Total objective ½zᵀPz + qᵀz + f(z).
+    fn total_objective(&self, z: &DVector<f64>) -> Result<f64> {
+        let mut g = DVector::zeros(self.num_vars());
+        let f = if self.has_nonlinear_objective() {
+            self.nonlinear_objective(z, &mut g)?
+        } else {
+            0.0
+        };
+        Ok(0.5 * z.dot(&(self.p() * z)) + self.q().dot(z) + f)
+    }
+    /// Total objective gradient P z + q + ∇f(z).
+    fn total_gradient(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        let mut g = DVector::zeros(self.num_vars());
+        if self.has_nonlinear_objective() {
+            self.nonlinear_objective(z, &mut g)?;
+        }
+        Ok(self.p() * z + self.q() + g)
+    }
+    /// Worst violation over every row at z, measured from the problem data.
+    fn max_violation(&self, z: &DVector<f64>) -> Result<f64> {
+        let n = self.num_vars();
+        let mut worst: f64 = 0.0;
+        if self.a_eq().nrows() > 0 {
+            worst = worst.max((self.a_eq() * z - self.b_eq()).amax());
+        }
+        if self.a_ineq().nrows() > 0 {
+            worst = worst.max((self.a_ineq() * z - self.b_ineq()).max().max(0.0));
+        }
+        if self.num_nonlinear() > 0 {
+            let mut g = DVector::zeros(self.num_nonlinear());
+            let mut j = DMatrix::zeros(self.num_nonlinear(), n);
+            self.nonlinear(z, &mut g, &mut j)?;
+            worst = worst.max((-g.min()).max(0.0));
+        }
+        if self.num_nonlinear_eq() > 0 {
+            let mut h = DVector::zeros(self.num_nonlinear_eq());
+            let mut j = DMatrix::zeros(self.num_nonlinear_eq(), n);
+            self.nonlinear_eq(z, &mut h, &mut j)?;
+            worst = worst.max(h.amax());
+        }
+        Ok(worst)
+    }
+}
+
+/// Callback type of a vector function with Jacobian: (z, values, jacobian).
+pub type VectorFn = Box<dyn Fn(&DVector<f64>, &mut DVector<f64>, &mut DMatrix<f64>) + Send + Sync>;
+/// Callback type of a scalar function with gradient: (z, gradient) → value.
+pub type ScalarFn = Box<dyn Fn(&DVector<f64>, &mut DVector<f64>) -> f64 + Send + Sync>;
+
+/// A standalone NLP in the [`NlpProblem`] form, for classical test problems (Hock–Schittkowski)
+/// and for users who want the backends outside the truss setting.
+pub struct GenericNlp {
+    n: usize,
+    p: DMatrix<f64>,
+    q: DVector<f64>,
+    a_eq: DMatrix<f64>,
+    b_eq: DVector<f64>,
+    a_in: DMatrix<f64>,
+    b_in: DVector<f64>,
+    objective: Option<ScalarFn>,
+    ineq: Option<(usize, VectorFn)>,
+    eq: Option<(usize, VectorFn)>,
+}
+
+impl std::fmt::Debug for GenericNlp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GenericNlp")
+            .field("n", &self.n)
+            .finish_non_exhaustive()
+    }
+}
+
+impl GenericNlp {
+    /// An unconstrained problem in `n` variables with zero objective.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            p: DMatrix::zeros(n, n),
+            q: DVector::zeros(n),
+            a_eq: DMatrix::zeros(0, n),
+            b_eq: DVector::zeros(0),
+            a_in: DMatrix::zeros(0, n),
+            b_in: DVector::zeros(0),
+            objective: None,
+            ineq: None,
+            eq: None,
+        }
+    }
+    fn check(&self, what: &str, rows: usize, cols: usize, expected_cols: usize) -> Result<()> {
+        if cols != expected_cols {
+            return Err(OptError::SizeMismatch {
+                what: what.into(),
+                expected: expected_cols,
+                got: cols,
+            });
+        }
+        let _ = rows;
+        Ok(())
+    }
+    /// Quadratic objective ½zᵀPz + qᵀz.
+    pub fn quadratic(mut self, p: DMatrix<f64>, q: DVector<f64>) -> Result<Self> {
+        self.check("P", p.nrows(), p.ncols(), self.n)?;
+        self.check("q", q.len(), q.len(), self.n)?;
+        self.p = p;
+        self.q = q;
+        Ok(self)
+    }
+    /// Linear equalities A z = b.
+    pub fn equalities(mut self, a: DMatrix<f64>, b: DVector<f64>) -> Result<Self> {
+        self.check("A_eq", a.nrows(), a.ncols(), self.n)?;
+        self.check("b_eq", b.len(), b.len(), a.nrows())?;
+        self.a_eq = a;
+        self.b_eq = b;
+        Ok(self)
+    }
+    /// Linear inequalities A z ≤ b.
+    pub fn inequalities(mut self, a: DMatrix<f64>, b: DVector<f64>) -> Result<Self> {
+        self.check("A_in", a.nrows(), a.ncols(), self.n)?;
+        self.check("b_in", b.len(), b.len(), a.nrows())?;
+        self.a_in = a;
+        self.b_in = b;
+        Ok(self)
+    }
+    /// Bounds lo ≤ z ≤ hi, appended to the linear inequalities (infinite entries skipped).
+    pub fn bounds(mut self, lo: &[f64], hi: &[f64]) -> Result<Self> {
+        self.check("lower bounds", 1, lo.len(), self.n)?;
+        self.check("upper bounds", 1, hi.len(), self.n)?;
+        let mut rows: Vec<(usize, f64, f64)> = Vec::new();
+        for i in 0..self.n {
+            if lo[i].is_finite() {
+                rows.push((i, -1.0, -lo[i]));
+            }
+            if hi[i].is_finite() {
+                rows.push((i, 1.0, hi[i]));
+            }
+        }
+        let m0 = self.a_in.nrows();
+        let mut a = DMatrix::zeros(m0 + rows.len(), self.n);
+        a.rows_mut(0, m0).copy_from(&self.a_in);
+        let mut b = DVector::zeros(m0 + rows.len());
+        b.rows_mut(0, m0).copy_from(&self.b_in);
+        for (k, (i, s, v)) in rows.into_iter().enumerate() {
+            a[(m0 + k, i)] = s;
+            b[m0 + k] = v;
+        }
+        self.a_in = a;
+        self.b_in = b;
+        Ok(self)
+    }
+    /// A nonlinear objective term f(z) with gradient.
+    pub fn nonlinear_objective_fn(mut self, f: ScalarFn) -> Self {
+        self.objective = Some(f);
+        self
+    }
+    /// `m` nonlinear inequalities g(z) ≥ 0 with Jacobian.
+    pub fn nonlinear_inequalities(mut self, m: usize, g: VectorFn) -> Self {
+        self.ineq = Some((m, g));
+        self
+    }
+    /// `m` nonlinear equalities h(z) = 0 with Jacobian.
+    pub fn nonlinear_equalities(mut self, m: usize, h: VectorFn) -> Self {
+        self.eq = Some((m, h));
+        self
+    }
+}
+
+impl NlpProblem for GenericNlp {
+    fn num_vars(&self) -> usize {
+        self.n
+    }
+    fn p(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+    fn q(&self) -> &DVector<f64> {
+        &self.q
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        &self.a_eq
+    }
+    fn b_eq(&self) -> &DVector<f64> {
+        &self.b_eq
+    }
+    fn a_ineq(&self) -> &DMatrix<f64> {
+        &self.a_in
+    }
+    fn b_ineq(&self) -> &DVector<f64> {
+        &self.b_in
+    }
+    fn num_nonlinear(&self) -> usize {
+        self.ineq.as_ref().map_or(0, |(m, _)| *m)
+    }
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        if let Some((_, f)) = &self.ineq {
+            jac.fill(0.0);
+            f(z, g, jac);
+        }
+        Ok(())
+    }
+    fn num_nonlinear_eq(&self) -> usize {
+        self.eq.as_ref().map_or(0, |(m, _)| *m)
+    }
+    fn nonlinear_eq(
+        &self,
+        z: &DVector<f64>,
+        h: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        if let Some((_, f)) = &self.eq {
+            jac.fill(0.0);
+            f(z, h, jac);
+        }
+        Ok(())
+    }
+    fn has_nonlinear_objective(&self) -> bool {
+        self.objective.is_some()
+    }
+    fn nonlinear_objective(&self, z: &DVector<f64>, grad: &mut DVector<f64>) -> Result<f64> {
+        match &self.objective {
+            Some(f) => {
+                grad.fill(0.0);
+                Ok(f(z, grad))
+            }
+            None => Ok(0.0),
+        }
+    }
+}

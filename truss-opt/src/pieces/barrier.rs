@@ -1,0 +1,234 @@
+//! The discrete-time control barrier function (paper Eqs. 9–10):
+//! h(x⁺) ≥ (1 − α) h(x_k), h(x) = σ_crit(R(x)) − σ_min.
+//!
+//! **Rows.** With c = σ_min + (1 − α) h(x_k), the piece contributes K rows
+//! g_j(ẋ) = σ_j(R(x⁺(ẋ))) − c ≥ 0, j = 0 … K−1, where σ_0 ≤ σ_1 ≤ … are the sorted
+//! non-structural singular values and K is the size of the near-degenerate cluster at x_k
+//! (values within `cluster_tol · max(σ_crit, 1)` of σ_crit). Row 0 alone is the constraint;
+//! rows 1…K−1 are implied by it but carry the gradients of the other singular pairs of the
+//! cluster, so that a linearisation at a repeated σ_crit (symmetric poses) constrains every
+//! direction in which the cluster can fall, not one arbitrary one.
+//!
+//! **Prediction.** [`Prediction::Euler`] is the paper's x⁺ = x_k + Δt ẋ, with ∂x⁺/∂ẋ = Δt I.
+//! [`Prediction::Kinematic`] realises the predicted lengths, x⁺ = realise(L(x_k) + Δt R(x_k) ẋ),
+//! with ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (implicit function theorem); it is what the
+//! exact plant does, so the guarantee then holds on the plant and not only in the model.
+
+use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
+use truss_model::RigiditySpectrum;
+
+use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
+
+/// How the barrier predicts the next pose x⁺ from ẋ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Prediction {
+    /// x⁺ = x_k + Δt ẋ (the paper's model).
+    #[default]
+    Euler,
+    /// x⁺ = realise(L(x_k) + Δt R(x_k) ẋ): the perimeter-preserving kinematics.
+    Kinematic,
+}
+
+/// DTCBF rigidity barrier with margin σ_min > 0 and decay rate α ∈ (0, 1].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Barrier {
+    sigma_min: f64,
+    alpha: f64,
+    prediction: Prediction,
+    cluster_tol: f64,
+}
+
+impl Default for Barrier {
+    fn default() -> Self {
+        Self {
+            sigma_min: crate::defaults::SIGMA_MIN,
+            alpha: crate::defaults::ALPHA,
+            prediction: Prediction::Euler,
+            cluster_tol: 1e-3,
+        }
+    }
+}
+
+impl Barrier {
+    /// Barrier with margin σ_min > 0 and decay α ∈ (0, 1].
+    pub fn new(sigma_min: f64, alpha: f64) -> Result<Self> {
+        if !(sigma_min.is_finite() && sigma_min > 0.0) {
+            return Err(OptError::InvalidParameter {
+                name: "sigma_min".into(),
+                value: sigma_min,
+                reason: "must be positive".into(),
+            });
+        }
+        if !(alpha > 0.0 && alpha <= 1.0) {
+            return Err(OptError::InvalidParameter {
+                name: "alpha".into(),
+                value: alpha,
+                reason: "must lie in (0, 1]".into(),
+            });
+        }
+        Ok(Self {
+            sigma_min,
+            alpha,
+            ..Self::default()
+        })
+    }
+    /// Choose the pose prediction.
+    pub fn with_prediction(mut self, prediction: Prediction) -> Self {
+        self.prediction = prediction;
+        self
+    }
+    /// Relative width of the singular-value cluster constrained together (default 1e-3).
+    pub fn with_cluster_tol(mut self, tol: f64) -> Result<Self> {
+        if !(tol.is_finite() && tol >= 0.0) {
+            return Err(OptError::InvalidParameter {
+                name: "cluster_tol".into(),
+                value: tol,
+                reason: "must be finite and non-negative".into(),
+            });
+        }
+        self.cluster_tol = tol;
+        Ok(self)
+    }
+    /// σ_min.
+    pub fn sigma_min(&self) -> f64 {
+        self.sigma_min
+    }
+    /// α.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+    /// The prediction in use.
+    pub fn prediction(&self) -> Prediction {
+        self.prediction
+    }
+
+    /// h(x_k) = σ_crit(x_k) − σ_min.
+    pub fn h_now(&self, ctx: &StepContext) -> Result<f64> {
+        Ok(ctx.spectrum()?.sigma_crit() - self.sigma_min)
+    }
+
+    /// The bound c = σ_min + (1 − α) h(x_k) that σ_crit(x⁺) must respect.
+    pub fn bound(&self, ctx: &StepContext) -> Result<f64> {
+        Ok(self.sigma_min + (1.0 - self.alpha) * self.h_now(ctx)?)
+    }
+
+    /// Predicted pose x⁺ for a candidate ẋ.
+    pub fn predict(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<DVector<f64>> {
+        match self.prediction {
+            Prediction::Euler => Ok(&ctx.x + xdot * ctx.dt),
+            Prediction::Kinematic => {
+                let lengths = &ctx.lengths + (&ctx.rigidity * xdot) * ctx.dt;
+                Ok(ctx.truss.realise(&lengths, &ctx.x)?)
+            }
+        }
+    }
+
+    /// h(x⁺) for a candidate ẋ, by a fresh SVD.
+    pub fn h_next(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<f64> {
+        let xp = self.predict(ctx, xdot)?;
+        Ok(ctx.truss.sigma_crit(&xp)? - self.sigma_min)
+    }
+
+    fn rows(&self, ctx: &StepContext) -> Result<usize> {
+        Ok(ctx.spectrum()?.cluster(self.cluster_tol))
+    }
+}
+
+impl ConstraintSet for Barrier {
+    fn name(&self) -> &str {
+        "barrier"
+    }
+    fn needs_spectrum(&self) -> bool {
+        true
+    }
+    fn counts(&self, ctx: &StepContext) -> Result<RowCounts> {
+        Ok(RowCounts {
+            nonlinear: self.rows(ctx)?,
+            ..Default::default()
+        })
+    }
+    fn nonlinear(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        z: &DVector<f64>,
+        mut g: DVectorViewMut<'_, f64>,
+        mut jac: DMatrixViewMut<'_, f64>,
+    ) -> Result<()> {
+        let c = self.bound(ctx)?;
+        let n = vars.xdot.len();
+        let xdot = z.rows(vars.xdot.start, n).into_owned();
+        let k = g.len();
+        let predicted = self.predict(ctx, &xdot).and_then(|xp| {
+            let s = RigiditySpectrum::new(ctx.truss, &xp)?;
+            Ok((xp, s))
+        });
+        let (xp, spectrum) = match predicted {
+            Ok(v) => v,
+            Err(OptError::Model(_)) => {
+                // No valid next pose (zero-length edge, no realisation): treat as σ = 0, which
+                // violates the barrier, with a gradient pointing back towards ẋ = 0.
+                for j in 0..k {
+                    g[j] = -c;
+                    for i in 0..n {
+                        jac[(j, vars.xdot.start + i)] = -xdot[i];
+                    }
+                }
+                return Ok(());
+            }
+            Err(e) => return Err(e),
+        };
+        let dx_dxdot = match self.prediction {
+            Prediction::Euler => None,
+            Prediction::Kinematic => {
+                let r_next = ctx.truss.rigidity_matrix(&xp)?;
+                let kmat = ctx.truss.constraint_matrix(&r_next);
+                let mut rhs = DMatrix::zeros(kmat.nrows(), n);
+                rhs.rows_mut(0, ctx.rigidity.nrows())
+                    .copy_from(&(&ctx.rigidity * ctx.dt));
+                let sol = if kmat.nrows() == n {
+                    kmat.lu().solve(&rhs)
+                } else {
+                    kmat.svd(true, true).solve(&rhs, 1e-12).ok()
+                };
+                Some(
+                    sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
+                        sigma: 0.0,
+                    }))?,
+                )
+            }
+        };
+        for j in 0..k {
+            let sigma = spectrum
+                .sigma
+                .get(j)
+                .copied()
+                .unwrap_or(spectrum.sigma[spectrum.sigma.len() - 1]);
+            g[j] = sigma - c;
+            let jj = j.min(spectrum.sigma.len() - 1);
+            let grad = spectrum.value_gradient(ctx.truss, jj);
+            let row = match &dx_dxdot {
+                None => grad * ctx.dt,
+                Some(m) => m.tr_mul(&grad),
+            };
+            for i in 0..n {
+                jac[(j, vars.xdot.start + i)] = row[i];
+            }
+        }
+        Ok(())
+    }
+    fn independent_violation(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        z: &DVector<f64>,
+    ) -> Result<Option<f64>> {
+        let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
+        let c = self.bound(ctx)?;
+        match self.h_next(ctx, &xdot) {
+            Ok(h) => Ok(Some((c - (h + self.sigma_min)).max(0.0))),
+            Err(OptError::Model(_)) => Ok(Some(c)),
+            Err(e) => Err(e),
+        }
+    }
+}

@@ -1,0 +1,456 @@
+//! Assembly: objective + pieces → one backend-neutral problem per step.
+//!
+//! Variables z = [ẋ; extra variables of each piece]. The problem is
+//!
+//! min ½ zᵀ P z + qᵀ z   s.t.   A_eq z = b_eq,   A_in z ≤ b_in,   g(z) ≥ 0,
+//!
+//! with the rows of each piece stacked in the order the pieces were added. Buffers are
+//! allocated once and refilled by [`Problem::set_state`] while the row counts are unchanged.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrix, DVector};
+use truss_model::Truss;
+
+use crate::piece::{LinearRowsMut, RowCounts, VarLayout};
+use crate::{
+    ConstraintSet, LengthRateObjective, Objective, OptError, Result, StepContext, StepInput,
+};
+
+/// Which rows of the stacked problem belong to one piece.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct PieceRows {
+    /// Rows of A_eq.
+    pub eq: Range<usize>,
+    /// Rows of A_in.
+    pub ineq: Range<usize>,
+    /// Rows of g.
+    pub nonlinear: Range<usize>,
+    /// The piece's variable layout.
+    pub vars: VarLayout,
+}
+
+#[derive(Debug)]
+struct Assembled<'a> {
+    ctx: StepContext<'a>,
+    n: usize,
+    rows: Vec<PieceRows>,
+    p: DMatrix<f64>,
+    q: DVector<f64>,
+    a_eq: DMatrix<f64>,
+    b_eq: DVector<f64>,
+    a_in: DMatrix<f64>,
+    b_in: DVector<f64>,
+    n_nonlinear: usize,
+}
+
+/// The per-step problem: an objective and a list of pieces, assembled at a state.
+///
+/// ```
+/// use truss_opt::{Problem, Motion, RigidBody, LoopClosure, BrokenRollers, StepInput};
+/// use truss_model::{testbed_2d, nalgebra::DVector};
+/// let truss = testbed_2d();
+/// let mut problem = Problem::new(&truss)
+///     .with(Motion::all_axes())
+///     .with(RigidBody)
+///     .with(LoopClosure)
+///     .with(BrokenRollers::new(vec![0]));
+/// problem.set_state(&StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(vec![0.02, 0.01])))?;
+/// assert_eq!(problem.num_eq(), 2 + 3 + 3 + 1);
+/// # Ok::<(), truss_opt::OptError>(())
+/// ```
+#[derive(Debug)]
+pub struct Problem<'a> {
+    truss: &'a Truss,
+    objective: Box<dyn Objective>,
+    pieces: Vec<Box<dyn ConstraintSet>>,
+    state: Option<Assembled<'a>>,
+}
+
+impl<'a> Problem<'a> {
+    /// A problem on `truss` with the paper's objective and no pieces.
+    pub fn new(truss: &'a Truss) -> Self {
+        Self {
+            truss,
+            objective: Box::new(LengthRateObjective::default()),
+            pieces: Vec::new(),
+            state: None,
+        }
+    }
+
+    /// The paper's problem (Eq. 11): motion, rigid body, loop closure, broken rollers `failed`
+    /// (0-based) and the DTCBF with default parameters.
+    pub fn paper(truss: &'a Truss, failed: Vec<usize>) -> Self {
+        Self::new(truss)
+            .with(crate::Motion::all_axes())
+            .with(crate::RigidBody)
+            .with(crate::LoopClosure)
+            .with(crate::BrokenRollers::new(failed))
+            .with(crate::Barrier::default())
+    }
+
+    /// Replace the objective.
+    pub fn with_objective(mut self, objective: impl Objective + 'static) -> Self {
+        self.objective = Box::new(objective);
+        self.state = None;
+        self
+    }
+
+    /// Add a piece.
+    pub fn with(mut self, piece: impl ConstraintSet + 'static) -> Self {
+        self.pieces.push(Box::new(piece));
+        self.state = None;
+        self
+    }
+
+    /// Add a boxed piece.
+    pub fn push(&mut self, piece: Box<dyn ConstraintSet>) {
+        self.pieces.push(piece);
+        self.state = None;
+    }
+
+    /// Remove every piece whose name is `name`; returns how many were removed.
+    pub fn remove(&mut self, name: &str) -> usize {
+        let before = self.pieces.len();
+        self.pieces.retain(|p| p.name() != name);
+        self.state = None;
+        before - self.pieces.len()
+    }
+
+    /// The truss.
+    pub fn truss(&self) -> &'a Truss {
+        self.truss
+    }
+
+    /// The pieces in order.
+    pub fn pieces(&self) -> &[Box<dyn ConstraintSet>] {
+        &self.pieces
+    }
+
+    /// The objective.
+    pub fn objective(&self) -> &dyn Objective {
+        self.objective.as_ref()
+    }
+
+    /// Assemble at a new state. Reuses every buffer when the dimensions are unchanged.
+    pub fn set_state(&mut self, input: &StepInput) -> Result<()> {
+        let needs_spectrum = self.pieces.iter().any(|p| p.needs_spectrum());
+        let ctx = StepContext::new(self.truss, input, needs_spectrum)?;
+        let nx = self.truss.num_coords();
+        let mut rows = Vec::with_capacity(self.pieces.len());
+        let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);
+        for piece in &self.pieces {
+            let extra = piece.extra_variables(&ctx)?;
+            let RowCounts {
+                eq: e,
+                ineq: i,
+                nonlinear: g,
+            } = piece.counts(&ctx)?;
+            rows.push(PieceRows {
+                eq: eq..eq + e,
+                ineq: ineq..ineq + i,
+                nonlinear: nl..nl + g,
+                vars: VarLayout {
+                    n: 0,
+                    xdot: 0..nx,
+                    own: n..n + extra,
+                },
+            });
+            n += extra;
+            eq += e;
+            ineq += i;
+            nl += g;
+        }
+        for r in &mut rows {
+            r.vars.n = n;
+        }
+        let reuse = matches!(&self.state, Some(s) if s.n == n && s.a_eq.nrows() == eq && s.a_in.nrows() == ineq);
+        let mut st = match self.state.take() {
+            Some(s) if reuse => Assembled {
+                ctx,
+                rows,
+                n_nonlinear: nl,
+                ..s
+            },
+            _ => Assembled {
+                ctx,
+                n,
+                rows,
+                p: DMatrix::zeros(n, n),
+                q: DVector::zeros(n),
+                a_eq: DMatrix::zeros(eq, n),
+                b_eq: DVector::zeros(eq),
+                a_in: DMatrix::zeros(ineq, n),
+                b_in: DVector::zeros(ineq),
+                n_nonlinear: nl,
+            },
+        };
+        st.p.fill(0.0);
+        st.q.fill(0.0);
+        st.a_eq.fill(0.0);
+        st.b_eq.fill(0.0);
+        st.a_in.fill(0.0);
+        st.b_in.fill(0.0);
+        let base = VarLayout {
+            n,
+            xdot: 0..nx,
+            own: nx..nx,
+        };
+        self.objective
+            .quadratic(&st.ctx, &base, &mut st.p, &mut st.q)?;
+        for (piece, r) in self.pieces.iter().zip(&st.rows) {
+            let eq_rows = LinearRowsMut {
+                a: st.a_eq.rows_mut(r.eq.start, r.eq.len()),
+                b: st.b_eq.rows_mut(r.eq.start, r.eq.len()),
+            };
+            let in_rows = LinearRowsMut {
+                a: st.a_in.rows_mut(r.ineq.start, r.ineq.len()),
+                b: st.b_in.rows_mut(r.ineq.start, r.ineq.len()),
+            };
+            piece.linear(&st.ctx, &r.vars, eq_rows, in_rows)?;
+            piece.objective(&st.ctx, &r.vars, &mut st.p, &mut st.q);
+        }
+        let finite =
+            st.p.iter()
+                .chain(st.q.iter())
+                .chain(st.a_eq.iter())
+                .chain(st.b_eq.iter())
+                .chain(st.a_in.iter())
+                .chain(st.b_in.iter())
+                .all(|v| v.is_finite());
+        if !finite {
+            return Err(OptError::NonFinite {
+                what: "assembled problem data".into(),
+            });
+        }
+        self.state = Some(st);
+        Ok(())
+    }
+
+    fn st(&self) -> Result<&Assembled<'a>> {
+        self.state.as_ref().ok_or(OptError::NoState)
+    }
+
+    fn st_or_panic(&self) -> &Assembled<'a> {
+        match &self.state {
+            Some(s) => s,
+            None => panic!("Problem accessor used before set_state (a programming error)"),
+        }
+    }
+
+    /// Whether [`Problem::set_state`] has succeeded.
+    pub fn is_assembled(&self) -> bool {
+        self.state.is_some()
+    }
+
+    /// The step context (pose, R, IK matrix, …). Errors before `set_state`.
+    pub fn context(&self) -> Result<&StepContext<'a>> {
+        Ok(&self.st()?.ctx)
+    }
+
+    /// Number of variables n (≥ D·N).
+    ///
+    /// # Panics
+    /// This and the other shape/data accessors panic when called before a successful
+    /// [`Problem::set_state`]: that is a programming error, not a user input.
+    pub fn num_vars(&self) -> usize {
+        self.st_or_panic().n
+    }
+    /// Number of ẋ variables, D·N.
+    pub fn num_xdot(&self) -> usize {
+        self.truss.num_coords()
+    }
+    /// Number of linear equality rows.
+    pub fn num_eq(&self) -> usize {
+        self.st_or_panic().a_eq.nrows()
+    }
+    /// Number of linear inequality rows.
+    pub fn num_ineq(&self) -> usize {
+        self.st_or_panic().a_in.nrows()
+    }
+    /// Number of nonlinear inequality rows.
+    pub fn num_nonlinear(&self) -> usize {
+        self.st_or_panic().n_nonlinear
+    }
+    /// P (n × n, symmetric positive semidefinite).
+    pub fn p(&self) -> &DMatrix<f64> {
+        &self.st_or_panic().p
+    }
+    /// q (n).
+    pub fn q(&self) -> &DVector<f64> {
+        &self.st_or_panic().q
+    }
+    /// A_eq (eq × n).
+    pub fn a_eq(&self) -> &DMatrix<f64> {
+        &self.st_or_panic().a_eq
+    }
+    /// b_eq.
+    pub fn b_eq(&self) -> &DVector<f64> {
+        &self.st_or_panic().b_eq
+    }
+    /// A_in (ineq × n), rows A z ≤ b.
+    pub fn a_ineq(&self) -> &DMatrix<f64> {
+        &self.st_or_panic().a_in
+    }
+    /// b_in.
+    pub fn b_ineq(&self) -> &DVector<f64> {
+        &self.st_or_panic().b_in
+    }
+    /// Row ranges of piece `i`.
+    pub fn piece_rows(&self, i: usize) -> Option<&PieceRows> {
+        self.state.as_ref().and_then(|s| s.rows.get(i))
+    }
+
+    /// Objective ½ zᵀPz + qᵀz.
+    pub fn objective_value(&self, z: &DVector<f64>) -> f64 {
+        let s = self.st_or_panic();
+        0.5 * z.dot(&(&s.p * z)) + s.q.dot(z)
+    }
+    /// Objective gradient P z + q.
+    pub fn objective_gradient(&self, z: &DVector<f64>) -> DVector<f64> {
+        let s = self.st_or_panic();
+        &s.p * z + &s.q
+    }
+
+    /// Evaluate the nonlinear rows g(z) ≥ 0 into `g` (num_nonlinear) and their Jacobian into
+    /// `jac` (num_nonlinear × n).
+    pub fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        let s = self.st()?;
+        if z.len() != s.n {
+            return Err(OptError::SizeMismatch {
+                what: "candidate z".into(),
+                expected: s.n,
+                got: z.len(),
+            });
+        }
+        if g.len() != s.n_nonlinear || jac.nrows() != s.n_nonlinear || jac.ncols() != s.n {
+            return Err(OptError::SizeMismatch {
+                what: "nonlinear buffers".into(),
+                expected: s.n_nonlinear,
+                got: g.len(),
+            });
+        }
+        jac.fill(0.0);
+        for (piece, r) in self.pieces.iter().zip(&s.rows) {
+            if r.nonlinear.is_empty() {
+                continue;
+            }
+            let k = r.nonlinear.len();
+            piece.nonlinear(
+                &s.ctx,
+                &r.vars,
+                z,
+                g.rows_mut(r.nonlinear.start, k),
+                jac.rows_mut(r.nonlinear.start, k),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// ẋ part of z.
+    pub fn xdot_of(&self, z: &DVector<f64>) -> DVector<f64> {
+        z.rows(0, self.num_xdot()).into_owned()
+    }
+
+    /// Roller velocities ḋ = (Bᵀ)⁺ R(x_k) ẋ of a candidate z (m/s).
+    pub fn roller_velocities(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        let s = self.st()?;
+        Ok(&s.ctx.inverse_kinematics * z.rows(0, self.num_xdot()))
+    }
+
+    /// Worst violation of every piece at z, measured here and not taken from any backend:
+    /// |A z − b| for equalities, (A z − b)⁺ for inequalities, (−g)⁺ for nonlinear rows, or the
+    /// piece's own independent measure when it has one (the barrier recomputes σ_crit at x⁺).
+    pub fn verify(&self, z: &DVector<f64>) -> Result<Vec<crate::PieceViolation>> {
+        let s = self.st()?;
+        if z.len() != s.n {
+            return Err(OptError::SizeMismatch {
+                what: "candidate z".into(),
+                expected: s.n,
+                got: z.len(),
+            });
+        }
+        if z.iter().any(|v| !v.is_finite()) {
+            return Ok(self
+                .pieces
+                .iter()
+                .map(|p| crate::PieceViolation {
+                    piece: p.name().to_string(),
+                    worst: f64::INFINITY,
+                })
+                .collect());
+        }
+        let eq_res = &s.a_eq * z - &s.b_eq;
+        let in_res = &s.a_in * z - &s.b_in;
+        let mut g = DVector::zeros(s.n_nonlinear);
+        let mut jac = DMatrix::zeros(s.n_nonlinear, s.n);
+        if s.n_nonlinear > 0 {
+            self.nonlinear(z, &mut g, &mut jac)?;
+        }
+        let mut out = Vec::with_capacity(self.pieces.len());
+        for (piece, r) in self.pieces.iter().zip(&s.rows) {
+            let worst = match piece.independent_violation(&s.ctx, &r.vars, z)? {
+                Some(v) => v,
+                None => {
+                    let e = r.eq.clone().map(|i| eq_res[i].abs()).fold(0.0, f64::max);
+                    let i = r
+                        .ineq
+                        .clone()
+                        .map(|i| in_res[i].max(0.0))
+                        .fold(0.0, f64::max);
+                    let n = r
+                        .nonlinear
+                        .clone()
+                        .map(|i| (-g[i]).max(0.0))
+                        .fold(0.0, f64::max);
+                    e.max(i).max(n)
+                }
+            };
+            out.push(crate::PieceViolation {
+                piece: piece.name().to_string(),
+                worst,
+            });
+        }
+        Ok(out)
+    }
+}
+
+impl crate::NlpProblem for Problem<'_> {
+    fn num_vars(&self) -> usize {
+        Problem::num_vars(self)
+    }
+    fn p(&self) -> &DMatrix<f64> {
+        Problem::p(self)
+    }
+    fn q(&self) -> &DVector<f64> {
+        Problem::q(self)
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        Problem::a_eq(self)
+    }
+    fn b_eq(&self) -> &DVector<f64> {
+        Problem::b_eq(self)
+    }
+    fn a_ineq(&self) -> &DMatrix<f64> {
+        Problem::a_ineq(self)
+    }
+    fn b_ineq(&self) -> &DVector<f64> {
+        Problem::b_ineq(self)
+    }
+    fn num_nonlinear(&self) -> usize {
+        Problem::num_nonlinear(self)
+    }
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        Problem::nonlinear(self, z, g, jac)
+    }
+}

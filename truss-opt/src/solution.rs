@@ -1,0 +1,157 @@
+//! The outcome of one solve: the unified [`Status`], the solution (returned even when not
+//! solved) and the violations measured by truss-opt itself.
+
+use std::time::Duration;
+
+use nalgebra::DVector;
+
+use crate::{Problem, Result};
+
+/// Unified solve status of every backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Status {
+    /// Converged to the requested tolerance and verified.
+    Solved,
+    /// Converged to a reduced tolerance and verified.
+    AlmostSolved,
+    /// The backend proved (or concluded) the constraints cannot all hold.
+    Infeasible,
+    /// The iteration cap was reached.
+    IterationLimit,
+    /// The backend broke down numerically (NaN, singular system, line-search failure).
+    NumericalFailure,
+    /// The backend claimed success but the verifier measured a violated constraint.
+    ConstraintViolation,
+}
+
+impl Status {
+    /// Solved or almost solved: the solution may be applied.
+    pub fn is_solved(self) -> bool {
+        matches!(self, Status::Solved | Status::AlmostSolved)
+    }
+    /// Stable lower-case name, as in JSON output.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Solved => "solved",
+            Status::AlmostSolved => "almost_solved",
+            Status::Infeasible => "infeasible",
+            Status::IterationLimit => "iteration_limit",
+            Status::NumericalFailure => "numerical_failure",
+            Status::ConstraintViolation => "constraint_violation",
+        }
+    }
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Lagrange multipliers, when the backend reports them (sign conventions: the KKT form
+/// ∇f + A_eqᵀ y_eq + A_inᵀ y_in − ∇gᵀ y_g = 0 with y_in, y_g ≥ 0).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Multipliers {
+    /// Equality multipliers y_eq.
+    pub eq: DVector<f64>,
+    /// Linear inequality multipliers y_in ≥ 0.
+    pub ineq: DVector<f64>,
+    /// Nonlinear inequality multipliers y_g ≥ 0.
+    pub nonlinear: DVector<f64>,
+}
+
+/// The worst violation of one piece at the returned solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PieceViolation {
+    /// Piece name.
+    pub piece: String,
+    /// Worst violation in the piece's units (0 when satisfied).
+    pub worst: f64,
+}
+
+/// What a backend hands back before verification.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawSolution {
+    /// The final iterate z (returned whatever the status).
+    pub z: DVector<f64>,
+    /// The backend's own verdict, mapped to [`Status`].
+    pub status: Status,
+    /// Iterations (outer iterations for nested methods).
+    pub iterations: usize,
+    /// Multipliers, when available.
+    pub multipliers: Option<Multipliers>,
+}
+
+/// A verified solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// Backend name.
+    pub backend: String,
+    /// Status after verification.
+    pub status: Status,
+    /// What the backend claimed.
+    pub claimed_status: Status,
+    /// All variables z.
+    pub z: DVector<f64>,
+    /// Joint velocities ẋ* (D·N, m/s).
+    pub xdot: DVector<f64>,
+    /// Roller velocities ḋ = (Bᵀ)⁺ R ẋ* (m/s).
+    pub roller_velocities: DVector<f64>,
+    /// Objective value at z.
+    pub objective: f64,
+    /// Iterations.
+    pub iterations: usize,
+    /// Wall time of the backend call.
+    pub solve_time: Duration,
+    /// Multipliers, when available.
+    pub multipliers: Option<Multipliers>,
+    /// Per-piece worst violations, measured by truss-opt.
+    pub violations: Vec<PieceViolation>,
+    /// Largest of `violations`.
+    pub max_violation: f64,
+}
+
+impl Solution {
+    /// Verify a raw backend result against the problem: a claimed success with any piece
+    /// violated by more than `tol` becomes [`Status::ConstraintViolation`].
+    pub fn verified(
+        problem: &Problem,
+        raw: RawSolution,
+        solve_time: Duration,
+        backend: &str,
+        tol: f64,
+    ) -> Result<Self> {
+        let violations = problem.verify(&raw.z)?;
+        let max_violation = violations.iter().map(|v| v.worst).fold(0.0, f64::max);
+        let status = if raw.status.is_solved() && !(max_violation <= tol) {
+            Status::ConstraintViolation
+        } else {
+            raw.status
+        };
+        let xdot = problem.xdot_of(&raw.z);
+        Ok(Self {
+            backend: backend.to_string(),
+            status,
+            claimed_status: raw.status,
+            roller_velocities: problem.roller_velocities(&raw.z)?,
+            objective: problem.objective_value(&raw.z),
+            xdot,
+            z: raw.z,
+            iterations: raw.iterations,
+            solve_time,
+            multipliers: raw.multipliers,
+            violations,
+            max_violation,
+        })
+    }
+
+    /// The worst violation of the piece called `name` (None if absent).
+    pub fn violation_of(&self, name: &str) -> Option<f64> {
+        self.violations
+            .iter()
+            .filter(|v| v.piece == name)
+            .map(|v| v.worst)
+            .reduce(f64::max)
+    }
+}

@@ -1,0 +1,99 @@
+//! The [`NlpSolver`] contract every backend implements.
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+
+use crate::{NlpProblem, OptError, Problem, RawSolution, Result, Solution};
+
+/// Settings every backend honours (each backend may add its own).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverSettings {
+    /// Iteration cap (outer iterations for nested methods). Default 100 (SPEC §2).
+    pub max_iter: usize,
+    /// Feasibility tolerance the backend solves to (absolute). Default 1e-7.
+    pub feas_tol: f64,
+    /// Optimality tolerance (absolute on the KKT stationarity). Default 1e-7.
+    pub opt_tol: f64,
+    /// Violation above which [`Solution::verified`] refuses a claimed success. Default 1e-6.
+    pub verify_tol: f64,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: crate::defaults::MAX_ITER,
+            feas_tol: crate::defaults::FEAS_TOL,
+            opt_tol: crate::defaults::FEAS_TOL,
+            verify_tol: crate::defaults::VERIFY_TOL,
+        }
+    }
+}
+
+/// A backend for the per-step problem. Implement [`NlpSolver::name`],
+/// [`NlpSolver::settings`] and [`NlpSolver::solve_raw`]; [`NlpSolver::solve`] times the call
+/// and verifies the result with truss-opt's own measurements.
+pub trait NlpSolver: Send {
+    /// Registry name (e.g. "sqp-clarabel").
+    fn name(&self) -> &str;
+
+    /// The common settings in force.
+    fn settings(&self) -> &SolverSettings;
+
+    /// Solve any [`NlpProblem`] from `start` (length `problem.num_vars()`), returning the final iterate and the
+    /// backend's verdict. `Err` only for problems the backend cannot accept or setup failures;
+    /// an infeasible or unconverged solve is a status.
+    fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution>;
+
+    /// Solve a truss step problem, warm-started from `warm_start` (e.g. the previous step's z) or from zero.
+    fn solve(&mut self, problem: &Problem, warm_start: Option<&DVector<f64>>) -> Result<Solution> {
+        if !problem.is_assembled() {
+            return Err(OptError::NoState);
+        }
+        let n = problem.num_vars();
+        let start = match warm_start {
+            Some(w) if w.len() == n && w.iter().all(|v| v.is_finite()) => w.clone(),
+            Some(w) if w.len() != n => {
+                return Err(OptError::SizeMismatch {
+                    what: "warm start".into(),
+                    expected: n,
+                    got: w.len(),
+                })
+            }
+            Some(_) => {
+                return Err(OptError::NonFinite {
+                    what: "warm start".into(),
+                })
+            }
+            None => DVector::zeros(n),
+        };
+        let t0 = Instant::now();
+        let raw = self.solve_raw(problem as &dyn NlpProblem, &start)?;
+        let elapsed = t0.elapsed();
+        let tol = self.settings().verify_tol;
+        Solution::verified(problem, raw, elapsed, self.name(), tol)
+    }
+
+    /// Solve any [`NlpProblem`] (e.g. a [`crate::GenericNlp`]) and verify it row by row: a
+    /// claimed success with a violation above `verify_tol` becomes
+    /// [`crate::Status::ConstraintViolation`]. Returns the result and its measured violation.
+    fn solve_generic(
+        &mut self,
+        problem: &dyn NlpProblem,
+        start: &DVector<f64>,
+    ) -> Result<(RawSolution, f64)> {
+        if start.len() != problem.num_vars() {
+            return Err(OptError::SizeMismatch {
+                what: "start".into(),
+                expected: problem.num_vars(),
+                got: start.len(),
+            });
+        }
+        let mut raw = self.solve_raw(problem, start)?;
+        let v = problem.max_violation(&raw.z)?;
+        if raw.status.is_solved() && !(v <= self.settings().verify_tol) {
+            raw.status = crate::Status::ConstraintViolation;
+        }
+        Ok((raw, v))
+    }
+}
