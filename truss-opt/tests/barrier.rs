@@ -1,0 +1,174 @@
+//! The DTCBF piece: values against a fresh SVD, Jacobians against finite differences at
+//! generic poses and near the repeated σ_crit of the testbed's nominal pose, and both
+//! predictions.
+
+use nalgebra::{DMatrix, DVector};
+use truss_model::{testbed_2d, Truss};
+use truss_opt::{Barrier, NlpProblem, Prediction, Problem, StepInput};
+
+fn problem_at<'a>(t: &'a Truss, x: DVector<f64>, barrier: Barrier) -> Problem<'a> {
+    let mut p = Problem::new(t).with(barrier);
+    p.set_state(&StepInput::new(x, DVector::from_vec(vec![0.0, 0.0])))
+        .unwrap();
+    p
+}
+
+fn eval(p: &Problem, z: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let m = NlpProblem::num_nonlinear(p);
+    let mut g = DVector::zeros(m);
+    let mut j = DMatrix::zeros(m, p.num_vars());
+    p.nonlinear(z, &mut g, &mut j).unwrap();
+    (g, j)
+}
+
+/// Central differences of row 0 (σ_crit − c). With h = 1e-6 the truncation error is
+/// O(h²·|σ'''|) ≈ 1e-12 and the rounding error O(ε/h) ≈ 1e-10, so 1e-7 absolute is safe
+/// wherever σ_crit is simple with a gap ≫ h·‖direction‖.
+fn fd_row0(p: &Problem, z: &DVector<f64>) -> DVector<f64> {
+    let h = 1e-6;
+    DVector::from_fn(z.len(), |i, _| {
+        let mut zp = z.clone();
+        let mut zm = z.clone();
+        zp[i] += h;
+        zm[i] -= h;
+        (eval(p, &zp).0[0] - eval(p, &zm).0[0]) / (2.0 * h)
+    })
+}
+
+fn generic_pose(t: &Truss) -> DVector<f64> {
+    let mut x = t.nominal_pose().clone();
+    for (i, b) in [
+        0.0, 0.0, 0.03, -0.02, 0.0, 0.0, -0.04, 0.05, 0.02, 0.01, 0.06, -0.03,
+    ]
+    .iter()
+    .enumerate()
+    {
+        x[i] += b;
+    }
+    x
+}
+
+#[test]
+fn barrier_value_matches_a_fresh_svd() {
+    let t = testbed_2d();
+    let x = generic_pose(&t);
+    let b = Barrier::new(0.05, 0.2).unwrap();
+    let p = problem_at(&t, x.clone(), b);
+    let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 0.7).sin());
+    let (g, _) = eval(&p, &z);
+    let h_now = t.sigma_crit(&x).unwrap() - 0.05;
+    let expected = t.sigma_crit(&(&x + &z * 0.5)).unwrap() - (0.05 + 0.8 * h_now);
+    assert!((g[0] - expected).abs() < 1e-12);
+}
+
+#[test]
+fn euler_barrier_jacobian_matches_finite_differences_at_a_generic_pose() {
+    let t = testbed_2d();
+    let p = problem_at(&t, generic_pose(&t), Barrier::default());
+    let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 1.3).cos());
+    let (_, j) = eval(&p, &z);
+    let fd = fd_row0(&p, &z);
+    assert!((j.row(0).transpose() - fd).amax() < 1e-7);
+}
+
+#[test]
+fn kinematic_barrier_jacobian_matches_finite_differences() {
+    let t = testbed_2d();
+    let b = Barrier::default().with_prediction(Prediction::Kinematic);
+    let p = problem_at(&t, generic_pose(&t), b);
+    // A velocity satisfying loop closure is not needed: the prediction realises any lengths.
+    let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 0.9).sin());
+    let (_, j) = eval(&p, &z);
+    let fd = fd_row0(&p, &z);
+    // Realisation converges to 1e-11 m, so FD noise is ~1e-11/1e-6 = 1e-5 relative to Δt·σ':
+    // allow 1e-5.
+    assert!(
+        (j.row(0).transpose() - &fd).amax() < 1e-5,
+        "{}",
+        (j.row(0).transpose() - fd).amax()
+    );
+}
+
+#[test]
+fn kinematic_prediction_preserves_lengths_exactly() {
+    let t = testbed_2d();
+    let x = generic_pose(&t);
+    let b = Barrier::default().with_prediction(Prediction::Kinematic);
+    let p = problem_at(&t, x.clone(), b);
+    let xdot = DVector::from_fn(12, |i, _| 0.02 * ((i as f64) * 0.4).cos());
+    let xp = b.predict(p.context().unwrap(), &xdot).unwrap();
+    let r = t.rigidity_matrix(&x).unwrap();
+    let want = t.edge_lengths(&x).unwrap() + r * &xdot * 0.5;
+    assert!((t.edge_lengths(&xp).unwrap() - want).amax() < 1e-10);
+}
+
+#[test]
+fn near_the_repeated_nominal_sigma_every_cluster_row_is_present_and_correct() {
+    let t = testbed_2d();
+    let x0 = t.nominal_pose().clone();
+    let spectrum = truss_model::RigiditySpectrum::new(&t, &x0).unwrap();
+    assert!(
+        spectrum.cluster(1e-9) >= 2,
+        "testbed nominal σ_crit is repeated (SPEC §1)"
+    );
+    // At the repeated pose the barrier constrains the whole cluster.
+    let p = problem_at(&t, x0.clone(), Barrier::default());
+    assert_eq!(NlpProblem::num_nonlinear(&p), spectrum.cluster(1e-3));
+    // Candidate ẋ that separates the pair at x⁺ by ~1e-3: each row is then smooth and its
+    // Jacobian must match FD of the sorted singular value it represents.
+    let z = DVector::from_fn(12, |i, _| 0.004 * ((i as f64) * 2.1).sin());
+    let (g, j) = eval(&p, &z);
+    let xp = &x0 + &z * 0.5;
+    let sp = truss_model::RigiditySpectrum::new(&t, &xp).unwrap();
+    assert!(
+        sp.sigma[1] - sp.sigma[0] > 1e-4,
+        "candidate must split the pair"
+    );
+    let c = 0.05 + 0.8 * (spectrum.sigma_crit() - 0.05);
+    let h = 1e-7;
+    for row in 0..g.len() {
+        assert!((g[row] - (sp.sigma[row] - c)).abs() < 1e-12);
+        let fd = DVector::from_fn(12, |i, _| {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[i] += h;
+            zm[i] -= h;
+            (eval(&p, &zp).0[row] - eval(&p, &zm).0[row]) / (2.0 * h)
+        });
+        assert!((j.row(row).transpose() - fd).amax() < 1e-6, "row {row}");
+    }
+}
+
+#[test]
+fn at_the_repeated_pose_linearisation_never_overestimates_the_cluster_drop() {
+    // At ẋ = 0 the predicted pose is the symmetric nominal pose. For any direction δ the true
+    // one-sided derivative of σ_crit is λ_min of the compressed cluster matrix; every row's
+    // gradient is one diagonal entry of it, so the smallest row derivative bounds it from above
+    // and rows together are at least as strict as σ_crit's own linearisation along ±δ.
+    let t = testbed_2d();
+    let x0 = t.nominal_pose().clone();
+    let p = problem_at(&t, x0.clone(), Barrier::default());
+    let z = DVector::zeros(12);
+    let (_, j) = eval(&p, &z);
+    let spectrum = truss_model::RigiditySpectrum::new(&t, &x0).unwrap();
+    for k in 0..8 {
+        let delta = DVector::from_fn(12, |i, _| ((i * 31 + k * 17) as f64).sin());
+        let exact = spectrum.directional_derivative(&t, &delta, 1e-6).unwrap() * 0.5;
+        let rows: Vec<f64> = (0..j.nrows())
+            .map(|r| j.row(r).dot(&delta.transpose()))
+            .collect();
+        let smallest = rows.iter().cloned().fold(f64::INFINITY, f64::min);
+        assert!(
+            smallest >= exact - 1e-9,
+            "row slope {smallest} below exact {exact}"
+        );
+    }
+}
+
+#[test]
+fn invalid_parameters_are_typed_errors() {
+    assert!(Barrier::new(0.0, 0.2).is_err());
+    assert!(Barrier::new(0.05, 0.0).is_err());
+    assert!(Barrier::new(0.05, 1.5).is_err());
+    assert!(Barrier::new(f64::NAN, 0.2).is_err());
+}
