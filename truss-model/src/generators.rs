@@ -22,15 +22,15 @@ fn bad(generator: &str, reason: impl Into<String>) -> ModelError {
     }
 }
 
-/// A 2D strip of `n` unit triangles (`n` odd, 1 ≤ n ≤ 10001). Vertices: b0…bm along the base,
+/// A 2D strip of `n` unit triangles (`n` odd, 1 ≤ n ≤ 1001). Vertices: b0…bm along the base,
 /// t0…t(m−1) apexes of the bottom row, u0…u(m−2) apexes of the second row (m = (n+1)/2).
 /// Fixed: b0 in x and y, bm in y; target: the last vertex (the rightmost second-row apex, or
 /// t0 when n = 1).
 pub fn strip(n: usize) -> Result<Truss> {
-    if n == 0 || n % 2 == 0 || n > 10001 {
+    if n == 0 || n % 2 == 0 || n > 1001 {
         return Err(bad(
             "strip",
-            format!("n = {n}: the triangle count must be odd, 1 to 10001"),
+            format!("n = {n}: the triangle count must be odd, 1 to 1001"),
         ));
     }
     let m = n.div_ceil(2);
@@ -65,12 +65,12 @@ pub fn strip(n: usize) -> Result<Truss> {
         .build()
 }
 
-/// A 2D triangular lattice of side `k` (1 ≤ k ≤ 100): vertex `v{r}_{c}` in row r (0 at the
+/// A 2D triangular lattice of side `k` (1 ≤ k ≤ 40): vertex `v{r}_{c}` in row r (0 at the
 /// base) and column c (0 ≤ c ≤ k − r), tubes on the k(k+1)/2 upward triangles. Fixed: v0_0 in
 /// x and y, v0_k in y; target: the apex v{k}_0.
 pub fn lattice(k: usize) -> Result<Truss> {
-    if k == 0 || k > 100 {
-        return Err(bad("lattice", format!("side k = {k}: must be 1 to 100")));
+    if k == 0 || k > 40 {
+        return Err(bad("lattice", format!("side k = {k}: must be 1 to 40")));
     }
     let h = 3f64.sqrt() / 2.0;
     let mut b = TrussBuilder::new(format!("lattice-{k}"), 2);
@@ -99,15 +99,15 @@ pub fn lattice(k: usize) -> Result<Truss> {
         .build()
 }
 
-/// `n` unit octahedra stacked face to face (1 ≤ n ≤ 1000). Layer j (0…n) is a unit triangle
+/// `n` unit octahedra stacked face to face (1 ≤ n ≤ 200). Layer j (0…n) is a unit triangle
 /// at height 0.1 + j·√(2/3), alternately pointing as the preset's bottom and top faces; vertex
 /// labels `n{j}_{c}`. Fixed as the preset (first layer); target: the last vertex of the top
 /// layer. `octahedron_chain(1)` has the preset's geometry and tubes.
 pub fn octahedron_chain(n: usize) -> Result<Truss> {
-    if n == 0 || n > 1000 {
+    if n == 0 || n > 200 {
         return Err(bad(
             "octahedron-chain",
-            format!("n = {n}: must be 1 to 1000"),
+            format!("n = {n}: must be 1 to 200"),
         ));
     }
     let s3 = 3f64.sqrt();
@@ -130,10 +130,9 @@ pub fn octahedron_chain(n: usize) -> Result<Truss> {
         .triangle([&a, &e, &c], &[&a])
         .triangle([&c, &f, &bb], &[&f])
         .triangle([&d, &f, &e], &[&f]);
-    // Octahedron j ≥ 1 (layers j, j+1): three tubes, each a top edge plus the bottom corner
-    // opposite to it in the octahedron. Top corner c lies over the midpoint of bottom edge
-    // (c+1, c+2) for both layer orientations, so top edge (c, c+1) faces bottom corner c+2's
-    // opposite… solved below by distance: the bottom corner at unit distance from both ends.
+    // Octahedron j ≥ 1 (layers j, j+1): its bottom face's edges already belong to the tubes of
+    // octahedron j − 1, so it gets three tubes, each a top edge plus the bottom corner at unit
+    // distance from both of its ends (found by distance, valid for both layer orientations).
     let mut layers = Vec::new();
     for j in 0..=n {
         let layer = if j % 2 == 0 { even } else { odd };

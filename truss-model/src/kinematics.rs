@@ -88,7 +88,7 @@ impl Truss {
         Ok(())
     }
 
-    /// Directional derivative Ṙ[δ] = Σ_k δ_k ∂R/∂x_k (N_L × D·N): row e carries
+    /// Directional derivative Ṙ(δ) = Σ_k δ_k ∂R/∂x_k (N_L × D·N): row e carries
     /// ṅ_e = (I − n nᵀ)(δ_a − δ_b)/L_e at the columns of a and −ṅ_e at those of b.
     pub fn rigidity_matrix_derivative(
         &self,
@@ -202,10 +202,13 @@ impl Truss {
                 let sv = k.clone().singular_values();
                 return Err(ModelError::SingularPose { sigma: sv.min() });
             }
-            let svd = k.svd(true, true);
-            let matrix = svd
-                .solve(&rhs, RANK_TOL)
-                .map_err(|_| ModelError::SingularPose { sigma: 0.0 })?;
+            // Full column rank: Householder QR is backward stable for least squares
+            // (nalgebra's SVD solve loses up to ~1e-10 here, dimforge/nalgebra#1172).
+            let qr = k.qr();
+            let matrix = qr
+                .r()
+                .solve_upper_triangular(&(qr.q().transpose() * &rhs))
+                .ok_or(ModelError::SingularPose { sigma: 0.0 })?;
             Ok(Jacobian {
                 matrix,
                 rank,

@@ -7,15 +7,19 @@ pub mod generators;
 mod kinematics;
 mod offset;
 mod presets;
+mod realise;
 mod rigidity;
 mod truss;
 
 pub use builder::TrussBuilder;
-pub use description::TrussDescription;
+pub use description::{
+    LimitsDescription, TriangleDescription, TrussDescription, VertexDescription,
+};
 pub use error::{ModelError, Result};
 pub use kinematics::{condition_number, manipulability, Jacobian};
 pub use nalgebra;
 pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
+pub use realise::RealiseOptions;
 pub use rigidity::{RigiditySpectrum, CLUSTER_TOL};
 pub use truss::{Edge, FixedCoord, PhysicalLimits, Roller, Triangle, Truss};
 

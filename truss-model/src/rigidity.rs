@@ -7,7 +7,7 @@
 //! **Repeated values.** In symmetric poses σ_crit is repeated (testbed nominal: multiplicity 2;
 //! octahedron nominal: 5). There it is not differentiable: only one-sided directional
 //! derivatives exist, and for a cluster with orthonormal singular bases U_c, V_c they are the
-//! eigenvalues of the symmetric part of U_cᵀ Ṙ[δ] V_c; σ_crit's derivative along δ is the
+//! eigenvalues of the symmetric part of U_cᵀ Ṙ(δ) V_c; σ_crit's derivative along δ is the
 //! smallest of them ([`RigiditySpectrum::directional_derivative`]). The gradient
 //! [`RigiditySpectrum::gradient`] returns uᵀ(∂R/∂x)v for the singular pair the SVD picked: at a
 //! simple value the true gradient, at a repeated one an element of the Clarke generalised
@@ -116,7 +116,7 @@ impl RigiditySpectrum {
     }
 
     /// One-sided directional derivative of σ_crit along `direction`, exact also at repeated
-    /// values: the smallest eigenvalue of sym(U_cᵀ Ṙ[δ] V_c) over the cluster (width `rel_tol`).
+    /// values: the smallest eigenvalue of sym(U_cᵀ Ṙ(δ) V_c) over the cluster (width `rel_tol`).
     pub fn directional_derivative(
         &self,
         truss: &Truss,

@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 pub struct PhysicalLimits {
     /// Shortest allowed tube segment between two rollers, m. Default 0.15.
     pub length_min: f64,
-    /// Longest allowed tube segment, m. Default: the tube perimeter minus 2·`length_min`
-    /// of the shortest tube (the other two segments cannot be shorter). Infinity means unbounded.
+    /// Longest allowed tube segment, m. Default: unbounded (infinity); the triangle
+    /// inequality already caps a segment below half its tube's perimeter.
     pub length_max: f64,
     /// Largest roller speed |ḋ_i|, m/s. Default 0.1.
     pub roller_speed_max: f64,
