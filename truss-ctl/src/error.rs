@@ -1,5 +1,7 @@
 //! [`CliError`]: everything that can make a `truss` command fail.
 
+use solvers::truss_opt::OptError;
+use solvers::UnknownSolver;
 use thiserror::Error;
 use truss_model::ModelError;
 
@@ -12,6 +14,18 @@ pub enum CliError {
     /// quantity does not exist at the requested pose.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The step problem could not be assembled or handed to the backend.
+    #[error(transparent)]
+    Opt(OptError),
+    /// `--solver` names no compiled-in backend.
+    #[error(transparent)]
+    UnknownSolver(#[from] UnknownSolver),
+    /// An input file or option value is malformed (the message names it).
+    #[error("{message}")]
+    Input {
+        /// What is wrong, naming the file or option.
+        message: String,
+    },
     /// The command line itself is malformed (unknown option, missing value, conflicting
     /// options); the message is clap's, flattened to one line.
     #[error("{message}")]
@@ -38,6 +52,15 @@ impl CliError {
         Self::Write {
             path: path.into(),
             message: error.to_string(),
+        }
+    }
+}
+
+impl From<OptError> for CliError {
+    fn from(e: OptError) -> Self {
+        match e {
+            OptError::Model(m) => CliError::Model(m),
+            other => CliError::Opt(other),
         }
     }
 }

@@ -6,6 +6,15 @@
 //! one line.
 
 pub mod cli;
+pub mod controller;
 mod error;
+pub mod estimator;
+pub mod path;
+pub mod plant;
 
 pub use error::CliError;
+pub use estimator::{
+    Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator, Integrator,
+    OpenLoopEstimator,
+};
+pub use plant::{EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor};

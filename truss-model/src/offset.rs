@@ -223,10 +223,15 @@ impl Truss {
     pub fn offset_jacobian(&self, x: &DVector<f64>, r: f64) -> Result<Jacobian> {
         let lengths = self.edge_lengths(x)?;
         let (_, dfdl) = self.tube_lengths_and_jacobian(&lengths, r)?;
+        if let Some(t) = (0..self.num_triangles())
+            .find(|&t| dfdl.view((3 * t, 3 * t), (3, 3)).determinant().abs() < 1e-12)
+        {
+            return Err(ModelError::OffsetInfeasible { triangle: t + 1, r });
+        }
         let top = dfdl
             .lu()
             .solve(&self.roller_matrix)
-            .ok_or(ModelError::OffsetInfeasible { triangle: 0, r })?;
+            .ok_or(ModelError::OffsetInfeasible { triangle: 1, r })?;
         let rm = self.rigidity_matrix(x)?;
         self.jacobian_with(&rm, &top)
     }

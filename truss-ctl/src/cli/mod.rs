@@ -7,12 +7,16 @@
 //! stdout instead of text; `--out DIR` also writes data files (CSV) there. Roller labels
 //! are 1-based (R1 …) and vertex labels are those of the truss, as in the paper.
 
+mod control_args;
 mod inspect;
+mod step;
 mod table;
 
+pub use control_args::{parse_degrade, ControlArgs};
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
+pub use step::{StepArgs, StepReport};
 pub use table::Table;
 
 use std::io::Write;
@@ -41,6 +45,8 @@ pub struct Cli {
 pub enum Command {
     /// Geometry, rollers, rigidity margin, manipulability and Jacobian at the nominal pose
     Inspect(InspectArgs),
+    /// Solve one control step (the paper's problem by default) and report it
+    Step(StepArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -148,6 +154,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
 pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
     match &cli.command {
         Command::Inspect(args) => inspect::run(args, out),
+        Command::Step(args) => step::run(args, out),
     }
 }
 
@@ -228,7 +235,9 @@ mod tests {
     #[test]
     fn default_truss_is_the_testbed() {
         let cli = parse_from(["truss", "inspect"]).unwrap();
-        let Command::Inspect(args) = cli.command;
+        let Command::Inspect(args) = cli.command else {
+            panic!("not inspect")
+        };
         assert_eq!(args.common.truss.load().unwrap().name(), DEFAULT_PRESET);
     }
 

@@ -1,0 +1,87 @@
+//! Options shared by the subcommands that solve control steps: backend, barrier and piece
+//! selection, failures.
+
+use clap::Args;
+
+use crate::controller::ControllerConfig;
+use crate::CliError;
+use solvers::truss_opt::defaults;
+use truss_model::Truss;
+
+/// Backend and problem options.
+#[derive(Debug, Clone, Args)]
+pub struct ControlArgs {
+    /// Backend: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
+    #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
+    pub solver: String,
+    /// Control period Δt (s)
+    #[arg(long, default_value_t = defaults::DT)]
+    pub dt: f64,
+    /// Formation gain k_f
+    #[arg(long = "k-f", default_value_t = defaults::K_F)]
+    pub k_f: f64,
+    /// Barrier margin σ_min
+    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN)]
+    pub sigma_min: f64,
+    /// Barrier decay rate α ∈ (0, 1]
+    #[arg(long, default_value_t = defaults::ALPHA)]
+    pub alpha: f64,
+    /// Leave the DTCBF piece out
+    #[arg(long = "no-barrier")]
+    pub no_barrier: bool,
+    /// Predict x⁺ by realising the predicted lengths instead of the paper's Euler step
+    #[arg(long = "kinematic-prediction")]
+    pub kinematic_prediction: bool,
+    /// Add the roller speed limit |ḋ| ≤ ḋ_max (0.1 m/s)
+    #[arg(long = "speed-limit")]
+    pub speed_limit: bool,
+    /// Use soft motion (penalised slack) instead of the hard motion constraint
+    #[arg(long = "soft-motion")]
+    pub soft_motion: bool,
+    /// Broken rollers, 1-based labels as in the paper (e.g. 1,4)
+    #[arg(long, value_delimiter = ',', value_name = "R,..")]
+    pub broken: Vec<usize>,
+}
+
+impl ControlArgs {
+    /// The controller configuration these options describe.
+    pub fn config(&self) -> ControllerConfig {
+        ControllerConfig {
+            dt: self.dt,
+            k_f: self.k_f,
+            barrier: !self.no_barrier,
+            sigma_min: self.sigma_min,
+            alpha: self.alpha,
+            kinematic_prediction: self.kinematic_prediction,
+            speed_limit: self.speed_limit,
+            soft_motion: self.soft_motion,
+            ..ControllerConfig::default()
+        }
+    }
+
+    /// The broken rollers as 0-based indices, checked against the truss.
+    pub fn broken(&self, truss: &Truss) -> Result<Vec<usize>, CliError> {
+        Ok(truss.roller_indices(&self.broken)?)
+    }
+}
+
+/// Parse `--degrade R:F` entries (1-based roller, speed factor in [0, 1]) into 0-based pairs.
+pub fn parse_degrade(entries: &[String], truss: &Truss) -> Result<Vec<(usize, f64)>, CliError> {
+    entries
+        .iter()
+        .map(|e| {
+            let bad = || CliError::Input {
+                message: format!("--degrade {e:?}: expected ROLLER:FACTOR, e.g. 6:0.66"),
+            };
+            let (r, f) = e.split_once(':').ok_or_else(bad)?;
+            let r: usize = r.trim().parse().map_err(|_| bad())?;
+            let f: f64 = f.trim().parse().map_err(|_| bad())?;
+            if !(0.0..=1.0).contains(&f) {
+                return Err(CliError::Input {
+                    message: format!("--degrade {e:?}: the factor must lie in [0, 1]"),
+                });
+            }
+            Ok((truss.roller_indices(&[r])?[0], f))
+        })
+        .collect()
+}
