@@ -26,6 +26,9 @@ pub enum CliError {
         /// What is wrong, naming the file or option.
         message: String,
     },
+    /// A closed-loop run failed (plant, estimator or controller setup).
+    #[error(transparent)]
+    Track(#[from] crate::tracking::TrackError),
     /// The command line itself is malformed (unknown option, missing value, conflicting
     /// options); the message is clap's, flattened to one line.
     #[error("{message}")]

@@ -198,6 +198,11 @@ pub enum Integrator {
     /// Forward Euler x̂ ← x̂ + h J(x̂) ḋ̂ (the paper's choice): one J per substep, error O(h).
     #[default]
     Euler,
+    /// Exact forward kinematics in length space: the estimate's lengths advance by
+    /// Bᵀ ḋ̂ Δt (tube lengths under the offset model) and the pose is realised from them by
+    /// Newton ([`Truss::realise`]); no integration error and no perimeter drift, whatever the
+    /// substeps (which it ignores).
+    Realise,
     /// Classical fourth-order Runge–Kutta on ẋ = J(x) ḋ̂: four J per substep, error O(h⁴).
     Rk4,
 }
@@ -320,6 +325,23 @@ impl ForwardKinematicsEstimator {
         }
     }
 
+    /// [`Integrator::Realise`]: advance the lengths by Bᵀ ḋ̂ Δt and realise them.
+    fn realise_step(
+        &self,
+        x: &DVector<f64>,
+        ddot: &DVector<f64>,
+        dt: f64,
+    ) -> Result<DVector<f64>, EstimatorError> {
+        let t = &self.truss;
+        let step = t.roller_matrix() * ddot * dt;
+        let joint = t.edge_lengths(x)?;
+        let lengths = match self.config.roller_offset {
+            None => joint + step,
+            Some(r) => t.joint_lengths_from_tubes(&(t.tube_lengths(&joint, r)? + step), r)?,
+        };
+        Ok(t.realise(&lengths, x)?)
+    }
+
     /// Integrate ẋ = J(x) ḋ̂ from `x` over `dt` in the configured substeps.
     fn integrate(
         &self,
@@ -327,6 +349,9 @@ impl ForwardKinematicsEstimator {
         ddot: &DVector<f64>,
         dt: f64,
     ) -> Result<DVector<f64>, EstimatorError> {
+        if self.config.integrator == Integrator::Realise {
+            return self.realise_step(&x, ddot, dt);
+        }
         let n = self.config.substeps;
         let h = dt / n as f64;
         for s in 1..=n {
@@ -335,6 +360,7 @@ impl ForwardKinematicsEstimator {
                     let k1 = self.xdot(&x, ddot, s)?;
                     x.axpy(h, &k1, 1.0);
                 }
+                Integrator::Realise => return self.realise_step(&x, ddot, dt),
                 Integrator::Rk4 => {
                     let k1 = self.xdot(&x, ddot, s)?;
                     let k2 = self.xdot(&(&x + &k1 * (0.5 * h)), ddot, s)?;

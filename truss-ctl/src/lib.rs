@@ -9,8 +9,11 @@ pub mod cli;
 pub mod controller;
 mod error;
 pub mod estimator;
+pub mod figures;
 pub mod path;
 pub mod plant;
+pub mod table_one;
+pub mod tracking;
 
 pub use error::CliError;
 pub use estimator::{

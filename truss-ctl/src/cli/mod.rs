@@ -8,9 +8,12 @@
 //! are 1-based (R1 …) and vertex labels are those of the truss, as in the paper.
 
 mod control_args;
+mod figures_out;
 mod inspect;
 mod step;
 mod table;
+mod table_cmd;
+mod track;
 
 pub use control_args::{parse_degrade, ControlArgs};
 pub use inspect::{
@@ -18,6 +21,8 @@ pub use inspect::{
 };
 pub use step::{StepArgs, StepReport};
 pub use table::Table;
+pub use table_cmd::{TableArgs, TableReport};
+pub use track::{DisturbanceArgs, TrackArgs, TrackReport};
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,6 +52,10 @@ pub enum Command {
     Inspect(InspectArgs),
     /// Solve one control step (the paper's problem by default) and report it
     Step(StepArgs),
+    /// Track the square path in simulation (open or closed loop)
+    Track(TrackArgs),
+    /// The paper's Table I scenarios in simulation
+    Table(TableArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -155,6 +164,8 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
     match &cli.command {
         Command::Inspect(args) => inspect::run(args, out),
         Command::Step(args) => step::run(args, out),
+        Command::Track(args) => track::run(args, out),
+        Command::Table(args) => table_cmd::run(args, out),
     }
 }
 

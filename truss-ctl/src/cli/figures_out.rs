@@ -1,0 +1,232 @@
+//! Figures and CSV files written by `truss track` and `truss table` with `--out DIR`.
+
+use std::path::{Path, PathBuf};
+
+use truss_model::Truss;
+
+use crate::figures::{paths_with_band, write_csv, Axes, FigureError, FigureFiles, PathSeries};
+use crate::path::SquarePath;
+use crate::table_one::{ScenarioSummary, TableConfig, SCENARIOS};
+use crate::tracking::{TrackConfig, TrackResult};
+use crate::CliError;
+
+/// Points per resampled path (by arc length).
+const RESAMPLE: usize = 200;
+
+impl From<FigureError> for CliError {
+    fn from(e: FigureError) -> Self {
+        CliError::Write {
+            path: e.path.display().to_string(),
+            message: e.message,
+        }
+    }
+}
+
+fn files(f: FigureFiles) -> Vec<PathBuf> {
+    vec![f.svg, f.png, f.csv]
+}
+
+/// Resample a polyline (x–y) to `k` points uniformly spaced in arc length.
+fn resample(points: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
+    if points.len() < 2 {
+        return points.to_vec();
+    }
+    let mut cum = vec![0.0];
+    for w in points.windows(2) {
+        let d = ((w[1].0 - w[0].0).powi(2) + (w[1].1 - w[0].1).powi(2)).sqrt();
+        cum.push(cum[cum.len() - 1] + d);
+    }
+    let total = cum[cum.len() - 1];
+    if total <= 0.0 {
+        return vec![points[0]; k];
+    }
+    let mut out = Vec::with_capacity(k);
+    let mut j = 0;
+    for i in 0..k {
+        let s = total * i as f64 / (k - 1) as f64;
+        while j + 2 < cum.len() && cum[j + 1] < s {
+            j += 1;
+        }
+        let span = cum[j + 1] - cum[j];
+        let t = if span > 0.0 {
+            ((s - cum[j]) / span).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        out.push((
+            points[j].0 + t * (points[j + 1].0 - points[j].0),
+            points[j].1 + t * (points[j + 1].1 - points[j].1),
+        ));
+    }
+    out
+}
+
+/// Mean path and per-point spread (RMS distance from the mean, m) over runs.
+fn mean_band(runs: &[&TrackResult]) -> (Vec<(f64, f64)>, Vec<f64>) {
+    let paths: Vec<Vec<(f64, f64)>> = runs
+        .iter()
+        .map(|r| {
+            resample(
+                &r.traced.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+                RESAMPLE,
+            )
+        })
+        .filter(|p| p.len() == RESAMPLE)
+        .collect();
+    if paths.is_empty() {
+        return (Vec::new(), Vec::new());
+    }
+    let n = paths.len() as f64;
+    let mut mean = Vec::with_capacity(RESAMPLE);
+    let mut std = Vec::with_capacity(RESAMPLE);
+    for i in 0..RESAMPLE {
+        let mx = paths.iter().map(|p| p[i].0).sum::<f64>() / n;
+        let my = paths.iter().map(|p| p[i].1).sum::<f64>() / n;
+        let var = paths
+            .iter()
+            .map(|p| (p[i].0 - mx).powi(2) + (p[i].1 - my).powi(2))
+            .sum::<f64>()
+            / n;
+        mean.push((mx, my));
+        std.push(var.sqrt());
+    }
+    (mean, std)
+}
+
+fn square_xy(truss: &Truss, config: &TrackConfig) -> Vec<(f64, f64)> {
+    let sq = SquarePath::centred(&truss.target_position(truss.nominal_pose()), config.side);
+    sq.corners.iter().map(|c| (c[0], c[1])).collect()
+}
+
+fn axes() -> Axes {
+    Axes::new("x (m)", "y (m)").with_equal_aspect()
+}
+
+/// The traced target path(s) of `truss track` against the square, plus a per-period CSV.
+pub fn track_figure(
+    dir: &Path,
+    truss: &Truss,
+    config: &TrackConfig,
+    runs: &[TrackResult],
+    stem: &str,
+) -> Result<Vec<PathBuf>, CliError> {
+    let refs: Vec<&TrackResult> = runs.iter().collect();
+    let (mean, std) = mean_band(&refs);
+    let series = vec![PathSeries::new("true target path", mean, std)];
+    let title = format!(
+        "Square path on {} (target {})",
+        truss.name(),
+        truss.labels()[truss.target()]
+    );
+    let mut out = files(paths_with_band(
+        dir,
+        stem,
+        &title,
+        &square_xy(truss, config),
+        &series,
+        &axes(),
+    )?);
+    let d = truss.dim();
+    let mut header: Vec<String> = vec!["period".into()];
+    header.extend((0..d).map(|k| format!("true_{}_m", ["x", "y", "z"][k])));
+    header.extend((0..d).map(|k| format!("estimated_{}_m", ["x", "y", "z"][k])));
+    let header_ref: Vec<&str> = header.iter().map(String::as_str).collect();
+    if let Some(r) = runs.first() {
+        let rows: Vec<Vec<String>> = r
+            .traced
+            .iter()
+            .zip(&r.estimated)
+            .enumerate()
+            .map(|(k, (t, e))| {
+                let mut row = vec![k.to_string()];
+                row.extend(t.iter().map(|v| format!("{v:.9}")));
+                row.extend(e.iter().map(|v| format!("{v:.9}")));
+                row
+            })
+            .collect();
+        let path = dir.join(format!("{stem}-periods.csv"));
+        write_csv(&path, &header_ref, &rows)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+/// One figure per actuator condition (mean ± 1 std path of each variant over seeds) and the
+/// table as CSV.
+pub fn table_figures(
+    dir: &Path,
+    truss: &Truss,
+    config: &TableConfig,
+    rows: &[ScenarioSummary],
+) -> Result<Vec<PathBuf>, CliError> {
+    let mut out = Vec::new();
+    let reference = square_xy(truss, &config.base);
+    let mut conditions: Vec<&str> = Vec::new();
+    for (c, _) in SCENARIOS.iter() {
+        if !conditions.contains(&c.label()) {
+            conditions.push(c.label());
+        }
+    }
+    for (k, condition) in conditions.iter().enumerate() {
+        let series: Vec<PathSeries> = rows
+            .iter()
+            .filter(|r| r.condition == *condition)
+            .map(|r| {
+                let refs: Vec<&TrackResult> = r.runs.iter().collect();
+                let (mean, std) = mean_band(&refs);
+                PathSeries::new(
+                    format!("{} (RMSE {:.1} mm)", r.variant, r.rmse_mean_mm),
+                    mean,
+                    std,
+                )
+            })
+            .collect();
+        let stem = format!("table1-{}", k + 1);
+        let title = format!(
+            "{condition}: traced paths, mean ± 1 std over {} seeds",
+            config.seeds
+        );
+        out.extend(files(paths_with_band(
+            dir,
+            &stem,
+            &title,
+            &reference,
+            &series,
+            &axes(),
+        )?));
+    }
+    let header = [
+        "condition",
+        "variant",
+        "rmse_mean_mm",
+        "rmse_std_mm",
+        "endpoint_std_mm",
+        "improvement_global_pct",
+        "improvement_local_pct",
+        "completed",
+        "halted_steps",
+        "barrier_min",
+    ];
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
+    let csv_rows: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.condition.clone(),
+                r.variant.clone(),
+                format!("{:.3}", r.rmse_mean_mm),
+                format!("{:.3}", r.rmse_std_mm),
+                format!("{:.3}", r.endpoint_std_mm),
+                opt(r.improvement_global_pct),
+                opt(r.improvement_local_pct),
+                r.completed.to_string(),
+                r.halted_steps.to_string(),
+                format!("{:.6}", r.barrier_min),
+            ]
+        })
+        .collect();
+    let path = dir.join("table1.csv");
+    write_csv(&path, &header, &csv_rows)?;
+    out.push(path);
+    Ok(out)
+}

@@ -1,0 +1,129 @@
+//! `truss table`: the paper's Table I scenarios in simulation.
+
+use std::io::Write;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use super::track::DisturbanceArgs;
+use super::{CommonArgs, ControlArgs, Table};
+use crate::table_one::{run_table, ScenarioSummary, TableConfig, SCENARIOS};
+use crate::tracking::TrackConfig;
+use crate::CliError;
+
+/// Arguments of `truss table`.
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Truss selection and output options.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Backend and problem options (`--broken` is ignored: the scenarios set the failures).
+    #[command(flatten)]
+    pub control: ControlArgs,
+    /// The robot's deviations from the model.
+    #[command(flatten)]
+    pub disturbance: DisturbanceArgs,
+    /// Repetitions (seeds) per scenario
+    #[arg(long, default_value_t = 5)]
+    pub seeds: u64,
+    /// Hide the progress bar
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The `--json` report of `truss table`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TableReport {
+    /// Truss.
+    pub truss: String,
+    /// Backend.
+    pub solver: String,
+    /// Seeds per scenario.
+    pub seeds: u64,
+    /// One entry per scenario, in the paper's column order.
+    pub scenarios: Vec<ScenarioSummary>,
+}
+
+/// Run `truss table`.
+pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let truss = args.common.truss.load()?;
+    if truss.num_rollers() < 6 {
+        return Err(CliError::Input {
+            message: format!(
+                "the Table I scenarios use rollers R1, R4 and R6; {} has {}",
+                truss.name(),
+                truss.num_rollers()
+            ),
+        });
+    }
+    if args.seeds == 0 {
+        return Err(CliError::Input {
+            message: "--seeds must be at least 1".into(),
+        });
+    }
+    solvers::backend(&args.control.solver)?;
+    let config = TableConfig {
+        seeds: args.seeds,
+        disturbance: args.disturbance.profile(),
+        base: TrackConfig {
+            controller: args.control.config(),
+            ..TrackConfig::default()
+        },
+        solver: args.control.solver.clone(),
+        ..TableConfig::default()
+    };
+    let total = SCENARIOS.len() as u64 * args.seeds;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs ({elapsed})")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message("Table I scenarios");
+    let rows = run_table(&truss, &config, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let mut written = Vec::new();
+    if let Some(dir) = &args.common.out {
+        written = super::figures_out::table_figures(dir, &truss, &config, &rows)?;
+    }
+    let report = TableReport {
+        truss: truss.name().into(),
+        solver: config.solver.clone(),
+        seeds: args.seeds,
+        scenarios: rows,
+    };
+    args.common.print(out, &report, || {
+        let mut t = Table::new(
+            &["condition", "variant", "RMSE mean (mm)", "RMSE std (mm)", "endpoint std (mm)", "global (%)", "local (%)", "completed", "halts", "min σ_crit"],
+            &[false, false, true, true, true, true, true, true, true, true],
+        );
+        let pct = |v: Option<f64>| v.map_or("--".to_string(), |v| format!("{v:.1}"));
+        for r in &report.scenarios {
+            t.row(vec![
+                r.condition.clone(),
+                r.variant.clone(),
+                format!("{:.1}", r.rmse_mean_mm),
+                format!("{:.1}", r.rmse_std_mm),
+                format!("{:.1}", r.endpoint_std_mm),
+                pct(r.improvement_global_pct),
+                pct(r.improvement_local_pct),
+                format!("{}/{}", r.completed, report.seeds),
+                r.halted_steps.to_string(),
+                format!("{:.4}", r.barrier_min),
+            ]);
+        }
+        let mut s = format!(
+            "Table I in simulation: {} on {}, {} seeds per scenario (paper: hardware, 5 repetitions)\n",
+            report.solver, report.truss, report.seeds
+        );
+        s += &t.render(2);
+        for p in &written {
+            s += &format!("wrote {}\n", p.display());
+        }
+        s
+    })
+}

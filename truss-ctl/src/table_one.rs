@@ -1,0 +1,312 @@
+//! The paper's Table I in simulation (SPEC §3): ten scenarios over four actuator conditions,
+//! each repeated over seeds, with RMSE, endpoint spread and improvements.
+//!
+//! The simulated robot differs from the controller's model by a seeded "hardware-like"
+//! disturbance profile ([`Disturbance`]): per-roller speed errors (velocity-tracking error of
+//! the motor controllers), first-order motor lag and encoder quantisation and noise, plus the
+//! scenario's failures or degradation. Open loop cannot see any of it; closed loop sees it
+//! through the encoders.
+
+use nalgebra::DVector;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use truss_model::Truss;
+
+use crate::plant::{SimulatedPlantConfig, SpeedFactor};
+use crate::tracking::{run_track, LoopMode, TrackConfig, TrackError, TrackResult};
+
+/// The disturbance profile of the simulated robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Disturbance {
+    /// Standard deviation of each roller's speed factor around 1 (drawn per seed). Default 0.05.
+    pub speed_error: f64,
+    /// Motor time constant τ (s). Default 0.1.
+    pub motor_time_constant: f64,
+    /// Encoder quantisation step (m). Default 1e-4.
+    pub encoder_step: f64,
+    /// Encoder noise standard deviation (m). Default 1e-4.
+    pub encoder_noise: f64,
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Self {
+            speed_error: 0.05,
+            motor_time_constant: 0.1,
+            encoder_step: 1e-4,
+            encoder_noise: 1e-4,
+        }
+    }
+}
+
+/// An actuator condition of Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Condition {
+    /// All rollers on.
+    AllOn,
+    /// R1 broken.
+    Broken1,
+    /// R1 and R4 broken.
+    Broken1And4,
+    /// R6 at 66 % speed (unmodelled).
+    Degraded6,
+}
+
+impl Condition {
+    /// Label as in the paper's table.
+    pub fn label(self) -> &'static str {
+        match self {
+            Condition::AllOn => "All rollers on",
+            Condition::Broken1 => "Broken 1",
+            Condition::Broken1And4 => "Broken 1 & 4",
+            Condition::Degraded6 => "Roller 6 at 66% speed",
+        }
+    }
+    /// Failed rollers (0-based).
+    pub fn failed(self) -> Vec<usize> {
+        match self {
+            Condition::Broken1 => vec![0],
+            Condition::Broken1And4 => vec![0, 3],
+            _ => vec![],
+        }
+    }
+}
+
+/// A controller variant of Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Variant {
+    /// Open loop (all rollers on).
+    Ol,
+    /// Open loop, failure-unaware.
+    OlU,
+    /// Open loop, failure-aware.
+    OlA,
+    /// Closed loop (failure-aware where there is a failure to be aware of).
+    Cl,
+}
+
+impl Variant {
+    /// Label as in the paper.
+    pub fn label(self) -> &'static str {
+        match self {
+            Variant::Ol => "OL",
+            Variant::OlU => "OL-U",
+            Variant::OlA => "OL-A",
+            Variant::Cl => "CL",
+        }
+    }
+}
+
+/// The ten scenarios of Table I, in the paper's column order.
+pub const SCENARIOS: [(Condition, Variant); 10] = [
+    (Condition::AllOn, Variant::Ol),
+    (Condition::AllOn, Variant::Cl),
+    (Condition::Broken1, Variant::OlU),
+    (Condition::Broken1, Variant::OlA),
+    (Condition::Broken1, Variant::Cl),
+    (Condition::Broken1And4, Variant::OlU),
+    (Condition::Broken1And4, Variant::OlA),
+    (Condition::Broken1And4, Variant::Cl),
+    (Condition::Degraded6, Variant::OlU),
+    (Condition::Degraded6, Variant::Cl),
+];
+
+/// Settings of a table run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableConfig {
+    /// Seeds per scenario. Default 5.
+    pub seeds: u64,
+    /// First seed. Default 1.
+    pub first_seed: u64,
+    /// Disturbance profile.
+    pub disturbance: Disturbance,
+    /// Base tracking configuration (controller, estimator, path); mode, awareness and plant
+    /// are set per scenario.
+    pub base: TrackConfig,
+    /// Backend name.
+    pub solver: String,
+}
+
+impl Default for TableConfig {
+    fn default() -> Self {
+        Self {
+            seeds: 5,
+            first_seed: 1,
+            disturbance: Disturbance::default(),
+            base: TrackConfig::default(),
+            solver: solvers::DEFAULT_BACKEND.to_string(),
+        }
+    }
+}
+
+/// The plant of one scenario and seed.
+pub fn scenario_plant(
+    truss: &Truss,
+    condition: Condition,
+    disturbance: &Disturbance,
+    seed: u64,
+) -> SimulatedPlantConfig {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, disturbance.speed_error.max(0.0)).ok();
+    let mut speed_factors: Vec<SpeedFactor> = (0..truss.num_rollers())
+        .map(|roller| {
+            let e: f64 = normal.map_or(0.0, |n| n.sample(&mut rng));
+            SpeedFactor {
+                roller,
+                factor: (1.0 + e).clamp(0.5, 1.5),
+            }
+        })
+        .collect();
+    if condition == Condition::Degraded6 && truss.num_rollers() > 5 {
+        speed_factors[5].factor *= 0.66;
+    }
+    SimulatedPlantConfig {
+        failed: condition.failed(),
+        speed_factors,
+        motor_time_constant: disturbance.motor_time_constant,
+        encoder_step: disturbance.encoder_step,
+        encoder_noise: disturbance.encoder_noise,
+        seed: rng.gen(),
+        ..SimulatedPlantConfig::default()
+    }
+}
+
+/// The tracking configuration of one scenario and seed.
+pub fn scenario_config(
+    truss: &Truss,
+    table: &TableConfig,
+    condition: Condition,
+    variant: Variant,
+    seed: u64,
+) -> TrackConfig {
+    let mut c = table.base.clone();
+    c.mode = if variant == Variant::Cl {
+        LoopMode::Closed
+    } else {
+        LoopMode::Open
+    };
+    c.failure_aware = matches!(variant, Variant::OlA | Variant::Cl);
+    c.plant = scenario_plant(truss, condition, &table.disturbance, seed);
+    c
+}
+
+/// One row of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScenarioSummary {
+    /// Actuator condition label.
+    pub condition: String,
+    /// Controller variant label.
+    pub variant: String,
+    /// Mean RMSE over seeds (mm).
+    pub rmse_mean_mm: f64,
+    /// Sample standard deviation of the RMSE (mm).
+    pub rmse_std_mm: f64,
+    /// Endpoint spread: RMS distance of the final positions from their mean (mm).
+    pub endpoint_std_mm: f64,
+    /// Improvement over the all-on OL baseline (%).
+    pub improvement_global_pct: Option<f64>,
+    /// Improvement over OL-U of the same condition (all-on: over OL) (%).
+    pub improvement_local_pct: Option<f64>,
+    /// Runs that completed the square.
+    pub completed: usize,
+    /// Halted periods, summed over seeds.
+    pub halted_steps: usize,
+    /// Smallest true σ_crit over all runs.
+    pub barrier_min: f64,
+    /// Per-seed results.
+    #[serde(skip)]
+    pub runs: Vec<TrackResult>,
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (m, var.sqrt())
+}
+
+/// Run every scenario over every seed (in parallel; results do not depend on the thread
+/// count), calling `progress` after each finished run.
+pub fn run_table(
+    truss: &Truss,
+    table: &TableConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<ScenarioSummary>, TrackError> {
+    let jobs: Vec<(usize, u64)> = (0..SCENARIOS.len())
+        .flat_map(|s| (0..table.seeds).map(move |k| (s, table.first_seed + k)))
+        .collect();
+    let results: Vec<Result<TrackResult, TrackError>> = jobs
+        .par_iter()
+        .map(|&(s, seed)| {
+            let (condition, variant) = SCENARIOS[s];
+            let r = run_track(
+                truss,
+                &scenario_config(truss, table, condition, variant, seed),
+                &table.solver,
+            );
+            progress();
+            r
+        })
+        .collect();
+    let mut per: Vec<Vec<TrackResult>> = vec![Vec::new(); SCENARIOS.len()];
+    for ((s, _), r) in jobs.iter().zip(results) {
+        per[*s].push(r?);
+    }
+    let mut rows: Vec<ScenarioSummary> = Vec::new();
+    for (s, runs) in per.into_iter().enumerate() {
+        let (condition, variant) = SCENARIOS[s];
+        let rmse: Vec<f64> = runs.iter().map(|r| r.rmse_mm).collect();
+        let (rmse_mean_mm, rmse_std_mm) = mean_std(&rmse);
+        let d = truss.dim();
+        let mean_end = runs.iter().fold(DVector::zeros(d), |acc, r| {
+            acc + DVector::from_column_slice(&r.endpoint)
+        }) / runs.len().max(1) as f64;
+        let spread = runs
+            .iter()
+            .map(|r| (DVector::from_column_slice(&r.endpoint) - &mean_end).norm_squared())
+            .sum::<f64>()
+            / (runs.len().max(2) - 1) as f64;
+        rows.push(ScenarioSummary {
+            condition: condition.label().into(),
+            variant: variant.label().into(),
+            rmse_mean_mm,
+            rmse_std_mm,
+            endpoint_std_mm: spread.sqrt() * 1e3,
+            improvement_global_pct: None,
+            improvement_local_pct: None,
+            completed: runs.iter().filter(|r| r.completed).count(),
+            halted_steps: runs.iter().map(|r| r.halted_steps).sum(),
+            barrier_min: runs
+                .iter()
+                .map(|r| r.barrier_min)
+                .fold(f64::INFINITY, f64::min),
+            runs,
+        });
+    }
+    let baseline = rows[0].rmse_mean_mm;
+    for s in 0..rows.len() {
+        let (condition, variant) = SCENARIOS[s];
+        if s > 0 {
+            rows[s].improvement_global_pct =
+                Some(100.0 * (baseline - rows[s].rmse_mean_mm) / baseline);
+        }
+        let local_ref = SCENARIOS
+            .iter()
+            .position(|&(c, v)| c == condition && matches!(v, Variant::Ol | Variant::OlU));
+        if let Some(r) = local_ref.filter(|&r| r != s) {
+            let reference = rows[r].rmse_mean_mm;
+            rows[s].improvement_local_pct =
+                Some(100.0 * (reference - rows[s].rmse_mean_mm) / reference);
+        }
+        let _ = variant;
+    }
+    Ok(rows)
+}

@@ -1,0 +1,266 @@
+//! Square-path tracking in simulation (SPEC §3): the controller, a simulated plant and an
+//! estimator in closed (or open) loop, with the tracking error measured on the plant's true
+//! pose.
+
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+use truss_model::Truss;
+
+use crate::controller::{Controller, ControllerConfig, HaltRecord};
+use crate::estimator::{
+    Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator,
+    OpenLoopEstimator,
+};
+use crate::path::SquarePath;
+use crate::plant::{Plant, PlantError, SimulatedPlant, SimulatedPlantConfig};
+
+/// Open loop (the estimate integrates the commanded ẋ*) or closed loop (forward kinematics
+/// from the encoders).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LoopMode {
+    /// Open loop (OL).
+    Open,
+    /// Closed loop (CL).
+    Closed,
+}
+
+/// Everything a tracking run needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackConfig {
+    /// Open or closed loop.
+    pub mode: LoopMode,
+    /// Put the plant's failed rollers into A_broken (failure-aware control).
+    pub failure_aware: bool,
+    /// Controller settings.
+    pub controller: ControllerConfig,
+    /// The simulated robot.
+    pub plant: SimulatedPlantConfig,
+    /// Forward-kinematics estimator settings (closed loop).
+    pub estimator: ForwardKinematicsConfig,
+    /// Side of the square (m). SPEC: 0.45.
+    pub side: f64,
+    /// Corner tolerance (m). SPEC: 0.005.
+    pub corner_tolerance: f64,
+    /// Give up after this many periods.
+    pub max_steps: usize,
+    /// Give up after this many consecutive halted periods.
+    pub max_consecutive_halts: usize,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        Self {
+            mode: LoopMode::Closed,
+            failure_aware: true,
+            controller: ControllerConfig::default(),
+            plant: SimulatedPlantConfig::default(),
+            estimator: ForwardKinematicsConfig::default(),
+            side: 0.45,
+            corner_tolerance: 0.005,
+            max_steps: 600,
+            max_consecutive_halts: 20,
+        }
+    }
+}
+
+/// Why a tracking run could not be carried out (not a tracking outcome).
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum TrackError {
+    /// The plant rejected a command or its configuration.
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    /// The estimator failed.
+    #[error("estimator: {0}")]
+    Estimator(#[from] EstimatorError),
+    /// The controller could not be built.
+    #[error(transparent)]
+    Opt(#[from] solvers::truss_opt::OptError),
+    /// A kinematic quantity failed on the plant's true pose.
+    #[error(transparent)]
+    Model(#[from] truss_model::ModelError),
+    /// Unknown backend.
+    #[error(transparent)]
+    Solver(#[from] solvers::UnknownSolver),
+}
+
+/// The outcome of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackResult {
+    /// RMS distance from the traced (true) target path to the square, mm, from the moment the
+    /// first corner was reached (per the controller's estimate) to the end.
+    pub rmse_mm: f64,
+    /// Final true target position (m).
+    pub endpoint: Vec<f64>,
+    /// Periods run.
+    pub steps: usize,
+    /// Periods in which the controller halted.
+    pub halted_steps: usize,
+    /// Smallest true σ_crit of the plant along the run.
+    pub barrier_min: f64,
+    /// Corners reached (per the estimate), out of 5 (the square is closed).
+    pub corners_reached: usize,
+    /// Whether the square was completed.
+    pub completed: bool,
+    /// True target positions after every period (m).
+    pub traced: Vec<Vec<f64>>,
+    /// Estimated target positions after every period (m).
+    pub estimated: Vec<Vec<f64>>,
+    /// Halted periods with their reason.
+    pub halts: Vec<HaltRecord>,
+    /// Median solve time (µs).
+    pub median_solve_us: f64,
+}
+
+/// Run the square path once.
+pub fn run_track(
+    truss: &Truss,
+    config: &TrackConfig,
+    solver: &str,
+) -> Result<TrackResult, TrackError> {
+    let backend = solvers::backend(solver)?;
+    let known = if config.failure_aware {
+        config.plant.failed.clone()
+    } else {
+        Vec::new()
+    };
+    let mut controller = Controller::new(truss, config.controller.clone(), backend, known)?;
+    let mut plant = SimulatedPlant::new(truss, config.plant.clone())?;
+    let mut estimator: Box<dyn Estimator> = match config.mode {
+        LoopMode::Open => Box::new(OpenLoopEstimator::new(truss)),
+        LoopMode::Closed => Box::new(ForwardKinematicsEstimator::new(truss, config.estimator)?),
+    };
+    // The controller starts from the nominal pose it believes in.
+    let x0 = truss.nominal_pose().clone();
+    estimator.reset(&x0, plant.encoders())?;
+    let mut square = SquarePath::centred(&truss.target_position(&x0), config.side);
+    square.tolerance = config.corner_tolerance;
+
+    let mut corner = 0;
+    let mut started: Option<usize> = None;
+    let mut traced = Vec::new();
+    let mut estimated = Vec::new();
+    let mut barrier_min = truss.sigma_crit(plant.pose())?;
+    let mut consecutive_halts = 0;
+    let mut times = Vec::new();
+    let mut steps = 0;
+    while steps < config.max_steps {
+        let estimate = estimator.estimate().clone();
+        while corner < square.corners.len()
+            && (truss.target_position(&estimate) - &square.corners[corner]).norm()
+                <= square.tolerance
+        {
+            corner += 1;
+            if started.is_none() {
+                started = Some(traced.len());
+            }
+        }
+        if corner == square.corners.len() {
+            break;
+        }
+        let out = controller.step(&estimate, &square.corners[corner]);
+        if let Some(s) = &out.solution {
+            times.push(s.solve_time.as_secs_f64() * 1e6);
+        }
+        consecutive_halts = if out.halted { consecutive_halts + 1 } else { 0 };
+        plant.apply(&out.command, config.controller.dt)?;
+        estimator.update(&out.xdot, plant.encoders(), config.controller.dt)?;
+        steps += 1;
+        barrier_min = barrier_min.min(truss.sigma_crit(plant.pose())?);
+        traced.push(truss.target_position(plant.pose()));
+        estimated.push(truss.target_position(estimator.estimate()));
+        if consecutive_halts >= config.max_consecutive_halts {
+            break;
+        }
+    }
+    let from = started.unwrap_or(traced.len());
+    let rmse_mm = if from < traced.len() {
+        square.rmse(&traced[from..]) * 1e3
+    } else {
+        f64::NAN
+    };
+    times.sort_by(f64::total_cmp);
+    let median_solve_us = times.get(times.len() / 2).copied().unwrap_or(f64::NAN);
+    let to_vec = |v: &DVector<f64>| v.iter().copied().collect::<Vec<f64>>();
+    Ok(TrackResult {
+        rmse_mm,
+        endpoint: to_vec(&truss.target_position(plant.pose())),
+        steps,
+        halted_steps: controller.halts().len(),
+        barrier_min,
+        corners_reached: corner,
+        completed: corner == square.corners.len(),
+        traced: traced.iter().map(to_vec).collect(),
+        estimated: estimated.iter().map(to_vec).collect(),
+        halts: controller.halts().to_vec(),
+        median_solve_us,
+    })
+}
+
+/// The outcome of a radial push.
+#[derive(Debug, Clone, Serialize)]
+pub struct RadialResult {
+    /// Smallest true σ_crit of the plant along the run.
+    pub barrier_min: f64,
+    /// Distance travelled by the true target from its nominal position (m).
+    pub reach: f64,
+    /// Periods run.
+    pub steps: usize,
+    /// Halted periods.
+    pub halted_steps: usize,
+    /// True σ_crit after every period.
+    pub sigma: Vec<f64>,
+}
+
+/// Push the target radially along `direction` (D, normalised here) towards a goal `distance`
+/// metres away, for `steps` periods, on the simulated plant: the run that exercises the
+/// barrier at the rigidity boundary.
+pub fn run_radial(
+    truss: &Truss,
+    config: &TrackConfig,
+    solver: &str,
+    direction: &DVector<f64>,
+    distance: f64,
+    steps: usize,
+) -> Result<RadialResult, TrackError> {
+    let backend = solvers::backend(solver)?;
+    let known = if config.failure_aware {
+        config.plant.failed.clone()
+    } else {
+        Vec::new()
+    };
+    let mut controller = Controller::new(truss, config.controller.clone(), backend, known)?;
+    let mut plant = SimulatedPlant::new(truss, config.plant.clone())?;
+    let mut estimator: Box<dyn Estimator> = match config.mode {
+        LoopMode::Open => Box::new(OpenLoopEstimator::new(truss)),
+        LoopMode::Closed => Box::new(ForwardKinematicsEstimator::new(truss, config.estimator)?),
+    };
+    let x0 = truss.nominal_pose().clone();
+    estimator.reset(&x0, plant.encoders())?;
+    let start = truss.target_position(&x0);
+    let norm = direction.norm();
+    let unit = if norm > 0.0 {
+        direction / norm
+    } else {
+        DVector::zeros(truss.dim())
+    };
+    let goal = &start + unit * distance;
+    let mut sigma = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let estimate = estimator.estimate().clone();
+        let out = controller.step(&estimate, &goal);
+        plant.apply(&out.command, config.controller.dt)?;
+        estimator.update(&out.xdot, plant.encoders(), config.controller.dt)?;
+        sigma.push(truss.sigma_crit(plant.pose())?);
+    }
+    Ok(RadialResult {
+        barrier_min: sigma.iter().copied().fold(truss.sigma_crit(&x0)?, f64::min),
+        reach: (truss.target_position(plant.pose()) - start).norm(),
+        steps,
+        halted_steps: controller.halts().len(),
+        sigma,
+    })
+}
