@@ -57,12 +57,20 @@ impl NlpSolver for KktOracle {
         rhs.rows_mut(n, m).copy_from(problem.b_eq());
         let scale = k.amax().max(1.0);
         let svd = k.clone().svd(true, true);
-        let sol = svd
-            .solve(&rhs, 1e-12 * scale)
-            .map_err(|e| OptError::Backend {
-                backend: self.name().into(),
-                message: e.to_string(),
-            })?;
+        let backend_error = |e: &str| OptError::Backend {
+            backend: self.name().into(),
+            message: e.to_string(),
+        };
+        let mut sol = svd.solve(&rhs, 1e-12 * scale).map_err(backend_error)?;
+        // Two steps of iterative refinement: nalgebra's SVD can leave relative residuals of
+        // ~1e-5 on these indefinite KKT matrices (dimforge/nalgebra#1172), enough to misjudge
+        // a consistent system as infeasible.
+        for _ in 0..2 {
+            let correction = svd
+                .solve(&(&rhs - &k * &sol), 1e-12 * scale)
+                .map_err(backend_error)?;
+            sol += correction;
+        }
         let residual = (&k * &sol - &rhs).amax();
         let status = if residual <= self.settings.feas_tol * rhs.amax().max(1.0) {
             Status::Solved

@@ -1,0 +1,36 @@
+//! Backends against each other: where two both solve a step, their objectives agree.
+//!
+//! Tolerance 1e-6·(1 + |f|) where the barrier is inactive at both solutions (the step is then a
+//! strictly convex QP with a unique minimiser and every backend is KKT-accurate to better than
+//! that); where it is active the step is nonconvex and only feasibility of both answers is
+//! required (see `check_backends_agree`). The number of such local-optimum disagreements is
+//! printed (run with --nocapture).
+
+use solvers::conformance::check_backends_agree;
+
+fn pair(a: &'static str, b: &'static str) {
+    let ma = move || isotruss_tests::make(a);
+    let mb = move || isotruss_tests::make(b);
+    let n = check_backends_agree(&ma, &mb, 1e-6);
+    println!("{a} vs {b}: {n} barrier-active steps ended at different local optima");
+}
+
+#[test]
+fn sqp_clarabel_agrees_with_nlopt_slsqp() {
+    pair("sqp-clarabel", "nlopt-slsqp");
+}
+
+#[test]
+fn osqp_linearised_agrees_with_sqp_clarabel() {
+    pair("osqp-linearised", "sqp-clarabel");
+}
+
+#[test]
+fn argmin_agrees_with_nlopt_slsqp() {
+    pair("argmin", "nlopt-slsqp");
+}
+
+#[test]
+fn every_registered_backend_is_tested() {
+    assert_eq!(solvers::available(), solvers::ALL_BACKENDS.to_vec());
+}
