@@ -82,22 +82,27 @@ pub trait NlpProblem {
             worst = worst.max((self.a_eq() * z - self.b_eq()).amax());
         }
         if self.a_ineq().nrows() > 0 {
-            worst = worst.max((self.a_ineq() * z - self.b_ineq()).max().max(0.0));
+            worst = worst.max(worst_below_zero(&(self.b_ineq() - self.a_ineq() * z)));
         }
         if self.num_nonlinear() > 0 {
             let mut g = DVector::zeros(self.num_nonlinear());
             let mut j = DMatrix::zeros(self.num_nonlinear(), n);
             self.nonlinear(z, &mut g, &mut j)?;
-            worst = worst.max((-g.min()).max(0.0));
+            worst = worst.max(worst_below_zero(&g));
         }
         if self.num_nonlinear_eq() > 0 {
             let mut h = DVector::zeros(self.num_nonlinear_eq());
             let mut j = DMatrix::zeros(self.num_nonlinear_eq(), n);
             self.nonlinear_eq(z, &mut h, &mut j)?;
-            worst = worst.max(h.amax());
+            worst = worst.max(if h.iter().any(|v| v.is_nan()) { f64::INFINITY } else { h.amax() });
         }
         Ok(worst)
     }
+}
+
+/// max(−v_i, 0) over the entries, with NaN counted as infinitely violated.
+pub(crate) fn worst_below_zero(v: &DVector<f64>) -> f64 {
+    v.iter().fold(0.0, |w: f64, &x| if x.is_nan() { f64::INFINITY } else { w.max(-x) })
 }
 
 /// Callback type of a vector function with Jacobian: (z, values, jacobian).

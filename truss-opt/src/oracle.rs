@@ -56,6 +56,23 @@ impl NlpSolver for KktOracle {
         rhs.rows_mut(0, n).copy_from(&(-problem.q()));
         rhs.rows_mut(n, m).copy_from(problem.b_eq());
         let scale = k.amax().max(1.0);
+        let tol = self.settings.feas_tol * rhs.amax().max(1.0);
+        // LU first: exact and backward stable when the KKT matrix is nonsingular (independent
+        // rows). Dependent rows make it singular; then the SVD least-squares path decides.
+        if let Some(sol) = k.clone().lu().solve(&rhs) {
+            if sol.iter().all(|v| v.is_finite()) && (&k * &sol - &rhs).amax() <= tol {
+                return Ok(RawSolution {
+                    z: sol.rows(0, n).into_owned(),
+                    status: Status::Solved,
+                    iterations: 1,
+                    multipliers: Some(Multipliers {
+                        eq: sol.rows(n, m).into_owned(),
+                        ineq: DVector::zeros(0),
+                        nonlinear: DVector::zeros(0),
+                    }),
+                });
+            }
+        }
         let svd = k.clone().svd(true, true);
         let backend_error = |e: &str| OptError::Backend {
             backend: self.name().into(),
@@ -72,7 +89,7 @@ impl NlpSolver for KktOracle {
             sol += correction;
         }
         let residual = (&k * &sol - &rhs).amax();
-        let status = if residual <= self.settings.feas_tol * rhs.amax().max(1.0) {
+        let status = if residual <= tol {
             Status::Solved
         } else {
             Status::Infeasible
