@@ -1,0 +1,212 @@
+//! Everything the SQP loop measures at one iterate z: objective F(z) = ½zᵀPz + qᵀz + f(z)
+//! and its gradient, the nonlinear rows and their Jacobians, the linear residuals, the ℓ1 and
+//! max constraint violations, and (given multipliers) the KKT stationarity and
+//! complementarity residuals.
+
+use nalgebra::{DMatrix, DVector};
+use truss_opt::NlpProblem;
+
+/// Multipliers in the sign convention of `truss_opt::Multipliers`:
+/// ∇F + A_eqᵀ y_eq + A_inᵀ y_in − ∇gᵀ y_g + ∇hᵀ y_h = 0, y_in, y_g ≥ 0.
+#[derive(Debug, Clone)]
+pub(super) struct Duals {
+    /// Linear equalities (m_eq).
+    pub eq: DVector<f64>,
+    /// Linear inequalities (m_in, zero on rows with an infinite bound).
+    pub ineq: DVector<f64>,
+    /// Nonlinear inequalities g ≥ 0 (m_g).
+    pub g: DVector<f64>,
+    /// Nonlinear equalities h = 0 (m_h).
+    pub h: DVector<f64>,
+}
+
+impl Duals {
+    /// Zero multipliers of the given sizes.
+    pub(super) fn zeros(m_eq: usize, m_in: usize, m_g: usize, m_h: usize) -> Self {
+        Self {
+            eq: DVector::zeros(m_eq),
+            ineq: DVector::zeros(m_in),
+            g: DVector::zeros(m_g),
+            h: DVector::zeros(m_h),
+        }
+    }
+
+    /// Largest |y| over every row.
+    pub(super) fn amax(&self) -> f64 {
+        [&self.eq, &self.ineq, &self.g, &self.h]
+            .iter()
+            .map(|v| if v.is_empty() { 0.0 } else { v.amax() })
+            .fold(0.0, f64::max)
+    }
+}
+
+/// One evaluated iterate. Buffers are allocated once per problem shape.
+#[derive(Debug, Clone)]
+pub(super) struct Point {
+    /// The iterate z (n).
+    pub z: DVector<f64>,
+    /// F(z).
+    pub f: f64,
+    /// ∇F(z) (n).
+    pub grad: DVector<f64>,
+    /// g(z) (m_g).
+    pub g: DVector<f64>,
+    /// ∇g(z) (m_g × n).
+    pub jg: DMatrix<f64>,
+    /// h(z) (m_h).
+    pub h: DVector<f64>,
+    /// ∇h(z) (m_h × n).
+    pub jh: DMatrix<f64>,
+    /// A_eq z − b_eq (m_eq).
+    pub r_eq: DVector<f64>,
+    /// A_in z − b_in (m_in; −∞ on rows with an infinite bound).
+    pub r_in: DVector<f64>,
+    /// ℓ1 norm of the constraint violation.
+    pub viol_l1: f64,
+    /// Largest single violation.
+    pub viol_max: f64,
+    grad_f: DVector<f64>,
+}
+
+impl Point {
+    /// Buffers sized for `problem`.
+    pub(super) fn new(problem: &dyn NlpProblem) -> Self {
+        let n = problem.num_vars();
+        let (m_g, m_h) = (problem.num_nonlinear(), problem.num_nonlinear_eq());
+        Self {
+            z: DVector::zeros(n),
+            f: 0.0,
+            grad: DVector::zeros(n),
+            g: DVector::zeros(m_g),
+            jg: DMatrix::zeros(m_g, n),
+            h: DVector::zeros(m_h),
+            jh: DMatrix::zeros(m_h, n),
+            r_eq: DVector::zeros(problem.a_eq().nrows()),
+            r_in: DVector::zeros(problem.a_ineq().nrows()),
+            viol_l1: 0.0,
+            viol_max: 0.0,
+            grad_f: DVector::zeros(n),
+        }
+    }
+
+    /// Whether the buffers fit `problem`.
+    pub(super) fn fits(&self, problem: &dyn NlpProblem) -> bool {
+        self.z.len() == problem.num_vars()
+            && self.g.len() == problem.num_nonlinear()
+            && self.h.len() == problem.num_nonlinear_eq()
+            && self.r_eq.len() == problem.a_eq().nrows()
+            && self.r_in.len() == problem.a_ineq().nrows()
+    }
+
+    /// Evaluate everything at `self.z`. False when a callback failed or returned a non-finite
+    /// value (the caller treats the point as unusable).
+    pub(super) fn evaluate(&mut self, problem: &dyn NlpProblem) -> bool {
+        let z = &self.z;
+        let f_nl = if problem.has_nonlinear_objective() {
+            match problem.nonlinear_objective(z, &mut self.grad_f) {
+                Ok(v) => v,
+                Err(_) => return false,
+            }
+        } else {
+            self.grad_f.fill(0.0);
+            0.0
+        };
+        // ∇F = P z + q + ∇f, F = ½ zᵀ(P z) + qᵀz + f.
+        self.grad.gemv(1.0, problem.p(), z, 0.0);
+        self.f = 0.5 * z.dot(&self.grad) + problem.q().dot(z) + f_nl;
+        self.grad += problem.q();
+        self.grad += &self.grad_f;
+        if !self.g.is_empty() && problem.nonlinear(z, &mut self.g, &mut self.jg).is_err() {
+            return false;
+        }
+        if !self.h.is_empty() && problem.nonlinear_eq(z, &mut self.h, &mut self.jh).is_err() {
+            return false;
+        }
+        self.r_eq.copy_from(problem.b_eq());
+        self.r_eq.gemv(1.0, problem.a_eq(), z, -1.0);
+        self.r_in.copy_from(problem.b_ineq());
+        self.r_in.gemv(1.0, problem.a_ineq(), z, -1.0);
+        let finite = self.f.is_finite()
+            && self.grad.iter().all(|v| v.is_finite())
+            && self.g.iter().all(|v| v.is_finite())
+            && self.jg.iter().all(|v| v.is_finite())
+            && self.h.iter().all(|v| v.is_finite())
+            && self.jh.iter().all(|v| v.is_finite())
+            && self.r_eq.iter().all(|v| v.is_finite());
+        if !finite {
+            return false;
+        }
+        let (mut l1, mut mx) = (0.0, 0.0_f64);
+        let mut add = |v: f64| {
+            l1 += v;
+            mx = mx.max(v);
+        };
+        self.r_eq.iter().for_each(|r| add(r.abs()));
+        // Rows with b_in = +∞ have r_in = −∞ and never count.
+        self.r_in.iter().for_each(|r| add(r.max(0.0)));
+        self.g.iter().for_each(|g| add((-g).max(0.0)));
+        self.h.iter().for_each(|h| add(h.abs()));
+        self.viol_l1 = l1;
+        self.viol_max = mx;
+        true
+    }
+
+    /// Largest violation of the linear rows alone.
+    pub(super) fn linear_violation(&self) -> f64 {
+        let eq = self.r_eq.iter().fold(0.0_f64, |m, r| m.max(r.abs()));
+        self.r_in.iter().fold(eq, |m, r| m.max(*r))
+    }
+
+    /// ℓ1 violation of the constraints linearised here, at z + d.
+    pub(super) fn linearised_violation(&self, problem: &dyn NlpProblem, d: &DVector<f64>) -> f64 {
+        let eq = (&self.r_eq + problem.a_eq() * d).abs().sum();
+        let ineq: f64 = (&self.r_in + problem.a_ineq() * d)
+            .iter()
+            .map(|r| r.max(0.0))
+            .sum();
+        let g: f64 = (&self.g + &self.jg * d).iter().map(|g| (-g).max(0.0)).sum();
+        let h = (&self.h + &self.jh * d).abs().sum();
+        eq + ineq + g + h
+    }
+
+    /// ∇ₗ(z, y) without the linear rows: ∇F − ∇gᵀy_g + ∇hᵀy_h, into `out`. Differences of it
+    /// between two iterates are the quasi-Newton y (the linear rows' terms cancel).
+    pub(super) fn nonlinear_lagrangian_gradient(&self, y: &Duals, out: &mut DVector<f64>) {
+        out.copy_from(&self.grad);
+        if !self.g.is_empty() {
+            out.gemv_tr(-1.0, &self.jg, &y.g, 1.0);
+        }
+        if !self.h.is_empty() {
+            out.gemv_tr(1.0, &self.jh, &y.h, 1.0);
+        }
+    }
+
+    /// (stationarity, complementarity) residuals in the ∞-norm at this point for multipliers
+    /// `y`: ‖∇F + A_eqᵀy_eq + A_inᵀy_in − ∇gᵀy_g + ∇hᵀy_h‖∞ and
+    /// max(|y_in,i (A_in z − b_in)_i|, |y_g,j g_j|). `work` is an n-vector buffer.
+    pub(super) fn kkt_residuals(
+        &self,
+        problem: &dyn NlpProblem,
+        y: &Duals,
+        work: &mut DVector<f64>,
+    ) -> (f64, f64) {
+        self.nonlinear_lagrangian_gradient(y, work);
+        if !y.eq.is_empty() {
+            work.gemv_tr(1.0, problem.a_eq(), &y.eq, 1.0);
+        }
+        if !y.ineq.is_empty() {
+            work.gemv_tr(1.0, problem.a_ineq(), &y.ineq, 1.0);
+        }
+        let stat = if work.is_empty() { 0.0 } else { work.amax() };
+        let mut comp: f64 = 0.0;
+        for (yi, ri) in y.ineq.iter().zip(self.r_in.iter()) {
+            if ri.is_finite() {
+                comp = comp.max((yi * ri).abs());
+            }
+        }
+        for (yj, gj) in y.g.iter().zip(self.g.iter()) {
+            comp = comp.max((yj * gj).abs());
+        }
+        (stat, comp)
+    }
+}
