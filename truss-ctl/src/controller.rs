@@ -1,12 +1,22 @@
 //! The controller of the paper (§III-F): at period Δt, turn the goal into a target velocity,
 //! compose and solve the step problem with any backend, map ẋ* to roller commands by inverse
 //! kinematics, and halt (zero command) for a period when the solve fails.
+//!
+//! Speed factors ([`Controller::set_speed_factors`]): a roller that moves at f_i times its
+//! command turns the roller kinematics L̇ = Bᵀ ḋ into L̇ = Bᵀ F u (F = diag f, u the command),
+//! i.e. scales roller i's column of Bᵀ by f_i. Because Bᵀ has full column rank,
+//! (Bᵀ F)⁺ = F⁻¹ (Bᵀ)⁺, so the inverse kinematics with scaled columns is the unscaled one
+//! followed by u_i = ḋ_i / f_i: the controller plans ẋ* (and hence the planned roller motion
+//! ḋ*) exactly as before and divides each command by its factor. The broken-roller rows
+//! ḋ_i = 0 ⇔ u_i = 0 are unchanged; the one piece that does change is the roller speed limit,
+//! which bounds the command: |u_i| ≤ ḋ_max becomes |ḋ_i| ≤ f_i ḋ_max.
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use solvers::truss_opt::{
-    defaults, Barrier, BrokenRollers, LengthRateObjective, LoopClosure, Motion, NlpSolver,
-    OptError, Prediction, Problem, RigidBody, RollerSpeedLimit, SoftMotion, Solution, StepInput,
+    defaults, Barrier, BrokenRollers, ConstraintSet, LengthRateObjective, LinearRowsMut,
+    LoopClosure, Motion, NlpSolver, OptError, Prediction, Problem, RigidBody, RollerSpeedLimit,
+    RowCounts, SoftMotion, Solution, StepContext, StepInput, VarLayout,
 };
 use truss_model::Truss;
 
@@ -100,11 +110,69 @@ impl std::fmt::Debug for Controller<'_> {
     }
 }
 
+/// The roller speed limit on the command of rollers with speed factors f (module
+/// documentation): |[(Bᵀ)⁺ R ẋ]_i| ≤ f_i ḋ_max, as 2·N_rollers linear rows.
+#[derive(Debug, Clone, PartialEq)]
+struct CommandSpeedLimit {
+    factors: Vec<f64>,
+}
+
+impl ConstraintSet for CommandSpeedLimit {
+    fn name(&self) -> &str {
+        "roller-command-limit"
+    }
+    fn counts(&self, ctx: &StepContext) -> Result<RowCounts, OptError> {
+        let m = ctx.truss.num_rollers();
+        if self.factors.len() != m {
+            return Err(OptError::SizeMismatch {
+                what: "roller-command-limit factors".into(),
+                expected: m,
+                got: self.factors.len(),
+            });
+        }
+        Ok(RowCounts {
+            ineq: 2 * m,
+            ..Default::default()
+        })
+    }
+    fn linear(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: LinearRowsMut<'_>,
+        mut ineq: LinearRowsMut<'_>,
+    ) -> Result<(), OptError> {
+        let (n, max) = (vars.xdot.len(), ctx.truss.limits().roller_speed_max);
+        for (i, f) in self.factors.iter().enumerate() {
+            let row = ctx.inverse_kinematics.row(i);
+            ineq.a
+                .view_mut((2 * i, vars.xdot.start), (1, n))
+                .copy_from(&row);
+            ineq.a
+                .view_mut((2 * i + 1, vars.xdot.start), (1, n))
+                .copy_from(&(-row));
+            ineq.b[2 * i] = f * max;
+            ineq.b[2 * i + 1] = f * max;
+        }
+        Ok(())
+    }
+}
+
 /// The step problem the controller solves, for `config` and the known failures (0-based).
 pub fn build_problem<'a>(
     truss: &'a Truss,
     c: &ControllerConfig,
     failures: &[usize],
+) -> Result<Problem<'a>, OptError> {
+    problem_with_factors(truss, c, failures, None)
+}
+
+/// [`build_problem`] for rollers with speed factors: the speed limit bounds the commands.
+fn problem_with_factors<'a>(
+    truss: &'a Truss,
+    c: &ControllerConfig,
+    failures: &[usize],
+    factors: Option<&DVector<f64>>,
 ) -> Result<Problem<'a>, OptError> {
     let mut p = Problem::new(truss).with_objective(LengthRateObjective::with_k_f(c.k_f)?);
     p = if c.soft_motion {
@@ -125,7 +193,12 @@ pub fn build_problem<'a>(
         p = p.with(Barrier::new(c.sigma_min, c.alpha)?.with_prediction(prediction));
     }
     if c.speed_limit {
-        p = p.with(RollerSpeedLimit::default());
+        p = match factors {
+            None => p.with(RollerSpeedLimit::default()),
+            Some(f) => p.with(CommandSpeedLimit {
+                factors: f.iter().copied().collect(),
+            }),
+        };
     }
     Ok(p)
 }
@@ -191,15 +264,56 @@ impl<'a> Controller<'a> {
         }
         self.known_failures.push(i);
         self.known_failures.sort_unstable();
-        self.problem = build_problem(self.truss, &self.config, &self.known_failures)?;
+        self.problem = problem_with_factors(
+            self.truss,
+            &self.config,
+            &self.known_failures,
+            self.speed_factors.as_ref(),
+        )?;
         self.warm = None;
         Ok(())
     }
 
-    /// Scale commands by estimated per-roller speed factors: the command for roller i is
-    /// divided by its factor so the roller achieves the planned speed (factors in (0, 1]).
-    pub fn set_speed_factors(&mut self, factors: Option<DVector<f64>>) {
+    /// Compensate per-roller speed factors f (one per active roller, finite and > 0; `None`
+    /// for none) from the next period on: roller i's column of the roller kinematics is
+    /// scaled by f_i, i.e. its command is divided by f_i and, with the speed limit on, its
+    /// planned speed is bounded by f_i ḋ_max (module documentation). On error nothing changes.
+    pub fn set_speed_factors(&mut self, factors: Option<DVector<f64>>) -> Result<(), OptError> {
+        if factors == self.speed_factors {
+            return Ok(());
+        }
+        if let Some(f) = &factors {
+            let m = self.truss.num_rollers();
+            if f.len() != m {
+                return Err(OptError::SizeMismatch {
+                    what: "speed factors".into(),
+                    expected: m,
+                    got: f.len(),
+                });
+            }
+            if let Some(&bad) = f.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(OptError::InvalidParameter {
+                    name: "speed factor".into(),
+                    value: bad,
+                    reason: "must be finite and > 0".into(),
+                });
+            }
+        }
+        if self.config.speed_limit {
+            self.problem = problem_with_factors(
+                self.truss,
+                &self.config,
+                &self.known_failures,
+                factors.as_ref(),
+            )?;
+        }
         self.speed_factors = factors;
+        Ok(())
+    }
+
+    /// The speed factors being compensated, if any.
+    pub fn speed_factors(&self) -> Option<&DVector<f64>> {
+        self.speed_factors.as_ref()
     }
 
     /// The target velocity for the current estimate and goal: the vector to the goal over one
@@ -266,11 +380,7 @@ impl<'a> Controller<'a> {
         self.warm = Some(solution.z.clone());
         let mut command = solution.roller_velocities.clone();
         if let Some(f) = &self.speed_factors {
-            for i in 0..m.min(f.len()) {
-                if f[i] > 1e-3 {
-                    command[i] /= f[i];
-                }
-            }
+            command.component_div_assign(f);
         }
         ControlStep {
             command,

@@ -19,7 +19,9 @@
 //! integrated exactly over each substep h (zero-order hold):
 //! v(h) = f u + (v_0 − f u) e^{−h/τ}, d(h) = d_0 + f u h + (v_0 − f u) τ (1 − e^{−h/τ});
 //! with τ = 0 the roller moves at f u at once. A failed roller never moves (ḋ_i = 0, d_i exactly
-//! constant). After each period the encoders are sampled once:
+//! constant). A roller can also fail mid-run ([`TimedFailure`]): it follows the equations above
+//! up to its failure time t_f (the substep containing t_f is split there, exactly) and is
+//! failed from then on (motor velocity 0, d_i constant). After each period the encoders are sampled once:
 //! reading_i = q · round((d_i + σ n_i)/q), n_i ~ N(0, 1) from a seeded ChaCha RNG
 //! (no rounding when q = 0).
 //!
@@ -116,6 +118,17 @@ pub struct SpeedFactor {
     pub factor: f64,
 }
 
+/// A roller that works until `time` and is failed from then on (mid-run failure injection).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimedFailure {
+    /// 0-based roller index (R1 is 0).
+    pub roller: usize,
+    /// Simulated time t_f (s) at which the roller stops; finite and ≥ 0 (0 is the same as
+    /// listing it in [`SimulatedPlantConfig::failed`]).
+    pub time: f64,
+}
+
 /// An edge whose tube bows, so its joints are closer than the tube is long.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -134,6 +147,9 @@ pub struct EdgeBowing {
 pub struct SimulatedPlantConfig {
     /// 0-based indices of failed rollers: they never move. Default none.
     pub failed: Vec<usize>,
+    /// Rollers that fail mid-run, at a given time (at most one entry per roller). Default
+    /// none.
+    pub failures_at: Vec<TimedFailure>,
     /// Per-roller speed factors (at most one per roller). Default none (factor 1).
     pub speed_factors: Vec<SpeedFactor>,
     /// First-order motor lag time constant τ (s), ≥ 0. Default 0 (no lag).
@@ -156,6 +172,7 @@ impl Default for SimulatedPlantConfig {
     fn default() -> Self {
         Self {
             failed: Vec::new(),
+            failures_at: Vec::new(),
             speed_factors: Vec::new(),
             motor_time_constant: 0.0,
             encoder_step: 0.0,
@@ -176,6 +193,8 @@ pub struct SimulatedPlant {
     /// Steady-state gain per roller: the speed factor, 0 for a failed roller.
     gain: Vec<f64>,
     failed: Vec<bool>,
+    /// Time (s) from which each roller is failed by a [`TimedFailure`]; +∞ if none.
+    fail_time: Vec<f64>,
     /// β_e = 1 − bowing fraction, per edge.
     bow: DVector<f64>,
     realise: RealiseOptions,
@@ -214,6 +233,26 @@ impl SimulatedPlant {
                 ));
             }
             failed[i] = true;
+        }
+        let mut fail_time = vec![f64::INFINITY; m];
+        for tf in &config.failures_at {
+            if tf.roller >= m {
+                return Err(invalid(
+                    "failures_at",
+                    format!(
+                        "roller index {} out of range (the truss has {m} rollers)",
+                        tf.roller
+                    ),
+                ));
+            }
+            if fail_time[tf.roller].is_finite() {
+                return Err(invalid(
+                    "failures_at",
+                    format!("roller index {} is listed twice", tf.roller),
+                ));
+            }
+            check_non_negative("failures_at", tf.time)?;
+            fail_time[tf.roller] = tf.time;
         }
         let mut gain = vec![1.0; m];
         let mut factor_set = vec![false; m];
@@ -299,6 +338,7 @@ impl SimulatedPlant {
             config,
             gain,
             failed,
+            fail_time,
             bow,
             realise,
             d: DVector::zeros(m),
@@ -325,6 +365,15 @@ impl SimulatedPlant {
     /// Tube segment lengths ℓ = L_0 + Bᵀ d (N_L, m), before bowing.
     pub fn tube_lengths(&self) -> DVector<f64> {
         self.tube_lengths_of(&self.d)
+    }
+
+    /// Rollers failed at the current time (0-based, ascending): those of
+    /// [`SimulatedPlantConfig::failed`] and the [`TimedFailure`]s whose time has come
+    /// (ground truth, for evaluation).
+    pub fn failed_rollers(&self) -> Vec<usize> {
+        (0..self.failed.len())
+            .filter(|&i| self.failed[i] || self.fail_time[i] <= self.time)
+            .collect()
     }
 
     /// Actual roller velocities v at the end of the last period (m/s): the motor state of
@@ -358,20 +407,24 @@ impl SimulatedPlant {
         Ok(())
     }
 
-    /// Advance d and v by one substep of length h under command u (exact for the lag ODE).
+    /// Advance d and v by one substep [t, t + h] under command u (exact for the lag ODE); a
+    /// roller whose failure time falls inside the substep moves until then only.
     fn advance_rollers(
         &self,
         u: &DVector<f64>,
+        t: f64,
         h: f64,
         d: &mut DVector<f64>,
         v: &mut DVector<f64>,
     ) {
         let tau = self.config.motor_time_constant;
         for i in 0..d.len() {
-            if self.failed[i] {
+            if self.failed[i] || self.fail_time[i] <= t {
                 v[i] = 0.0;
                 continue;
             }
+            let fails_now = self.fail_time[i] <= t + h;
+            let h = if fails_now { self.fail_time[i] - t } else { h };
             let target = self.gain[i] * u[i];
             if tau == 0.0 {
                 d[i] += target * h;
@@ -381,6 +434,9 @@ impl SimulatedPlant {
                 let decay = -(-h / tau).exp_m1();
                 d[i] += target * h + (v[i] - target) * tau * decay;
                 v[i] = target + (v[i] - target) * (1.0 - decay);
+            }
+            if fails_now {
+                v[i] = 0.0;
             }
         }
     }
@@ -414,7 +470,8 @@ impl Plant for SimulatedPlant {
         let mut v = self.v.clone();
         let mut x = self.x.clone();
         for s in 0..n {
-            self.advance_rollers(roller_velocity, h, &mut d, &mut v);
+            let t = self.time + s as f64 * h;
+            self.advance_rollers(roller_velocity, t, h, &mut d, &mut v);
             let lengths = self.tube_lengths_of(&d).component_mul(&self.bow);
             x = self
                 .truss

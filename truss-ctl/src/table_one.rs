@@ -6,6 +6,11 @@
 //! the motor controllers), first-order motor lag and encoder quantisation and noise, plus the
 //! scenario's failures or degradation. Open loop cannot see any of it; closed loop sees it
 //! through the encoders.
+//!
+//! Beyond the paper, [`TableConfig::detection`] adds the rows of [`DETECTION_SCENARIOS`]:
+//! R1 failing mid-run ([`TableConfig::failure_time`]) under failure-unaware, failure-aware
+//! (from the start) and detecting control, and online detection with speed-factor
+//! compensation on the healthy and the degraded robot.
 
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
@@ -15,8 +20,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
-use crate::plant::{SimulatedPlantConfig, SpeedFactor};
-use crate::tracking::{run_track, LoopMode, TrackConfig, TrackError, TrackResult};
+use crate::detector::DetectorConfig;
+use crate::plant::{SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use crate::tracking::{plant_failures, run_track, LoopMode, TrackConfig, TrackError, TrackResult};
 
 /// The disturbance profile of the simulated robot.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -54,6 +60,8 @@ pub enum Condition {
     Broken1And4,
     /// R6 at 66 % speed (unmodelled).
     Degraded6,
+    /// R1 works until [`TableConfig::failure_time`], then fails (not in the paper).
+    FailsMidRun1,
 }
 
 impl Condition {
@@ -64,9 +72,10 @@ impl Condition {
             Condition::Broken1 => "Broken 1",
             Condition::Broken1And4 => "Broken 1 & 4",
             Condition::Degraded6 => "Roller 6 at 66% speed",
+            Condition::FailsMidRun1 => "R1 fails mid-run",
         }
     }
-    /// Failed rollers (0-based).
+    /// Rollers failed from the start (0-based).
     pub fn failed(self) -> Vec<usize> {
         match self {
             Condition::Broken1 => vec![0],
@@ -87,6 +96,15 @@ pub enum Variant {
     OlA,
     /// Closed loop (failure-aware where there is a failure to be aware of).
     Cl,
+    /// Closed loop, failure-unaware.
+    ClU,
+    /// Closed loop, failure-aware from the start (also of failures still to come).
+    ClA,
+    /// Closed loop, learning failures and speed factors online ([`crate::FailureDetector`]).
+    ClD,
+    /// Open loop with online detection and compensation (the detector reads the encoders;
+    /// the estimate still integrates ẋ*).
+    OlD,
 }
 
 impl Variant {
@@ -97,6 +115,10 @@ impl Variant {
             Variant::OlU => "OL-U",
             Variant::OlA => "OL-A",
             Variant::Cl => "CL",
+            Variant::ClU => "CL-U",
+            Variant::ClA => "CL-A",
+            Variant::ClD => "CL-D",
+            Variant::OlD => "OL-D",
         }
     }
 }
@@ -115,6 +137,18 @@ pub const SCENARIOS: [(Condition, Variant); 10] = [
     (Condition::Degraded6, Variant::Cl),
 ];
 
+/// The extra scenarios of online detection, after [`SCENARIOS`] when
+/// [`TableConfig::detection`] is set.
+pub const DETECTION_SCENARIOS: [(Condition, Variant); 7] = [
+    (Condition::AllOn, Variant::ClD),
+    (Condition::FailsMidRun1, Variant::ClU),
+    (Condition::FailsMidRun1, Variant::ClA),
+    (Condition::FailsMidRun1, Variant::ClD),
+    (Condition::FailsMidRun1, Variant::OlD),
+    (Condition::Degraded6, Variant::OlD),
+    (Condition::Degraded6, Variant::ClD),
+];
+
 /// Settings of a table run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TableConfig {
@@ -129,6 +163,22 @@ pub struct TableConfig {
     pub base: TrackConfig,
     /// Backend name.
     pub solver: String,
+    /// Add the [`DETECTION_SCENARIOS`] rows, whose detector uses these settings with the
+    /// disturbance's sensor and motor model ([`DetectorConfig::for_plant`]). Default `None`.
+    pub detection: Option<DetectorConfig>,
+    /// Time (s) at which R1 fails in [`Condition::FailsMidRun1`]. Default 10.
+    pub failure_time: f64,
+}
+
+impl TableConfig {
+    /// The scenarios this table runs, in row order.
+    pub fn scenarios(&self) -> Vec<(Condition, Variant)> {
+        let mut all = SCENARIOS.to_vec();
+        if self.detection.is_some() {
+            all.extend(DETECTION_SCENARIOS);
+        }
+        all
+    }
 }
 
 impl Default for TableConfig {
@@ -139,6 +189,8 @@ impl Default for TableConfig {
             disturbance: Disturbance::default(),
             base: TrackConfig::default(),
             solver: solvers::DEFAULT_BACKEND.to_string(),
+            detection: None,
+            failure_time: 10.0,
         }
     }
 }
@@ -184,13 +236,28 @@ pub fn scenario_config(
     seed: u64,
 ) -> TrackConfig {
     let mut c = table.base.clone();
-    c.mode = if variant == Variant::Cl {
-        LoopMode::Closed
-    } else {
-        LoopMode::Open
+    c.mode = match variant {
+        Variant::Cl | Variant::ClU | Variant::ClA | Variant::ClD => LoopMode::Closed,
+        Variant::Ol | Variant::OlU | Variant::OlA | Variant::OlD => LoopMode::Open,
     };
-    c.failure_aware = matches!(variant, Variant::OlA | Variant::Cl);
+    c.failure_aware = matches!(variant, Variant::OlA | Variant::Cl | Variant::ClA);
     c.plant = scenario_plant(truss, condition, &table.disturbance, seed);
+    if condition == Condition::FailsMidRun1 {
+        c.plant.failures_at = vec![TimedFailure {
+            roller: 0,
+            time: table.failure_time,
+        }];
+    }
+    c.detector = match variant {
+        Variant::ClD | Variant::OlD => Some(
+            table
+                .detection
+                .clone()
+                .unwrap_or_default()
+                .for_plant(&c.plant),
+        ),
+        _ => None,
+    };
     c
 }
 
@@ -217,6 +284,15 @@ pub struct ScenarioSummary {
     pub halted_steps: usize,
     /// Smallest true σ_crit over all runs.
     pub barrier_min: f64,
+    /// With a detector and injected failures: runs in which every one was detected.
+    pub detected: Option<usize>,
+    /// With a detector: mean delay from failure to detection over the detected failures (s).
+    pub detection_delay_mean_s: Option<f64>,
+    /// With a detector: longest such delay (s).
+    pub detection_delay_max_s: Option<f64>,
+    /// With a detector: detections of rollers that never failed (or before they failed),
+    /// summed over seeds.
+    pub false_alarms: Option<usize>,
     /// Per-seed results.
     #[serde(skip)]
     pub runs: Vec<TrackResult>,
@@ -233,6 +309,43 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
+/// Detection statistics of one scenario's runs: (runs with every injected failure detected,
+/// `None` if none is injected; delays of the detected failures (s); false alarms).
+fn detection_stats(config: &TrackConfig, runs: &[TrackResult]) -> (Option<usize>, Vec<f64>, usize) {
+    let failures = plant_failures(&config.plant);
+    let time_of = |roller: usize| {
+        config
+            .plant
+            .failures_at
+            .iter()
+            .find(|f| f.roller == roller)
+            .map_or(0.0, |f| f.time)
+    };
+    let mut detected = 0;
+    let mut delays = Vec::new();
+    let mut false_alarms = 0;
+    for r in runs {
+        let found: Vec<f64> = failures
+            .iter()
+            .filter_map(|&i| r.detection_delay(i, time_of(i)))
+            .collect();
+        if found.len() == failures.len() {
+            detected += 1;
+        }
+        delays.extend(found);
+        false_alarms += r
+            .detections
+            .iter()
+            .filter(|d| !failures.contains(&d.roller) || d.time < time_of(d.roller))
+            .count();
+    }
+    (
+        (!failures.is_empty()).then_some(detected),
+        delays,
+        false_alarms,
+    )
+}
+
 /// Run every scenario over every seed (in parallel; results do not depend on the thread
 /// count), calling `progress` after each finished run.
 pub fn run_table(
@@ -240,13 +353,14 @@ pub fn run_table(
     table: &TableConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<ScenarioSummary>, TrackError> {
-    let jobs: Vec<(usize, u64)> = (0..SCENARIOS.len())
+    let scenarios = table.scenarios();
+    let jobs: Vec<(usize, u64)> = (0..scenarios.len())
         .flat_map(|s| (0..table.seeds).map(move |k| (s, table.first_seed + k)))
         .collect();
     let results: Vec<Result<TrackResult, TrackError>> = jobs
         .par_iter()
         .map(|&(s, seed)| {
-            let (condition, variant) = SCENARIOS[s];
+            let (condition, variant) = scenarios[s];
             let r = run_track(
                 truss,
                 &scenario_config(truss, table, condition, variant, seed),
@@ -256,13 +370,19 @@ pub fn run_table(
             r
         })
         .collect();
-    let mut per: Vec<Vec<TrackResult>> = vec![Vec::new(); SCENARIOS.len()];
+    let mut per: Vec<Vec<TrackResult>> = vec![Vec::new(); scenarios.len()];
     for ((s, _), r) in jobs.iter().zip(results) {
         per[*s].push(r?);
     }
     let mut rows: Vec<ScenarioSummary> = Vec::new();
     for (s, runs) in per.into_iter().enumerate() {
-        let (condition, variant) = SCENARIOS[s];
+        let (condition, variant) = scenarios[s];
+        // The failures, their times and the detector do not depend on the seed.
+        let config = scenario_config(truss, table, condition, variant, table.first_seed);
+        let detection = config
+            .detector
+            .is_some()
+            .then(|| detection_stats(&config, &runs));
         let rmse: Vec<f64> = runs.iter().map(|r| r.rmse_mm).collect();
         let (rmse_mean_mm, rmse_std_mm) = mean_std(&rmse);
         let d = truss.dim();
@@ -288,25 +408,35 @@ pub fn run_table(
                 .iter()
                 .map(|r| r.barrier_min)
                 .fold(f64::INFINITY, f64::min),
+            detected: detection.as_ref().and_then(|d| d.0),
+            detection_delay_mean_s: detection
+                .as_ref()
+                .filter(|d| !d.1.is_empty())
+                .map(|d| d.1.iter().sum::<f64>() / d.1.len() as f64),
+            detection_delay_max_s: detection
+                .as_ref()
+                .and_then(|d| d.1.iter().copied().reduce(f64::max)),
+            false_alarms: detection.as_ref().map(|d| d.2),
             runs,
         });
     }
     let baseline = rows[0].rmse_mean_mm;
     for s in 0..rows.len() {
-        let (condition, variant) = SCENARIOS[s];
+        let (condition, _) = scenarios[s];
         if s > 0 {
             rows[s].improvement_global_pct =
                 Some(100.0 * (baseline - rows[s].rmse_mean_mm) / baseline);
         }
-        let local_ref = SCENARIOS
+        // The local reference: failure-unaware closed loop where the table has it (the
+        // mid-run failure), else the condition's OL-U (all on: OL).
+        let local_ref = [Variant::ClU, Variant::OlU, Variant::Ol]
             .iter()
-            .position(|&(c, v)| c == condition && matches!(v, Variant::Ol | Variant::OlU));
+            .find_map(|&v| scenarios.iter().position(|&sc| sc == (condition, v)));
         if let Some(r) = local_ref.filter(|&r| r != s) {
             let reference = rows[r].rmse_mean_mm;
             rows[s].improvement_local_pct =
                 Some(100.0 * (reference - rows[s].rmse_mean_mm) / reference);
         }
-        let _ = variant;
     }
     Ok(rows)
 }

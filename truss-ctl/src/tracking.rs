@@ -1,6 +1,8 @@
 //! Square-path tracking in simulation (SPEC §3): the controller, a simulated plant and an
 //! estimator in closed (or open) loop, with the tracking error measured on the plant's true
-//! pose.
+//! pose. Optionally a [`FailureDetector`] watches commands and encoders: a roller it flags
+//! enters A_broken from the next period, and its confident speed-factor estimates are
+//! compensated by the controller.
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -8,6 +10,9 @@ use thiserror::Error;
 use truss_model::Truss;
 
 use crate::controller::{Controller, ControllerConfig, HaltRecord};
+use crate::detector::{
+    DetectorConfig, DetectorError, FailureDetection, FailureDetector, SpeedFactorEstimate,
+};
 use crate::estimator::{
     Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator,
     OpenLoopEstimator,
@@ -32,8 +37,13 @@ pub enum LoopMode {
 pub struct TrackConfig {
     /// Open or closed loop.
     pub mode: LoopMode,
-    /// Put the plant's failed rollers into A_broken (failure-aware control).
+    /// Put the plant's failed rollers — those failed from the start and those that fail
+    /// mid-run ([`SimulatedPlantConfig::failures_at`]) — into A_broken from the start
+    /// (failure-aware control).
     pub failure_aware: bool,
+    /// Online failure detection and speed-factor compensation in [`run_track`]; `None`
+    /// (default) for none.
+    pub detector: Option<DetectorConfig>,
     /// Controller settings.
     pub controller: ControllerConfig,
     /// The simulated robot.
@@ -55,6 +65,7 @@ impl Default for TrackConfig {
         Self {
             mode: LoopMode::Closed,
             failure_aware: true,
+            detector: None,
             controller: ControllerConfig::default(),
             plant: SimulatedPlantConfig::default(),
             estimator: ForwardKinematicsConfig::default(),
@@ -85,6 +96,9 @@ pub enum TrackError {
     /// Unknown backend.
     #[error(transparent)]
     Solver(#[from] solvers::UnknownSolver),
+    /// The failure detector was misconfigured or fed bad data.
+    #[error("detector: {0}")]
+    Detector(#[from] DetectorError),
 }
 
 /// The outcome of one run.
@@ -113,6 +127,41 @@ pub struct TrackResult {
     pub halts: Vec<HaltRecord>,
     /// Median solve time (µs).
     pub median_solve_us: f64,
+    /// Roller commands applied in every period (m/s, one per active roller).
+    pub commands: Vec<Vec<f64>>,
+    /// Encoder readings at the start (first entry) and after every period (m): one more
+    /// entry than `commands`.
+    pub encoders: Vec<Vec<f64>>,
+    /// Failures the detector flagged, in order (empty without a detector); each entered
+    /// A_broken from the period after `period`.
+    pub detections: Vec<FailureDetection>,
+    /// The detector's final speed-factor estimates (empty without a detector).
+    pub speed_factors: Vec<SpeedFactorEstimate>,
+}
+
+impl TrackResult {
+    /// Delay (s) from the injected failure of `roller` at `failure_time` (s) to its
+    /// detection, if it was detected at or after that time.
+    pub fn detection_delay(&self, roller: usize, failure_time: f64) -> Option<f64> {
+        self.detections
+            .iter()
+            .find(|d| d.roller == roller && d.time >= failure_time)
+            .map(|d| d.time - failure_time)
+    }
+}
+
+/// The failures a failure-aware controller knows from the start: every roller the plant
+/// fails, from the start or mid-run (0-based, ascending, no duplicates).
+pub fn plant_failures(plant: &SimulatedPlantConfig) -> Vec<usize> {
+    let mut all: Vec<usize> = plant
+        .failed
+        .iter()
+        .copied()
+        .chain(plant.failures_at.iter().map(|f| f.roller))
+        .collect();
+    all.sort_unstable();
+    all.dedup();
+    all
 }
 
 /// Run the square path once.
@@ -123,7 +172,7 @@ pub fn run_track(
 ) -> Result<TrackResult, TrackError> {
     let backend = solvers::backend(solver)?;
     let known = if config.failure_aware {
-        config.plant.failed.clone()
+        plant_failures(&config.plant)
     } else {
         Vec::new()
     };
@@ -133,9 +182,19 @@ pub fn run_track(
         LoopMode::Open => Box::new(OpenLoopEstimator::new(truss)),
         LoopMode::Closed => Box::new(ForwardKinematicsEstimator::new(truss, config.estimator)?),
     };
+    let mut detector = match &config.detector {
+        Some(c) => Some(FailureDetector::new(truss.num_rollers(), c.clone())?),
+        None => None,
+    };
     // The controller starts from the nominal pose it believes in.
     let x0 = truss.nominal_pose().clone();
     estimator.reset(&x0, plant.encoders())?;
+    if let Some(d) = &mut detector {
+        d.reset(plant.encoders())?;
+    }
+    let to_vec = |v: &DVector<f64>| v.iter().copied().collect::<Vec<f64>>();
+    let mut commands = Vec::new();
+    let mut encoders = vec![to_vec(plant.encoders())];
     let mut square = SquarePath::centred(&truss.target_position(&x0), config.side);
     square.tolerance = config.corner_tolerance;
 
@@ -168,6 +227,15 @@ pub fn run_track(
         consecutive_halts = if out.halted { consecutive_halts + 1 } else { 0 };
         plant.apply(&out.command, config.controller.dt)?;
         estimator.update(&out.xdot, plant.encoders(), config.controller.dt)?;
+        if let Some(d) = &mut detector {
+            for detection in d.update(&out.command, plant.encoders(), config.controller.dt)? {
+                controller.add_failure(detection.roller)?;
+            }
+            let factors = d.compensation();
+            controller.set_speed_factors(factors.iter().any(|&f| f != 1.0).then_some(factors))?;
+        }
+        commands.push(to_vec(&out.command));
+        encoders.push(to_vec(plant.encoders()));
         steps += 1;
         barrier_min = barrier_min.min(truss.sigma_crit(plant.pose())?);
         traced.push(truss.target_position(plant.pose()));
@@ -184,7 +252,6 @@ pub fn run_track(
     };
     times.sort_by(f64::total_cmp);
     let median_solve_us = times.get(times.len() / 2).copied().unwrap_or(f64::NAN);
-    let to_vec = |v: &DVector<f64>| v.iter().copied().collect::<Vec<f64>>();
     Ok(TrackResult {
         rmse_mm,
         endpoint: to_vec(&truss.target_position(plant.pose())),
@@ -197,6 +264,14 @@ pub fn run_track(
         estimated: estimated.iter().map(to_vec).collect(),
         halts: controller.halts().to_vec(),
         median_solve_us,
+        commands,
+        encoders,
+        detections: detector
+            .as_ref()
+            .map_or_else(Vec::new, |d| d.detections().to_vec()),
+        speed_factors: detector
+            .as_ref()
+            .map_or_else(Vec::new, FailureDetector::speed_factors),
     })
 }
 
@@ -228,7 +303,7 @@ pub fn run_radial(
 ) -> Result<RadialResult, TrackError> {
     let backend = solvers::backend(solver)?;
     let known = if config.failure_aware {
-        config.plant.failed.clone()
+        plant_failures(&config.plant)
     } else {
         Vec::new()
     };

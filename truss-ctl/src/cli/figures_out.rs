@@ -4,10 +4,13 @@ use std::path::{Path, PathBuf};
 
 use truss_model::Truss;
 
-use crate::figures::{paths_with_band, write_csv, Axes, FigureError, FigureFiles, PathSeries};
+use crate::figures::{
+    paths_with_band, time_series, write_csv, Axes, FigureError, FigureFiles, LegendPosition,
+    PathSeries, Series,
+};
 use crate::path::SquarePath;
-use crate::table_one::{ScenarioSummary, TableConfig, SCENARIOS};
-use crate::tracking::{TrackConfig, TrackResult};
+use crate::table_one::{Condition, ScenarioSummary, TableConfig, Variant};
+use crate::tracking::{plant_failures, TrackConfig, TrackResult};
 use crate::CliError;
 
 /// Points per resampled path (by arc length).
@@ -102,7 +105,92 @@ fn axes() -> Axes {
     Axes::new("x (m)", "y (m)").with_equal_aspect()
 }
 
-/// The traced target path(s) of `truss track` against the square, plus a per-period CSV.
+/// Roller `roller`'s commanded displacement ∫u dt against its measured one (encoders minus
+/// their first reading) over a run, with the injected failure (if any) and its detection
+/// (if any) marked as vertical lines: `<stem>-R<k>.svg/png/csv`.
+pub fn roller_figure(
+    dir: &Path,
+    stem: &str,
+    result: &TrackResult,
+    config: &TrackConfig,
+    roller: usize,
+) -> Result<FigureFiles, CliError> {
+    let dt = config.controller.dt;
+    let mm = 1e3;
+    let mut commanded = vec![(0.0, 0.0)];
+    let mut sum = 0.0;
+    for (k, u) in result.commands.iter().enumerate() {
+        sum += u.get(roller).copied().unwrap_or(0.0) * dt;
+        commanded.push(((k + 1) as f64 * dt, sum * mm));
+    }
+    let e0 = result
+        .encoders
+        .first()
+        .and_then(|e| e.get(roller))
+        .copied()
+        .unwrap_or(0.0);
+    let measured: Vec<(f64, f64)> = result
+        .encoders
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let reading = e.get(roller).copied().unwrap_or(e0);
+            (k as f64 * dt, (reading - e0) * mm)
+        })
+        .collect();
+    let (lo, hi) = commanded
+        .iter()
+        .chain(&measured)
+        .fold((0.0f64, 0.0f64), |(lo, hi), &(_, y)| (lo.min(y), hi.max(y)));
+    let marker = |label: String, t: f64| Series::new(label, vec![(t, lo), (t, hi)]);
+    let label = format!("R{}", roller + 1);
+    let mut series = vec![
+        Series::new(format!("{label} commanded ∫u dt"), commanded),
+        Series::new(format!("{label} measured (encoder)"), measured),
+    ];
+    let failure = config
+        .plant
+        .failures_at
+        .iter()
+        .find(|f| f.roller == roller)
+        .map(|f| f.time)
+        .or_else(|| config.plant.failed.contains(&roller).then_some(0.0));
+    if let Some(t) = failure {
+        series.push(marker(format!("failure injected, t = {t:.1} s"), t));
+    }
+    let mut title = format!("{label}: commanded and measured displacement");
+    if let Some(d) = result.detections.iter().find(|d| d.roller == roller) {
+        series.push(marker(
+            format!("failure detected, t = {:.1} s", d.time),
+            d.time,
+        ));
+        if let Some(t) = failure {
+            title += &format!(", detected {:.1} s after failing", d.time - t);
+        }
+    }
+    Ok(time_series(
+        dir,
+        &format!("{stem}-{label}"),
+        &title,
+        &series,
+        &[],
+        &Axes::new("t (s)", "roller displacement (mm)").with_legend(LegendPosition::UpperLeft),
+        false,
+    )?)
+}
+
+/// The rollers worth a [`roller_figure`]: every roller the plant fails and every roller the
+/// detector flagged (0-based, ascending).
+fn rollers_of_interest(result: &TrackResult, config: &TrackConfig) -> Vec<usize> {
+    let mut rollers = plant_failures(&config.plant);
+    rollers.extend(result.detections.iter().map(|d| d.roller));
+    rollers.sort_unstable();
+    rollers.dedup();
+    rollers
+}
+
+/// The traced target path(s) of `truss track` against the square, plus a per-period CSV
+/// and, for every failed or detected roller, its commanded against measured displacement.
 pub fn track_figure(
     dir: &Path,
     truss: &Truss,
@@ -147,12 +235,16 @@ pub fn track_figure(
         let path = dir.join(format!("{stem}-periods.csv"));
         write_csv(&path, &header_ref, &rows)?;
         out.push(path);
+        for roller in rollers_of_interest(r, config) {
+            out.extend(files(roller_figure(dir, stem, r, config, roller)?));
+        }
     }
     Ok(out)
 }
 
-/// One figure per actuator condition (mean ± 1 std path of each variant over seeds) and the
-/// table as CSV.
+/// One figure per actuator condition (mean ± 1 std path of each variant over seeds), the
+/// table as CSV and, with the detection rows, R1's commanded against measured displacement
+/// in the first seed of the mid-run failure under detection (`table1-detection-R1`).
 pub fn table_figures(
     dir: &Path,
     truss: &Truss,
@@ -161,8 +253,9 @@ pub fn table_figures(
 ) -> Result<Vec<PathBuf>, CliError> {
     let mut out = Vec::new();
     let reference = square_xy(truss, &config.base);
+    let scenarios = config.scenarios();
     let mut conditions: Vec<&str> = Vec::new();
-    for (c, _) in SCENARIOS.iter() {
+    for (c, _) in &scenarios {
         if !conditions.contains(&c.label()) {
             conditions.push(c.label());
         }
@@ -206,6 +299,10 @@ pub fn table_figures(
         "completed",
         "halted_steps",
         "barrier_min",
+        "detected",
+        "detection_delay_mean_s",
+        "detection_delay_max_s",
+        "false_alarms",
     ];
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
     let csv_rows: Vec<Vec<String>> = rows
@@ -222,11 +319,37 @@ pub fn table_figures(
                 r.completed.to_string(),
                 r.halted_steps.to_string(),
                 format!("{:.6}", r.barrier_min),
+                r.detected.map_or(String::new(), |d| d.to_string()),
+                opt(r.detection_delay_mean_s),
+                opt(r.detection_delay_max_s),
+                r.false_alarms.map_or(String::new(), |d| d.to_string()),
             ]
         })
         .collect();
     let path = dir.join("table1.csv");
     write_csv(&path, &header, &csv_rows)?;
     out.push(path);
+    let detecting = (Condition::FailsMidRun1, Variant::ClD);
+    let first_run = scenarios
+        .iter()
+        .position(|&s| s == detecting)
+        .and_then(|k| rows.get(k))
+        .and_then(|row| row.runs.first());
+    if let Some(first) = first_run {
+        let track = crate::table_one::scenario_config(
+            truss,
+            config,
+            detecting.0,
+            detecting.1,
+            config.first_seed,
+        );
+        out.extend(files(roller_figure(
+            dir,
+            "table1-detection",
+            first,
+            &track,
+            0,
+        )?));
+    }
     Ok(out)
 }

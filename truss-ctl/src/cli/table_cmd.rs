@@ -8,7 +8,8 @@ use serde::Serialize;
 
 use super::track::DisturbanceArgs;
 use super::{CommonArgs, ControlArgs, Table};
-use crate::table_one::{run_table, ScenarioSummary, TableConfig, SCENARIOS};
+use crate::detector::DetectorConfig;
+use crate::table_one::{run_table, ScenarioSummary, TableConfig};
 use crate::tracking::TrackConfig;
 use crate::CliError;
 
@@ -30,6 +31,16 @@ pub struct TableArgs {
     /// Hide the progress bar
     #[arg(long)]
     pub quiet: bool,
+    /// Add the online-detection rows: R1 failing mid-run under failure-unaware, failure-aware
+    /// and detecting control, and detection with speed-factor compensation (not in the paper)
+    #[arg(long)]
+    pub detection: bool,
+    /// Time (s) at which R1 fails in the detection rows
+    #[arg(long = "failure-time", default_value_t = TableConfig::default().failure_time)]
+    pub failure_time: f64,
+    /// Detection interval T (s) of the detection rows
+    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval)]
+    pub detect_interval: f64,
 }
 
 /// The `--json` report of `truss table`.
@@ -63,6 +74,16 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
         });
     }
     solvers::backend(&args.control.solver)?;
+    for (name, v) in [
+        ("--failure-time", args.failure_time),
+        ("--detect-interval", args.detect_interval),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(CliError::Input {
+                message: format!("{name} {v} must be positive"),
+            });
+        }
+    }
     let config = TableConfig {
         seeds: args.seeds,
         disturbance: args.disturbance.profile(),
@@ -71,9 +92,14 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
             ..TrackConfig::default()
         },
         solver: args.control.solver.clone(),
+        detection: args.detection.then(|| DetectorConfig {
+            interval: args.detect_interval,
+            ..DetectorConfig::default()
+        }),
+        failure_time: args.failure_time,
         ..TableConfig::default()
     };
-    let total = SCENARIOS.len() as u64 * args.seeds;
+    let total = config.scenarios().len() as u64 * args.seeds;
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -97,13 +123,16 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
         scenarios: rows,
     };
     args.common.print(out, &report, || {
-        let mut t = Table::new(
-            &["condition", "variant", "RMSE mean (mm)", "RMSE std (mm)", "endpoint std (mm)", "global (%)", "local (%)", "completed", "halts", "min σ_crit"],
-            &[false, false, true, true, true, true, true, true, true, true],
-        );
+        let mut header = vec!["condition", "variant", "RMSE mean (mm)", "RMSE std (mm)", "endpoint std (mm)", "global (%)", "local (%)", "completed", "halts", "min σ_crit"];
+        if args.detection {
+            header.extend(["detected", "delay mean (s)", "delay max (s)", "false alarms"]);
+        }
+        let right: Vec<bool> = header.iter().enumerate().map(|(k, _)| k >= 2).collect();
+        let mut t = Table::new(&header, &right);
         let pct = |v: Option<f64>| v.map_or("--".to_string(), |v| format!("{v:.1}"));
+        let secs = |v: Option<f64>| v.map_or("--".to_string(), |v| format!("{v:.1}"));
         for r in &report.scenarios {
-            t.row(vec![
+            let mut cells = vec![
                 r.condition.clone(),
                 r.variant.clone(),
                 format!("{:.1}", r.rmse_mean_mm),
@@ -114,7 +143,16 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
                 format!("{}/{}", r.completed, report.seeds),
                 r.halted_steps.to_string(),
                 format!("{:.4}", r.barrier_min),
-            ]);
+            ];
+            if args.detection {
+                cells.extend([
+                    r.detected.map_or("--".to_string(), |d| format!("{d}/{}", report.seeds)),
+                    secs(r.detection_delay_mean_s),
+                    secs(r.detection_delay_max_s),
+                    r.false_alarms.map_or("--".to_string(), |n| n.to_string()),
+                ]);
+            }
+            t.row(cells);
         }
         let mut s = format!(
             "Table I in simulation: {} on {}, {} seeds per scenario (paper: hardware, 5 repetitions)\n",

@@ -6,7 +6,8 @@ use clap::Args;
 use serde::Serialize;
 
 use super::{parse_degrade, CommonArgs, ControlArgs};
-use crate::plant::SpeedFactor;
+use crate::detector::DetectorConfig;
+use crate::plant::{SpeedFactor, TimedFailure};
 use crate::table_one::{scenario_plant, Condition, Disturbance};
 use crate::tracking::{run_track, LoopMode, TrackConfig, TrackResult};
 use crate::CliError;
@@ -73,6 +74,17 @@ pub struct TrackArgs {
     /// Unmodelled degradation ROLLER:FACTOR, 1-based (e.g. 6:0.66)
     #[arg(long, value_name = "R:F")]
     pub degrade: Vec<String>,
+    /// Mid-run failure ROLLER:TIME, 1-based roller, time in s (e.g. 1:10.0); known to the
+    /// controller from the start unless --unaware or --detect
+    #[arg(long = "fail-at", value_name = "R:T")]
+    pub fail_at: Vec<String>,
+    /// Detect failed rollers and speed factors online from the encoders and compensate them
+    /// (the controller is told nothing: implies --unaware)
+    #[arg(long)]
+    pub detect: bool,
+    /// Detection interval T (s): a roller commanded but not responding for T is flagged
+    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval)]
+    pub detect_interval: f64,
     /// Seed of the simulated robot's disturbances
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -105,6 +117,65 @@ pub struct TrackReport {
     pub median_solve_us: f64,
     /// Backend.
     pub solver: String,
+    /// Failures the detector flagged (empty without `--detect`).
+    pub detections: Vec<DetectionReport>,
+    /// Final speed-factor estimates (empty without `--detect`).
+    pub speed_factors: Vec<SpeedFactorReport>,
+}
+
+/// A detected failure in the `--json` report.
+#[derive(Debug, Clone, Serialize)]
+pub struct DetectionReport {
+    /// Roller label (R1 …).
+    pub roller: String,
+    /// Time of detection (s).
+    pub time_s: f64,
+    /// Period whose readings decided it (0-based).
+    pub period: usize,
+    /// Delay from the injected failure of that roller (s), if one was injected.
+    pub delay_s: Option<f64>,
+}
+
+/// A speed-factor estimate in the `--json` report.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpeedFactorReport {
+    /// Roller label (R1 …).
+    pub roller: String,
+    /// Estimated factor.
+    pub factor: f64,
+    /// Its standard error.
+    pub standard_error: f64,
+    /// Whether the estimate is confident.
+    pub confident: bool,
+    /// Whether the roller was flagged failed (its estimate is then frozen at the detection).
+    pub flagged_failed: bool,
+    /// The plant's true factor (simulation ground truth; 0 for a failed roller).
+    pub true_factor: f64,
+}
+
+/// Parse `--fail-at R:T` entries (1-based roller, time ≥ 0 s) into mid-run failures.
+pub fn parse_fail_at(
+    entries: &[String],
+    truss: &truss_model::Truss,
+) -> Result<Vec<TimedFailure>, CliError> {
+    entries
+        .iter()
+        .map(|e| {
+            let bad = || CliError::Input {
+                message: format!("--fail-at {e:?}: expected ROLLER:TIME, e.g. 1:10.0"),
+            };
+            let (r, t) = e.split_once(':').ok_or_else(bad)?;
+            let r: usize = r.trim().parse().map_err(|_| bad())?;
+            let time: f64 = t.trim().parse().map_err(|_| bad())?;
+            if !(time.is_finite() && time >= 0.0) {
+                return Err(CliError::Input {
+                    message: format!("--fail-at {e:?}: the time must be finite and ≥ 0 s"),
+                });
+            }
+            let roller = truss.roller_indices(&[r])?[0];
+            Ok(TimedFailure { roller, time })
+        })
+        .collect()
 }
 
 /// Build the tracking configuration from the arguments.
@@ -123,14 +194,38 @@ pub fn track_config(args: &TrackArgs, truss: &truss_model::Truss) -> Result<Trac
             None => plant.speed_factors.push(SpeedFactor { roller, factor }),
         }
     }
+    plant.failures_at = parse_fail_at(&args.fail_at, truss)?;
+    for (k, f) in plant.failures_at.iter().enumerate() {
+        if plant.failures_at[..k].iter().any(|g| g.roller == f.roller) {
+            return Err(CliError::Input {
+                message: format!("--fail-at: roller R{} is listed twice", f.roller + 1),
+            });
+        }
+    }
     if !(args.side.is_finite() && args.side > 0.0) {
         return Err(CliError::Input {
             message: format!("--side {} must be positive", args.side),
         });
     }
+    if !(args.detect_interval.is_finite() && args.detect_interval > 0.0) {
+        return Err(CliError::Input {
+            message: format!(
+                "--detect-interval {} must be positive",
+                args.detect_interval
+            ),
+        });
+    }
+    let detector = args.detect.then(|| {
+        DetectorConfig {
+            interval: args.detect_interval,
+            ..DetectorConfig::default()
+        }
+        .for_plant(&plant)
+    });
     Ok(TrackConfig {
         mode: args.mode,
-        failure_aware: !args.unaware,
+        failure_aware: !args.unaware && !args.detect,
+        detector,
         controller: args.control.config(),
         plant,
         side: args.side,
@@ -155,15 +250,22 @@ pub fn run(args: &TrackArgs, out: &mut dyn Write) -> Result<(), CliError> {
             "track",
         )?;
     }
-    let report = report(&result, &args.control.solver);
+    let report = report(&result, &config, &args.control.solver);
     args.common.print(out, &report, || {
+        let awareness = if config.detector.is_some() {
+            "detecting failures online"
+        } else if config.failure_aware {
+            "failure-aware"
+        } else {
+            "failure-unaware"
+        };
         let mut s = format!(
             "{} loop, {}: RMSE {:.1} mm over {} periods ({} halted), {} of 5 corners{}, endpoint ({}) mm, min σ_crit {:.4}, median solve {:.0} µs\n",
             match config.mode {
                 LoopMode::Open => "open",
                 LoopMode::Closed => "closed",
             },
-            if config.failure_aware { "failure-aware" } else { "failure-unaware" },
+            awareness,
             report.rmse_mm,
             report.steps,
             report.halted_steps,
@@ -176,6 +278,39 @@ pub fn run(args: &TrackArgs, out: &mut dyn Write) -> Result<(), CliError> {
         for h in &result.halts {
             s += &format!("  halted at period {}: {}\n", h.step, h.reason);
         }
+        for d in &report.detections {
+            s += &format!(
+                "  {} detected failed at t = {:.1} s (period {}){}\n",
+                d.roller,
+                d.time_s,
+                d.period,
+                d.delay_s
+                    .map_or(" — no failure was injected".to_string(), |v| format!(
+                        ", {v:.1} s after the failure"
+                    ))
+            );
+        }
+        if !report.speed_factors.is_empty() {
+            let list: Vec<String> = report
+                .speed_factors
+                .iter()
+                .map(|f| {
+                    if f.flagged_failed {
+                        format!("{} failed", f.roller)
+                    } else {
+                        format!(
+                            "{} {:.3} (±{:.4}{}, true {:.3})",
+                            f.roller,
+                            f.factor,
+                            f.standard_error,
+                            if f.confident { "" } else { ", not confident" },
+                            f.true_factor
+                        )
+                    }
+                })
+                .collect();
+            s += &format!("  speed factors: {}\n", list.join(", "));
+        }
         for p in &written {
             s += &format!("wrote {}\n", p.display());
         }
@@ -183,7 +318,19 @@ pub fn run(args: &TrackArgs, out: &mut dyn Write) -> Result<(), CliError> {
     })
 }
 
-fn report(r: &TrackResult, solver: &str) -> TrackReport {
+fn report(r: &TrackResult, config: &TrackConfig, solver: &str) -> TrackReport {
+    let plant = &config.plant;
+    let true_factor = |i: usize| {
+        if plant.failed.contains(&i) || plant.failures_at.iter().any(|f| f.roller == i) {
+            0.0
+        } else {
+            plant
+                .speed_factors
+                .iter()
+                .find(|s| s.roller == i)
+                .map_or(1.0, |s| s.factor)
+        }
+    };
     TrackReport {
         rmse_mm: r.rmse_mm,
         endpoint_mm: r.endpoint.iter().map(|v| v * 1e3).collect(),
@@ -194,5 +341,33 @@ fn report(r: &TrackResult, solver: &str) -> TrackReport {
         corners_reached: r.corners_reached,
         median_solve_us: r.median_solve_us,
         solver: solver.to_string(),
+        detections: r
+            .detections
+            .iter()
+            .map(|d| DetectionReport {
+                roller: format!("R{}", d.roller + 1),
+                time_s: d.time,
+                period: d.period,
+                delay_s: plant
+                    .failures_at
+                    .iter()
+                    .find(|f| f.roller == d.roller)
+                    .map(|f| f.time)
+                    .or_else(|| plant.failed.contains(&d.roller).then_some(0.0))
+                    .map(|t| d.time - t),
+            })
+            .collect(),
+        speed_factors: r
+            .speed_factors
+            .iter()
+            .map(|f| SpeedFactorReport {
+                roller: format!("R{}", f.roller + 1),
+                factor: f.factor,
+                standard_error: f.standard_error,
+                confident: f.confident,
+                flagged_failed: r.detections.iter().any(|d| d.roller == f.roller),
+                true_factor: true_factor(f.roller),
+            })
+            .collect(),
     }
 }
