@@ -1,15 +1,15 @@
 //! The NLP side of the backend: the nonlinear rows at a point, violations, the ℓ1 merit, the
-//! consistency check of the linear equalities and the curvature estimate of the proximal metric.
+//! consistency check of the linear equalities and the quasi-Newton proximal metric.
 
-use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use nalgebra::{DMatrix, DVector};
 use truss_opt::{NlpProblem, Result};
 
 use super::qp::Shape;
 
 /// Relative rank cutoff of the equality-consistency check (as in [`truss_opt::KktOracle`]).
 const RANK_CUTOFF: f64 = 1e-12;
-/// Forward-difference step of the curvature estimate, relative to max(1, ‖z‖∞).
-const FD_STEP: f64 = 1e-7;
+/// H counts as flat along s when sᵀHs ≤ this · ‖s‖² · max(1, ‖H‖max).
+const BFGS_FLAT: f64 = 1e-12;
 
 /// g, h and their Jacobians at one point.
 #[derive(Debug, Clone, Default)]
@@ -124,89 +124,56 @@ pub(super) fn equalities_consistent(problem: &dyn NlpProblem, tol: f64) -> bool 
     (b - projected).amax() <= tol * b.amax().max(1.0)
 }
 
-/// The proximal metric W (module docs): the curvature the QP model lacks,
-/// W = Σ_j y_j ∇²c_j(z) over the nonlinear rows (OSQP's sign of y), restricted to the null
-/// space N of A_eq — every step after the first stays in it, as the QP satisfies the
-/// equalities exactly — by forward differences of the Jacobians along each column of N
-/// (r = dim N evaluations), symmetrised, with its eigenvalues clipped to [0, cap] so that the QP
-/// stays convex, and lifted back, W = N W_r Nᵀ.
+/// The proximal metric W (module docs): the curvature of the nonlinear rows' Lagrangian term,
+/// Σ_j y_j ∇²c_j (OSQP's sign of y), which the linearisation drops. H = P + W is updated by
+/// Powell's damped BFGS formula from the secant pair of each accepted step, s and
+/// y_L = P s + (J(z + s) − J(z))ᵀy, so that it needs no extra evaluations; damping keeps H
+/// positive semidefinite (a convex QP), and W is reset to 0 if it leaves [−cap, cap].
 #[derive(Debug, Clone, Default)]
 pub(super) struct CurvatureMetric {
-    /// W (n × n).
+    /// W (n × n, symmetric); P + W is positive semidefinite.
     pub w: DMatrix<f64>,
-    /// Orthonormal basis N of the null space of A_eq (n × r); the identity without equalities.
-    basis: DMatrix<f64>,
-    /// Scratch evaluation at a probe point.
-    probe: NonlinearEval,
 }
 
 impl CurvatureMetric {
-    /// Zero W and the basis of this problem's equalities (once per call).
-    pub fn reset(&mut self, problem: &dyn NlpProblem, s: Shape) {
-        if self.w.shape() != (s.n, s.n) {
-            self.w = DMatrix::zeros(s.n, s.n);
+    /// W = 0 for `n` variables.
+    pub fn reset(&mut self, n: usize) {
+        if self.w.shape() != (n, n) {
+            self.w = DMatrix::zeros(n, n);
         }
-        self.w.fill(0.0);
-        self.probe.resize(s);
-        if s.nonlinear_rows() > 0 {
-            self.basis = null_space(problem.a_eq());
-        }
-    }
-
-    /// W = 0 (a new run).
-    pub fn clear(&mut self) {
         self.w.fill(0.0);
     }
 
-    /// Re-estimate W at z, the rows there in `at`, with the multipliers (`y_g`, `y_h`). W is
-    /// zero when every multiplier is zero or a probe is not finite.
-    pub fn update(
-        &mut self,
-        problem: &dyn NlpProblem,
-        z: &DVector<f64>,
-        at: &NonlinearEval,
-        (y_g, y_h): (&[f64], &[f64]),
-        cap: f64,
-    ) -> Result<()> {
-        self.w.fill(0.0);
-        let r = self.basis.ncols();
-        if r == 0 || y_g.iter().chain(y_h).all(|&y| y == 0.0) {
-            return Ok(());
+    /// Damped BFGS update of H = P + W with the step s and the Lagrangian-gradient change y_L.
+    /// Skipped when s is negligible or H is flat along s.
+    pub fn update(&mut self, p: &DMatrix<f64>, s: &DVector<f64>, y_l: &DVector<f64>, cap: f64) {
+        let h = p + &self.w;
+        let hs = &h * s;
+        let shs = s.dot(&hs);
+        let ss = s.norm_squared();
+        // Written so that a NaN also skips the update.
+        let informative = ss > 0.0 && shs > BFGS_FLAT * ss * h.amax().max(1.0);
+        if !informative {
+            return;
         }
-        let step = FD_STEP * z.amax().max(1.0);
-        let mut wr = DMatrix::zeros(r, r);
-        for i in 0..r {
-            let zp = z + self.basis.column(i) * step;
-            if !self.probe.evaluate(problem, &zp)? {
-                return Ok(());
-            }
-            let change = at.jacobian_change(&self.probe, y_g, y_h) / step;
-            wr.set_column(i, &self.basis.tr_mul(&change));
+        // Powell's damping (Nocedal & Wright, Procedure 18.2).
+        let sy = s.dot(y_l);
+        let theta = if sy >= 0.2 * shs {
+            1.0
+        } else {
+            0.8 * shs / (shs - sy)
+        };
+        let r = y_l * theta + &hs * (1.0 - theta);
+        let sr = s.dot(&r);
+        let curved = sr > 0.0;
+        if !curved {
+            return;
         }
-        let eig = SymmetricEigen::new((&wr + wr.transpose()) * 0.5);
-        let clipped = eig.eigenvalues.map(|l| l.clamp(0.0, cap));
-        let lift = &self.basis * &eig.eigenvectors;
-        self.w = &lift * DMatrix::from_diagonal(&clipped) * lift.transpose();
-        Ok(())
+        let updated = h - (&hs * hs.transpose()) / shs + (&r * r.transpose()) / sr - p;
+        self.w = if updated.iter().all(|v| v.is_finite()) && updated.amax() <= cap {
+            (&updated + updated.transpose()) * 0.5
+        } else {
+            DMatrix::zeros(p.nrows(), p.ncols())
+        };
     }
-}
-
-/// An orthonormal basis (n × r) of the null space of `a` (the identity when `a` has no rows).
-fn null_space(a: &DMatrix<f64>) -> DMatrix<f64> {
-    let n = a.ncols();
-    if a.nrows() == 0 {
-        return DMatrix::identity(n, n);
-    }
-    // Pad to at least n rows so that the SVD returns every right singular vector.
-    let mut padded = DMatrix::zeros(a.nrows().max(n), n);
-    padded.rows_mut(0, a.nrows()).copy_from(a);
-    let svd = padded.svd(false, true);
-    let Some(v_t) = svd.v_t.as_ref() else {
-        return DMatrix::identity(n, n);
-    };
-    let cutoff = RANK_CUTOFF * svd.singular_values.max().max(1.0);
-    let free: Vec<usize> = (0..svd.singular_values.len())
-        .filter(|&k| svd.singular_values[k] <= cutoff)
-        .collect();
-    DMatrix::from_fn(n, free.len(), |i, j| v_t[(free[j], i)])
 }
