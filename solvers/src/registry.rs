@@ -7,7 +7,7 @@ use truss_opt::{NlpSolver, SolverSettings};
 pub const ALL_BACKENDS: [&str; 4] = ["sqp-clarabel", "osqp-linearised", "argmin", "nlopt-slsqp"];
 
 /// The default backend (the fastest on testbed-2d in `truss bench`).
-pub const DEFAULT_BACKEND: &str = "nlopt-slsqp";
+pub const DEFAULT_BACKEND: &str = "sqp-clarabel";
 
 /// An unknown or not-compiled-in backend name.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]

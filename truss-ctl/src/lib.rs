@@ -5,8 +5,11 @@
 //! [`cli::run`] executes a subcommand, and every failure is a [`CliError`] whose message is
 //! one line.
 
+pub mod analysis;
+pub mod bench;
 pub mod cli;
 pub mod controller;
+pub mod detector;
 mod error;
 pub mod estimator;
 pub mod figures;
@@ -15,9 +18,15 @@ pub mod plant;
 pub mod table_one;
 pub mod tracking;
 
+pub use detector::{
+    DetectorConfig, DetectorError, FailureDetection, FailureDetector, SpeedFactorEstimate,
+    WindowTest,
+};
 pub use error::CliError;
 pub use estimator::{
     Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator, Integrator,
     OpenLoopEstimator,
 };
-pub use plant::{EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor};
+pub use plant::{
+    EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor, TimedFailure,
+};

@@ -387,14 +387,28 @@ impl<'a> Problem<'a> {
         }
         let eq_res = &s.a_eq * z - &s.b_eq;
         let in_res = &s.a_in * z - &s.b_in;
-        let mut g = DVector::zeros(s.n_nonlinear);
-        let mut jac = DMatrix::zeros(s.n_nonlinear, s.n);
-        if s.n_nonlinear > 0 {
+        let independent = self
+            .pieces
+            .iter()
+            .zip(&s.rows)
+            .map(|(piece, r)| piece.independent_violation(&s.ctx, &r.vars, z))
+            .collect::<Result<Vec<_>>>()?;
+        // The nonlinear rows are evaluated only when some piece that has them measures its
+        // violation from them (the barrier has its own measure, a fresh SVD at x⁺, so for the
+        // paper's problem this saves one evaluation, i.e. one SVD of R(x⁺), per solve).
+        let rows_needed = s
+            .rows
+            .iter()
+            .zip(&independent)
+            .any(|(r, v)| v.is_none() && !r.nonlinear.is_empty());
+        let mut g = DVector::zeros(if rows_needed { s.n_nonlinear } else { 0 });
+        if rows_needed {
+            let mut jac = DMatrix::zeros(s.n_nonlinear, s.n);
             self.nonlinear(z, &mut g, &mut jac)?;
         }
         let mut out = Vec::with_capacity(self.pieces.len());
-        for (piece, r) in self.pieces.iter().zip(&s.rows) {
-            let worst = match piece.independent_violation(&s.ctx, &r.vars, z)? {
+        for ((piece, r), measured) in self.pieces.iter().zip(&s.rows).zip(independent) {
+            let worst = match measured {
                 Some(v) => v,
                 None => {
                     let e = r.eq.clone().map(|i| eq_res[i].abs()).fold(0.0, f64::max);

@@ -7,22 +7,28 @@
 //! stdout instead of text; `--out DIR` also writes data files (CSV) there. Roller labels
 //! are 1-based (R1 …) and vertex labels are those of the truss, as in the paper.
 
+mod bench;
 mod control_args;
 mod figures_out;
 mod inspect;
+mod manipulability;
 mod step;
 mod table;
 mod table_cmd;
 mod track;
+mod workspace;
 
+pub use bench::{BenchArgs, ScalingJson};
 pub use control_args::{parse_degrade, ControlArgs};
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
+pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
 pub use step::{StepArgs, StepReport};
 pub use table::Table;
 pub use table_cmd::{TableArgs, TableReport};
 pub use track::{DisturbanceArgs, TrackArgs, TrackReport};
+pub use workspace::{WorkspaceArgs, WorkspaceReport};
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -56,6 +62,13 @@ pub enum Command {
     Track(TrackArgs),
     /// The paper's Table I scenarios in simulation
     Table(TableArgs),
+    /// Manipulability and condition number along the square path, each roller failed in turn
+    Manipulability(ManipulabilityArgs),
+    /// Per-step solve time per backend (median, mean, p99, max), or the scaling study
+    Bench(BenchArgs),
+    /// Workspace of the target by radial sweeps and the reachability program, per roller
+    /// failure, and the DTCBF against the fixed threshold
+    Workspace(WorkspaceArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -166,6 +179,9 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Step(args) => step::run(args, out),
         Command::Track(args) => track::run(args, out),
         Command::Table(args) => table_cmd::run(args, out),
+        Command::Manipulability(args) => manipulability::run(args, out),
+        Command::Bench(args) => bench::run(args, out),
+        Command::Workspace(args) => workspace::run(args, out),
     }
 }
 

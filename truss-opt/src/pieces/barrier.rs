@@ -126,12 +126,37 @@ impl Barrier {
     /// h(x⁺) for a candidate ẋ, by a fresh SVD.
     pub fn h_next(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<f64> {
         let xp = self.predict(ctx, xdot)?;
-        Ok(ctx.truss.sigma_crit(&xp)? - self.sigma_min)
+        Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min)
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
         Ok(ctx.spectrum()?.cluster(self.cluster_tol))
     }
+}
+
+/// σ_crit(R(x)) from the singular values alone: the value of [`truss_model::Truss::sigma_crit`]
+/// (same SVD, same ordering and structural-zero count as [`RigiditySpectrum::from_matrix`];
+/// nalgebra's singular values do not depend on whether the vectors are accumulated), without
+/// accumulating U and V, which is most of the cost of the SVD on large trusses.
+fn sigma_crit_values_only(truss: &truss_model::Truss, x: &DVector<f64>) -> Result<f64> {
+    let r = truss.rigidity_matrix(x)?;
+    let (m, n) = (r.nrows(), truss.num_coords());
+    let mut values: Vec<f64> = r
+        .svd(false, false)
+        .singular_values
+        .iter()
+        .copied()
+        .collect();
+    values.sort_by(f64::total_cmp);
+    // Zeros implied by the shape (R has min(m, n) singular values; n − min are missing).
+    let implied = n - m.min(n);
+    let skip = truss.num_rigid_modes().saturating_sub(implied);
+    values
+        .get(skip)
+        .copied()
+        .ok_or(OptError::Model(truss_model::ModelError::SingularPose {
+            sigma: 0.0,
+        }))
 }
 
 impl ConstraintSet for Barrier {
@@ -230,5 +255,40 @@ impl ConstraintSet for Barrier {
             Err(OptError::Model(_)) => Ok(Some(c)),
             Err(e) => Err(e),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The values-only σ_crit used by `h_next` equals `Truss::sigma_crit` bit for bit, at
+    /// nominal, generic and repeated-σ poses of 2D and 3D trusses.
+    #[test]
+    fn values_only_sigma_crit_equals_the_full_svd() -> Result<()> {
+        for name in [
+            "testbed-2d",
+            "octahedron-3d",
+            "strip-11",
+            "lattice-4",
+            "octahedron-chain-3",
+        ] {
+            let truss = truss_model::named(name)?;
+            for k in 0..4 {
+                // Nominal (repeated σ on the presets) and perturbed, generic poses.
+                let x = truss.nominal_pose()
+                    + DVector::from_fn(truss.num_coords(), |i, _| {
+                        0.02 * k as f64 * ((i * 7 + k) as f64).sin()
+                    });
+                let full = truss.sigma_crit(&x)?;
+                let fast = sigma_crit_values_only(&truss, &x)?;
+                assert_eq!(
+                    full.to_bits(),
+                    fast.to_bits(),
+                    "{name} pose {k}: {full} vs {fast}"
+                );
+            }
+        }
+        Ok(())
     }
 }

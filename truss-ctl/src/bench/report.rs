@@ -1,0 +1,256 @@
+//! The `truss bench` report: per backend, the square-path timing and the fixed-problem
+//! timings, ratios to the fastest backend and to the paper's SciPy timing.
+
+use serde::Serialize;
+use solvers::truss_opt::NlpSolver;
+use truss_model::Truss;
+
+use super::cases::{near_boundary_case, nominal_case, StepCase};
+use super::measure::{time_case, time_square_path, CaseTiming, PathTiming};
+use super::BenchError;
+use crate::table_one::{scenario_plant, Condition, Disturbance};
+use crate::tracking::TrackConfig;
+
+/// The paper's solve times (SciPy SLSQP, 100-iteration cap), µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PaperTiming {
+    /// Median: 27 ms.
+    pub median_us: f64,
+    /// Mean: 33 ms.
+    pub mean_us: f64,
+    /// 99th percentile: 120 ms.
+    pub p99_us: f64,
+}
+
+/// The paper's reported timing.
+pub const PAPER: PaperTiming = PaperTiming {
+    median_us: 27_000.0,
+    mean_us: 33_000.0,
+    p99_us: 120_000.0,
+};
+
+/// How many times faster than the paper a backend's square-path solves are (paper / ours).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PaperSpeedup {
+    /// Paper median / our median.
+    pub median: f64,
+    /// Paper mean / our mean.
+    pub mean: f64,
+    /// Paper p99 / our p99.
+    pub p99: f64,
+}
+
+/// Which linear algebra a backend factorises its systems with.
+pub fn uses_sparse_factorisation(solver: &str) -> bool {
+    matches!(solver, "sqp-clarabel" | "osqp-linearised")
+}
+
+/// One backend's results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BackendBench {
+    /// Backend name.
+    pub solver: String,
+    /// Whether its QP/KKT systems are factorised sparse (Clarabel's and OSQP's QDLDL) or
+    /// dense (nalgebra, NLopt's SLSQP).
+    pub sparse_factorisation: bool,
+    /// Every step of the square-path runs.
+    pub square_path: PathTiming,
+    /// The fixed step problems.
+    pub fixed: Vec<CaseTiming>,
+    /// Square-path median solve time over the fastest backend's.
+    pub ratio_to_fastest: Option<f64>,
+    /// Paper timing over ours (square path).
+    pub paper_speedup: Option<PaperSpeedup>,
+}
+
+/// The whole `truss bench` report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BenchReport {
+    /// Truss name.
+    pub truss: String,
+    /// Dimension D.
+    pub dim: usize,
+    /// Number of pose coordinates D·N.
+    pub num_coords: usize,
+    /// Triangles (tubes).
+    pub triangles: usize,
+    /// Active rollers.
+    pub rollers: usize,
+    /// Logical CPUs visible to the process (the runs themselves use one thread).
+    pub cpus: usize,
+    /// Timed solves per fixed problem.
+    pub repeats: usize,
+    /// The paper's timing.
+    pub paper: PaperTiming,
+    /// Backend with the smallest square-path median solve time.
+    pub fastest: Option<String>,
+    /// Per backend.
+    pub backends: Vec<BackendBench>,
+}
+
+/// What `truss bench` measures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchOptions {
+    /// Backends to run (registry names).
+    pub solvers: Vec<String>,
+    /// Cap on the steps of each square-path run (None: the full run).
+    pub steps: Option<usize>,
+    /// Square-path runs timed. Default 3.
+    pub runs: usize,
+    /// Timed solves per fixed problem. Default 200.
+    pub repeats: usize,
+    /// Untimed solves before them. Default 20.
+    pub warmup: usize,
+    /// Failure set of the fixed problems "with failures" (0-based; empty: only the
+    /// failure-free ones). Default R1.
+    pub failures: Vec<usize>,
+    /// The closed-loop run (default: closed loop, failure-aware, all rollers on, the paper's
+    /// disturbance profile, seed 1).
+    pub track: TrackConfig,
+}
+
+impl BenchOptions {
+    /// Defaults for `truss` (the track configuration depends on the truss's rollers).
+    pub fn new(truss: &Truss) -> Self {
+        Self {
+            solvers: solvers::available().iter().map(|s| s.to_string()).collect(),
+            steps: None,
+            runs: 3,
+            repeats: 200,
+            warmup: 20,
+            failures: vec![0],
+            track: default_track(truss),
+        }
+    }
+}
+
+/// The square-path configuration of `truss bench`: closed loop, failure-aware, all rollers
+/// on, the paper's disturbance profile, seed 1.
+pub fn default_track(truss: &Truss) -> TrackConfig {
+    TrackConfig {
+        plant: scenario_plant(truss, Condition::AllOn, &Disturbance::default(), 1),
+        ..TrackConfig::default()
+    }
+}
+
+/// The fixed cases of `truss bench`: nominal and near-boundary, without failures and with
+/// `failures` (when non-empty); the near-boundary poses are checked active with
+/// `reference`.
+pub fn bench_cases(
+    truss: &Truss,
+    options: &BenchOptions,
+    reference: &mut dyn NlpSolver,
+) -> Result<Vec<StepCase>, BenchError> {
+    let mut sets = vec![Vec::new()];
+    if !options.failures.is_empty() {
+        sets.push(options.failures.clone());
+    }
+    let mut cases = Vec::new();
+    for f in &sets {
+        cases.push(nominal_case(truss, f)?);
+    }
+    if options.track.controller.barrier {
+        for f in &sets {
+            cases.push(near_boundary_case(
+                truss,
+                f,
+                &options.track.controller,
+                reference,
+            )?);
+        }
+    }
+    Ok(cases)
+}
+
+/// The reference backend that near-boundary cases are checked with: the default backend,
+/// or the first compiled-in one.
+pub fn reference_backend() -> Result<Box<dyn NlpSolver>, BenchError> {
+    let name = if solvers::available().contains(&solvers::DEFAULT_BACKEND) {
+        solvers::DEFAULT_BACKEND
+    } else {
+        solvers::available()
+            .first()
+            .copied()
+            .unwrap_or(solvers::DEFAULT_BACKEND)
+    };
+    Ok(solvers::backend(name)?)
+}
+
+/// Run `truss bench` on `truss`.
+pub fn run_bench(truss: &Truss, options: &BenchOptions) -> Result<BenchReport, BenchError> {
+    truss.roller_indices(&options.failures.iter().map(|i| i + 1).collect::<Vec<_>>())?;
+    let mut reference = reference_backend()?;
+    let cases = bench_cases(truss, options, reference.as_mut())?;
+    let mut backends = Vec::with_capacity(options.solvers.len());
+    for name in &options.solvers {
+        let mut solver = solvers::backend(name)?;
+        let mut fixed = Vec::with_capacity(cases.len());
+        for case in &cases {
+            fixed.push(time_case(
+                truss,
+                case,
+                &options.track.controller,
+                solver.as_mut(),
+                options.warmup,
+                options.repeats,
+            )?);
+        }
+        let square_path =
+            time_square_path(truss, &options.track, name, options.runs, options.steps)?;
+        backends.push(BackendBench {
+            solver: name.clone(),
+            sparse_factorisation: uses_sparse_factorisation(name),
+            paper_speedup: square_path.solve.map(|s| PaperSpeedup {
+                median: PAPER.median_us / s.median_us,
+                mean: PAPER.mean_us / s.mean_us,
+                p99: PAPER.p99_us / s.p99_us,
+            }),
+            square_path,
+            fixed,
+            ratio_to_fastest: None,
+        });
+    }
+    let fastest = fill_ratios(&mut backends);
+    Ok(BenchReport {
+        truss: truss.name().to_string(),
+        dim: truss.dim(),
+        num_coords: truss.num_coords(),
+        triangles: truss.num_triangles(),
+        rollers: truss.num_rollers(),
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        repeats: options.repeats,
+        paper: PAPER,
+        fastest,
+        backends,
+    })
+}
+
+/// Fill the ratios to the fastest backend (square path, and per fixed case); returns the
+/// fastest backend's name.
+pub fn fill_ratios(backends: &mut [BackendBench]) -> Option<String> {
+    let median = |b: &BackendBench| b.square_path.solve.map(|s| s.median_us);
+    let best = backends
+        .iter()
+        .filter_map(|b| median(b).map(|m| (m, b.solver.clone())))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((m, _)) = &best {
+        for b in backends.iter_mut() {
+            b.ratio_to_fastest = median(b).map(|v| v / m);
+        }
+    }
+    let cases = backends.first().map_or(0, |b| b.fixed.len());
+    for k in 0..cases {
+        let best_case = backends
+            .iter()
+            .filter_map(|b| b.fixed.get(k).and_then(|c| c.solve).map(|s| s.median_us))
+            .min_by(f64::total_cmp);
+        if let Some(m) = best_case {
+            for b in backends.iter_mut() {
+                if let Some(c) = b.fixed.get_mut(k) {
+                    c.ratio_to_fastest = c.solve.map(|s| s.median_us / m);
+                }
+            }
+        }
+    }
+    best.map(|(_, name)| name)
+}

@@ -1,0 +1,466 @@
+//! `truss bench`: per-step solve time per backend (SPEC §5, issue 7), or with `--scaling` the
+//! scaling study over truss sizes. The measurements are [`crate::bench`]'s.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+use serde::Serialize;
+
+use super::{write_output_file, CommonArgs, Table};
+use crate::bench::{
+    run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
+    ScalingOptions, ScalingReport, TimeSummary, PAPER,
+};
+use crate::CliError;
+
+/// Arguments of `truss bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Truss selection and output options.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Backend to time, a comma-separated list, or "all"
+    #[arg(long, value_name = "NAME|all", default_value = "all")]
+    pub solver: String,
+    /// Cap on the control steps of each square-path run [default: the full run]
+    #[arg(long, value_name = "N")]
+    pub steps: Option<usize>,
+    /// Square-path runs timed (after one untimed warm-up run)
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// Timed solves of each fixed step problem (nominal, near-boundary)
+    #[arg(long, default_value_t = 200)]
+    pub repeats: usize,
+    /// Untimed solves before them
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    /// Failure set of the fixed problems "with failures", 1-based labels (e.g. 1,4)
+    #[arg(long, value_delimiter = ',', value_name = "R,..", default_value = "1")]
+    pub broken: Vec<usize>,
+    /// Only the failure-free fixed problems
+    #[arg(long = "no-failures")]
+    pub no_failures: bool,
+    /// Leave the DTCBF piece out (no near-boundary problems then)
+    #[arg(long = "no-barrier")]
+    pub no_barrier: bool,
+    /// Run the scaling study (strips, lattices, octahedron chains) instead; --preset and
+    /// --truss are then ignored
+    #[arg(long)]
+    pub scaling: bool,
+    /// Scaling: largest truss, in triangles
+    #[arg(long = "max-triangles", default_value_t = 250)]
+    pub max_triangles: usize,
+    /// Scaling: timed solves per point
+    #[arg(long = "point-repeats", default_value_t = 21)]
+    pub point_repeats: usize,
+    /// Scaling: budget on a point's median step time (ms); larger sizes are skipped above it
+    #[arg(long = "budget-ms", default_value_t = 200.0)]
+    pub budget_ms: f64,
+}
+
+impl BenchArgs {
+    fn solvers(&self) -> Result<Vec<String>, CliError> {
+        if self.solver == "all" {
+            return Ok(solvers::available().iter().map(|s| s.to_string()).collect());
+        }
+        let names: Vec<String> = self
+            .solver
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .collect();
+        for n in &names {
+            solvers::backend(n)?;
+        }
+        if names.is_empty() {
+            return Err(CliError::Input {
+                message: "--solver: give a backend name, a list, or all".into(),
+            });
+        }
+        Ok(names)
+    }
+}
+
+/// Run `truss bench`.
+pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let solvers = args.solvers()?;
+    if args.runs == 0 || args.repeats == 0 || args.point_repeats == 0 {
+        return Err(CliError::Input {
+            message: "--runs, --repeats and --point-repeats must be at least 1".into(),
+        });
+    }
+    if args.steps == Some(0) {
+        return Err(CliError::Input {
+            message: "--steps must be at least 1".into(),
+        });
+    }
+    if !(args.budget_ms.is_finite() && args.budget_ms > 0.0) {
+        return Err(CliError::Input {
+            message: "--budget-ms must be positive".into(),
+        });
+    }
+    if args.scaling {
+        return run_scaling_study(args, solvers, out);
+    }
+    let truss = args.common.truss.load()?;
+    let mut options = BenchOptions::new(&truss);
+    options.solvers = solvers;
+    options.steps = args.steps;
+    options.runs = args.runs;
+    options.repeats = args.repeats;
+    options.warmup = args.warmup;
+    options.track.controller.barrier = !args.no_barrier;
+    options.failures = if args.no_failures {
+        Vec::new()
+    } else {
+        truss.roller_indices(&args.broken)?
+    };
+    let report = run_bench(&truss, &options).map_err(bench_error)?;
+    if let Some(dir) = &args.common.out {
+        write_output_file(dir, "bench.csv", &bench_csv(&report))?;
+    }
+    args.common.print(out, &report, || bench_text(&report))
+}
+
+fn bench_error(e: crate::bench::BenchError) -> CliError {
+    use crate::bench::BenchError as B;
+    match e {
+        B::Opt(o) => o.into(),
+        B::Model(m) => CliError::Model(m),
+        B::Solver(s) => CliError::UnknownSolver(s),
+        B::Track(t) => CliError::Track(t),
+        other => CliError::Input {
+            message: other.to_string(),
+        },
+    }
+}
+
+fn us(v: f64) -> String {
+    if v >= 1e4 {
+        format!("{:.0}", v)
+    } else {
+        format!("{:.1}", v)
+    }
+}
+
+fn time_cells(s: Option<TimeSummary>) -> Vec<String> {
+    match s {
+        Some(s) => vec![us(s.median_us), us(s.mean_us), us(s.p99_us), us(s.max_us)],
+        None => vec!["-".into(); 4],
+    }
+}
+
+fn ratio(r: Option<f64>) -> String {
+    r.map_or_else(|| "-".into(), |r| format!("{r:.2}"))
+}
+
+/// The human-readable report.
+pub fn bench_text(r: &BenchReport) -> String {
+    let mut s = format!(
+        "truss bench: {} ({}D, DN = {}, {} triangles, {} rollers), one thread, {} CPUs visible\n\
+         times per control step in µs; solve = backend call, step = assembly + call + verification\n\n",
+        r.truss, r.dim, r.num_coords, r.triangles, r.rollers, r.cpus
+    );
+    if let Some(first) = r.backends.first() {
+        let p = &first.square_path;
+        s += &format!(
+            "square path, closed loop ({} run(s), {} steps{}):\n",
+            p.runs,
+            p.steps,
+            p.steps_cap
+                .map_or_else(String::new, |c| format!(", at most {c} per run"))
+        );
+    }
+    let mut t = Table::new(
+        &[
+            "solver",
+            "median",
+            "mean",
+            "p99",
+            "max",
+            "step med",
+            "step p99",
+            "iters med",
+            "iters max",
+            "solved",
+            "halted",
+            "barrier on",
+            "×fastest",
+            "sparse",
+        ],
+        &[
+            false, true, true, true, true, true, true, true, true, true, true, true, true, false,
+        ],
+    );
+    for b in &r.backends {
+        let p = &b.square_path;
+        let mut row = vec![b.solver.clone()];
+        row.extend(time_cells(p.solve));
+        row.push(p.step.map_or_else(|| "-".into(), |s| us(s.median_us)));
+        row.push(p.step.map_or_else(|| "-".into(), |s| us(s.p99_us)));
+        row.push(
+            p.iterations
+                .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+        );
+        row.push(
+            p.iterations
+                .map_or_else(|| "-".into(), |i| i.max.to_string()),
+        );
+        row.push(format!("{}/{}", p.solved, p.steps));
+        row.push(p.halted.to_string());
+        row.push(p.barrier_active_steps.to_string());
+        row.push(ratio(b.ratio_to_fastest));
+        row.push(if b.sparse_factorisation { "yes" } else { "no" }.into());
+        t.row(row);
+    }
+    s += &t.render(2);
+    s += &format!(
+        "\nfixed step problems ({} solves each, from zero):\n",
+        r.repeats
+    );
+    let mut t = Table::new(
+        &[
+            "case",
+            "solver",
+            "median",
+            "mean",
+            "p99",
+            "max",
+            "step med",
+            "iters med",
+            "iters max",
+            "status",
+            "slack",
+            "×fastest",
+        ],
+        &[
+            false, false, true, true, true, true, true, true, true, false, true, true,
+        ],
+    );
+    let cases = r.backends.first().map_or(0, |b| b.fixed.len());
+    for k in 0..cases {
+        for b in &r.backends {
+            let Some(c) = b.fixed.get(k) else { continue };
+            let mut row = vec![c.case.clone(), b.solver.clone()];
+            row.extend(time_cells(c.solve));
+            row.push(c.step.map_or_else(|| "-".into(), |s| us(s.median_us)));
+            row.push(
+                c.iterations
+                    .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+            );
+            row.push(
+                c.iterations
+                    .map_or_else(|| "-".into(), |i| i.max.to_string()),
+            );
+            row.push(format!("{} {}/{}", c.status, c.solved, c.count));
+            row.push(
+                c.barrier_slack
+                    .map_or_else(|| "-".into(), |v| format!("{v:.1e}")),
+            );
+            row.push(ratio(c.ratio_to_fastest));
+            t.row(row);
+        }
+    }
+    s += &t.render(2);
+    s += &format!(
+        "\npaper (SciPy SLSQP): median {:.0} ms, mean {:.0} ms, p99 {:.0} ms per solve\n",
+        PAPER.median_us / 1e3,
+        PAPER.mean_us / 1e3,
+        PAPER.p99_us / 1e3
+    );
+    for b in &r.backends {
+        if let Some(x) = b.paper_speedup {
+            s += &format!(
+                "  {}: {:.0}× faster (median), {:.0}× (mean), {:.0}× (p99)\n",
+                b.solver, x.median, x.mean, x.p99
+            );
+        }
+    }
+    if let Some(f) = &r.fastest {
+        s += &format!("fastest on the square path: {f}\n");
+    }
+    s
+}
+
+/// One CSV row per backend and measurement (square path, then each fixed case).
+pub fn bench_csv(r: &BenchReport) -> String {
+    let mut s = String::from(
+        "truss,solver,measurement,count,solve_median_us,solve_mean_us,solve_p99_us,solve_max_us,\
+         step_median_us,step_p99_us,iterations_median,iterations_max,solved,barrier_slack,ratio_to_fastest\n",
+    );
+    let f = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v}"));
+    for b in &r.backends {
+        let p = &b.square_path;
+        let mut rows = vec![(
+            "square-path".to_string(),
+            p.steps,
+            p.solve,
+            p.step,
+            p.iterations,
+            p.solved,
+            None,
+            b.ratio_to_fastest,
+        )];
+        for c in &b.fixed {
+            rows.push((
+                c.case.replace(' ', "-"),
+                c.count,
+                c.solve,
+                c.step,
+                c.iterations,
+                c.solved,
+                c.barrier_slack,
+                c.ratio_to_fastest,
+            ));
+        }
+        for (name, count, solve, step, it, solved, slack, ratio) in rows {
+            s += &format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                r.truss,
+                b.solver,
+                name,
+                count,
+                f(solve.map(|t| t.median_us)),
+                f(solve.map(|t| t.mean_us)),
+                f(solve.map(|t| t.p99_us)),
+                f(solve.map(|t| t.max_us)),
+                f(step.map(|t| t.median_us)),
+                f(step.map(|t| t.p99_us)),
+                f(it.map(|i| i.median)),
+                it.map_or_else(String::new, |i| i.max.to_string()),
+                solved,
+                f(slack),
+                f(ratio),
+            );
+        }
+    }
+    s
+}
+
+/// The `--json` report of `truss bench --scaling`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingJson {
+    /// The study.
+    pub scaling: ScalingReport,
+    /// Files written with `--out`.
+    pub files: Vec<PathBuf>,
+}
+
+fn run_scaling_study(
+    args: &BenchArgs,
+    solvers: Vec<String>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    let mut options = ScalingOptions {
+        solvers,
+        repeats: args.point_repeats,
+        budget: Duration::from_secs_f64(args.budget_ms / 1e3),
+        ..ScalingOptions::default()
+    };
+    options.controller.barrier = !args.no_barrier;
+    let max = args.max_triangles;
+    for (family, sizes) in &mut options.sizes {
+        sizes.retain(|&k| triangles(*family, k) <= max);
+    }
+    options.sizes.retain(|(_, s)| !s.is_empty());
+    // Progress on stderr (the study takes minutes); stdout carries only the report.
+    let report = run_scaling(&options, |p| {
+        eprintln!(
+            "  {:<22} {:<16} {}",
+            p.truss,
+            p.solver,
+            p.step.map_or_else(
+                || p.status.clone(),
+                |s| format!("step median {:.1} µs", s.median_us)
+            )
+        );
+    })
+    .map_err(bench_error)?;
+    let files = match &args.common.out {
+        Some(dir) => write_scaling_figures(&report, dir)?,
+        None => Vec::new(),
+    };
+    let json = ScalingJson {
+        scaling: report,
+        files,
+    };
+    args.common.print(out, &json, || scaling_text(&json))
+}
+
+/// Triangles of generator `family` at parameter `k`.
+fn triangles(family: Family, k: usize) -> usize {
+    match family {
+        Family::Strip => k,
+        Family::Lattice => k * (k + 1) / 2,
+        Family::OctahedronChain => 4 + 3 * k.saturating_sub(1),
+    }
+}
+
+/// The human-readable scaling report.
+pub fn scaling_text(j: &ScalingJson) -> String {
+    let r = &j.scaling;
+    let mut s =
+        String::from("scaling study: nominal-pose step, median over the timed solves (µs)\n");
+    let mut t = Table::new(
+        &[
+            "truss",
+            "triangles",
+            "DN",
+            "solver",
+            "solve med",
+            "solve p99",
+            "step med",
+            "iters",
+            "status",
+        ],
+        &[false, true, true, false, true, true, true, true, false],
+    );
+    for p in &r.points {
+        t.row(vec![
+            p.truss.clone(),
+            p.triangles.to_string(),
+            p.num_coords.to_string(),
+            p.solver.clone(),
+            p.solve.map_or_else(|| "-".into(), |s| us(s.median_us)),
+            p.solve.map_or_else(|| "-".into(), |s| us(s.p99_us)),
+            p.step.map_or_else(|| "-".into(), |s| us(s.median_us)),
+            p.iterations
+                .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+            p.skipped.clone().unwrap_or_else(|| p.status.clone()),
+        ]);
+    }
+    s += &t.render(2);
+    s += "\ngrowth exponents (time ∝ triangles^k, log–log least squares):\n";
+    let mut t = Table::new(
+        &["family", "solver", "k (solve)", "k (step)", "points"],
+        &[false, false, true, true, true],
+    );
+    for f in r.fits.iter().filter(|f| f.time == "solve") {
+        let step = r
+            .fits
+            .iter()
+            .find(|g| g.time == "step" && g.family == f.family && g.solver == f.solver);
+        t.row(vec![
+            f.family.as_str().into(),
+            f.solver.clone(),
+            format!("{:.2}", f.exponent),
+            step.map_or_else(|| "-".into(), |g| format!("{:.2}", g.exponent)),
+            f.points.to_string(),
+        ]);
+    }
+    s += &t.render(2);
+    s += "sparse factorisation: ";
+    s += &r
+        .sparse_factorisation
+        .iter()
+        .map(|(n, sp)| format!("{n} {}", if *sp { "yes" } else { "no (dense)" }))
+        .collect::<Vec<_>>()
+        .join(", ");
+    s.push('\n');
+    for f in &j.files {
+        s += &format!("wrote {}\n", f.display());
+    }
+    s
+}

@@ -1,0 +1,373 @@
+//! The workspace analysis (issue 6, SPEC §4): the area routine, the sweep on a toy region,
+//! monotonicity of the reachability program under failures, the DTCBF against the fixed
+//! threshold on both presets, and determinism across thread counts.
+
+use std::f64::consts::TAU;
+
+use truss_ctl::analysis::{
+    analyse, area, impact_ranking, signed_area, sweep_direction, BarrierChoice, FailureScope,
+    Method, ReachConfig, RegionLike, StopReason, SweepConfig, WorkspaceAnalysis, WorkspaceConfig,
+};
+use truss_model::{named, Truss};
+
+fn truss(name: &str) -> Truss {
+    match named(name) {
+        Ok(t) => t,
+        Err(e) => panic!("preset {name}: {e}"),
+    }
+}
+
+fn run(truss: &Truss, config: &WorkspaceConfig) -> WorkspaceAnalysis {
+    match analyse(truss, config, &|| {}) {
+        Ok(a) => a,
+        Err(e) => panic!("analysis of {} failed: {e}", truss.name()),
+    }
+}
+
+/// N points at radius r around (cx, cy), at angles 2πk/N + phase.
+fn ngon(n: usize, r: f64, (cx, cy): (f64, f64), phase: f64) -> Vec<(f64, f64)> {
+    (0..n)
+        .map(|k| {
+            let a = TAU * k as f64 / n as f64 + phase;
+            (cx + r * a.cos(), cy + r * a.sin())
+        })
+        .collect()
+}
+
+#[test]
+fn an_inscribed_ngon_has_area_n_r2_sin_over_two() {
+    for &n in &[3usize, 4, 7, 72, 1000] {
+        for &r in &[0.05, 1.0, 2.5] {
+            let exact = 0.5 * n as f64 * r * r * (TAU / n as f64).sin();
+            let points = ngon(n, r, (1.0, 3f64.sqrt()), 0.3);
+            // Shoelace: N products of size ~r², each rounded once, plus the sum.
+            let tol = 8.0 * n as f64 * f64::EPSILON * r * r;
+            let a = signed_area(&points);
+            assert!((a - exact).abs() <= tol, "N={n} r={r}: {a} vs {exact}");
+            let reversed: Vec<(f64, f64)> = points.iter().rev().copied().collect();
+            assert!((signed_area(&reversed) + exact).abs() <= tol);
+        }
+    }
+}
+
+#[test]
+fn hand_computable_regions() {
+    // A kite from four rays with reaches a, b, c, d: area (a + c)(b + d)/2.
+    let (a, b, c, d) = (1.0, 0.5, 2.0, 1.5);
+    let kite = [(a, 0.0), (0.0, b), (-c, 0.0), (0.0, -d)];
+    assert!((area(&kite) - (a + c) * (b + d) / 2.0).abs() < 1e-15);
+    // An L: the 2 × 2 square less its 1 × 1 top-right quarter, 3 m².
+    let l = [
+        (0.0, 0.0),
+        (2.0, 0.0),
+        (2.0, 1.0),
+        (1.0, 1.0),
+        (1.0, 2.0),
+        (0.0, 2.0),
+    ];
+    assert_eq!(area(&l), 3.0);
+    // A region that stayed at its start in every direction has no area.
+    assert_eq!(area(&[(1.0, 1.7); 12]), 0.0);
+}
+
+#[test]
+fn a_short_sweep_traces_the_circle_of_its_maximum_distance() {
+    // Stopped at 0.1 m from the nominal pose (4 periods of 0.025 m), every direction ends on
+    // the circle, the region is the inscribed polygon of its reaches: for vertices on the
+    // rays at r_k, area = ½ sin(2π/N) Σ r_k r_{k+1}.
+    let t = truss("testbed-2d");
+    let config = SweepConfig {
+        directions: 12,
+        max_distance: Some(0.1),
+        ..SweepConfig::default()
+    };
+    let ends: Vec<_> = (0..config.directions)
+        .map(|k| match sweep_direction(&t, &config, &[], k) {
+            Ok(d) => d,
+            Err(e) => panic!("direction {k}: {e}"),
+        })
+        .collect();
+    for d in &ends {
+        assert_eq!(d.stop, StopReason::MaxDistance, "{}°", d.angle_deg);
+        // The last period is shortened to end at 0.1 m, but the exact kinematics differ from
+        // the commanded first-order motion by a second-order term (here ~0.1 mm, 0.4 % of a
+        // 0.025 m period), so the sweep ends within that of the circle.
+        assert!(
+            (d.reach - 0.1).abs() < 5e-4,
+            "{}°: {}",
+            d.angle_deg,
+            d.reach
+        );
+    }
+    let n = ends.len();
+    let star: f64 = (0..n)
+        .map(|k| ends[k].reach * ends[(k + 1) % n].reach)
+        .sum::<f64>()
+        * 0.5
+        * (TAU / n as f64).sin();
+    let boundary: Vec<(f64, f64)> = ends.iter().map(|d| d.end).collect();
+    // The end points sit off their rays by the drift of one period at most (< 0.1 mm).
+    assert!(
+        (area(&boundary) - star).abs() < 1e-3 * star,
+        "{} vs {star}",
+        area(&boundary)
+    );
+    let circle = 0.5 * n as f64 * 0.01 * (TAU / n as f64).sin();
+    assert!((area(&boundary) - circle).abs() < 3e-3 * circle);
+}
+
+#[test]
+fn the_ranking_goes_from_least_to_most_severe() {
+    // Areas left by failing R1 … R5: R3 least severe, then R1 and R4 tied (label order),
+    // R5, R2.
+    let order = impact_ranking(&[8.0, 2.0, 11.0, 8.0, 5.0]);
+    assert_eq!(order, vec![2, 0, 3, 4, 1]);
+}
+
+#[test]
+fn the_dtcbf_region_exceeds_the_threshold_region_on_both_presets() {
+    for name in ["testbed-2d", "octahedron-3d"] {
+        let t = truss(name);
+        let config = WorkspaceConfig {
+            sweep: SweepConfig {
+                directions: 24,
+                ..SweepConfig::default()
+            },
+            method: Method::Sweep,
+            failures: FailureScope::None,
+            barriers: BarrierChoice::Both,
+            ..WorkspaceConfig::default()
+        };
+        let a = run(&t, &config);
+        let Some(c) = &a.comparison else {
+            panic!("{name}: no comparison")
+        };
+        println!(
+            "{name}: DTCBF {:.3} m², threshold {:.3} m², ratio {:.3}; the DTCBF stops sooner \
+             in {} of 24 directions",
+            c.dtcbf.area_m2,
+            c.threshold.area_m2,
+            c.ratio,
+            c.dtcbf_sooner.len()
+        );
+        for s in &c.dtcbf_sooner {
+            println!(
+                "  {:>5.1}°: DTCBF {:.3} m ({}), threshold {:.3} m ({})",
+                s.angle_deg, s.dtcbf_reach, s.dtcbf_stop, s.threshold_reach, s.threshold_stop
+            );
+        }
+        assert!(
+            c.dtcbf.area_m2 > c.threshold.area_m2,
+            "{name}: DTCBF {} m² ≤ threshold {} m²",
+            c.dtcbf.area_m2,
+            c.threshold.area_m2
+        );
+        // With the kinematic prediction the barrier holds on the exact kinematics
+        // (SPEC §6: to 1e-9), at every pose of every direction.
+        assert!(
+            c.dtcbf_sigma_min_seen >= config.sweep.sigma_min - 1e-9,
+            "{name}: σ_crit fell to {}",
+            c.dtcbf_sigma_min_seen
+        );
+        // The threshold sweep stops before any pose with σ_crit < σ_min.
+        for d in &c.threshold.directions {
+            assert!(
+                d.sigma_min_seen >= config.sweep.sigma_min,
+                "{}°",
+                d.angle_deg
+            );
+        }
+    }
+}
+
+#[test]
+fn a_failed_roller_never_enlarges_the_reach_region() {
+    let t = truss("testbed-2d");
+    let config = WorkspaceConfig {
+        sweep: SweepConfig {
+            directions: 12,
+            ..SweepConfig::default()
+        },
+        reach: ReachConfig {
+            laps: 2,
+            random_starts: 2,
+            ..ReachConfig::default()
+        },
+        method: Method::Both,
+        failures: FailureScope::Single,
+        barriers: BarrierChoice::Dtcbf,
+        ..WorkspaceConfig::default()
+    };
+    let a = run(&t, &config);
+    let (Some(reach), Some(sweep)) = (&a.reach, &a.sweep) else {
+        panic!("both methods were asked for")
+    };
+    let sigma_min = config.sweep.sigma_min;
+    let p0 = t.target_position(t.nominal_pose());
+    // Every reported configuration is checked here, independently of the program: it is a
+    // configuration of the tubes with the failed rollers at exactly 0, rigid with margin
+    // σ_min, within the length bounds, and its target lies on the ray at the reported reach.
+    // That makes the monotone maximum over larger failure sets legitimate.
+    for region in std::iter::once(&reach.nominal).chain(&reach.single) {
+        for d in &region.directions {
+            let Some(best) = &d.best else {
+                assert_eq!(d.reach, 0.0);
+                continue;
+            };
+            let lengths = t.edge_lengths(&best.pose).unwrap_or_else(|e| panic!("{e}"));
+            let rollers = t.roller_matrix_pinv() * (&lengths - t.nominal_lengths());
+            let tubes = t.nominal_lengths() + t.roller_matrix() * &rollers;
+            assert!(
+                (&tubes - &lengths).amax() < 1e-9,
+                "not a tube configuration"
+            );
+            for &label in region.rollers() {
+                assert!(rollers[label - 1].abs() < 1e-9, "R{label} moved");
+            }
+            let sigma = t.sigma_crit(&best.pose).unwrap_or_else(|e| panic!("{e}"));
+            assert!(sigma >= sigma_min - 1e-6, "σ_crit {sigma}");
+            assert!(lengths.min() >= t.limits().length_min - 1e-6);
+            let p = t.target_position(&best.pose);
+            let u = (
+                (TAU * d.angle_deg / 360.0).cos(),
+                (TAU * d.angle_deg / 360.0).sin(),
+            );
+            let (ex, ey) = (p[0] - p0[0], p[1] - p0[1]);
+            assert!((ex * u.0 + ey * u.1 - d.reach).abs() < 1e-9);
+            assert!((-ex * u.1 + ey * u.0).abs() < 1e-5, "off the ray");
+        }
+    }
+    for (i, single) in reach.single.iter().enumerate() {
+        for (f, n) in single.directions.iter().zip(&reach.nominal.directions) {
+            assert!(
+                f.reach <= n.reach,
+                "R{} failed reaches {} m at {}°, the nominal robot {} m",
+                i + 1,
+                f.reach,
+                f.angle_deg,
+                n.reach
+            );
+        }
+        assert!(single.area_m2 <= reach.nominal.area_m2, "R{}", i + 1);
+    }
+    // How often the nominal robot's own search was beaten by a failed robot's configuration
+    // (the local solver's gap, reported, not asserted).
+    let borrowed = reach
+        .nominal
+        .directions
+        .iter()
+        .filter(|d| d.source.name().starts_with('R'))
+        .count();
+    println!(
+        "reach: nominal {:.3} m² ({borrowed} of 12 directions from a failed robot's \
+         configuration), singles {:?}",
+        reach.nominal.area_m2,
+        reach.single.iter().map(|r| r.area_m2).collect::<Vec<_>>()
+    );
+    // The sweep's own results, reported as they are (a failure can enlarge them: SPEC §6).
+    println!(
+        "sweep: nominal {:.3} m², singles {:?}",
+        sweep.nominal.area_m2,
+        sweep.single.iter().map(|r| r.area_m2).collect::<Vec<_>>()
+    );
+    // The program starts from the sweep's end pose, so it reaches at least as far (to the
+    // polish margin) in every direction.
+    for (r, s) in reach
+        .nominal
+        .directions
+        .iter()
+        .zip(&sweep.nominal.directions)
+    {
+        assert!(
+            r.reach >= s.reach - 1e-3,
+            "{}°: reach {} < sweep {}",
+            r.angle_deg,
+            r.reach,
+            s.reach
+        );
+    }
+}
+
+fn fingerprint(a: &WorkspaceAnalysis) -> String {
+    // The JSON text of every serialised field (floats printed exactly, shortest round trip)
+    // plus the bits of the traces that are not serialised.
+    let mut s = serde_json::to_string(a).unwrap_or_else(|e| panic!("{e}"));
+    if let Some(sweep) = &a.sweep {
+        for r in std::iter::once(&sweep.nominal).chain(&sweep.single) {
+            for d in &r.directions {
+                for v in d.sigma_trace.iter().chain(d.end_pose.iter()) {
+                    s += &format!("{:x},", v.to_bits());
+                }
+            }
+        }
+    }
+    s
+}
+
+#[test]
+fn results_are_identical_with_one_and_two_threads() {
+    let t = truss("testbed-2d");
+    let config = WorkspaceConfig {
+        sweep: SweepConfig {
+            directions: 6,
+            ..SweepConfig::default()
+        },
+        reach: ReachConfig {
+            laps: 2,
+            random_starts: 1,
+            ..ReachConfig::default()
+        },
+        method: Method::Both,
+        failures: FailureScope::Single,
+        barriers: BarrierChoice::Both,
+        ..WorkspaceConfig::default()
+    };
+    let with = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("{e}"));
+        pool.install(|| fingerprint(&run(&t, &config)))
+    };
+    let one = with(1);
+    let two = with(2);
+    assert!(one == two, "results differ between 1 and 2 threads");
+}
+
+#[test]
+fn the_command_reports_area_and_boundary() {
+    let cli = truss_ctl::cli::parse_from([
+        "truss",
+        "workspace",
+        "--preset",
+        "testbed-2d",
+        "--directions",
+        "8",
+        "--failures",
+        "none",
+        "--method",
+        "sweep",
+        "--json",
+        "--quiet",
+    ])
+    .unwrap_or_else(|e| panic!("{e}"));
+    let mut out = Vec::new();
+    truss_ctl::cli::execute(&cli, &mut out).unwrap_or_else(|e| panic!("{e}"));
+    let json: serde_json::Value =
+        serde_json::from_slice(&out).unwrap_or_else(|e| panic!("not JSON: {e}"));
+    let area_m2 = json["area_m2"].as_f64().unwrap_or(f64::NAN);
+    assert!(area_m2 > 0.0, "{json}");
+    let boundary = json["boundary"].as_array().map_or(0, Vec::len);
+    assert_eq!(boundary, 8);
+    let ratio = json["barrier_comparison"]["ratio"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    assert!(ratio > 1.0, "{json}");
+
+    let bad = truss_ctl::cli::parse_from(["truss", "workspace", "--directions", "2", "--quiet"])
+        .and_then(|cli| truss_ctl::cli::execute(&cli, &mut Vec::new()));
+    match bad {
+        Ok(()) => panic!("2 directions accepted"),
+        Err(e) => assert!(!e.to_string().contains('\n') && e.to_string().contains("directions")),
+    }
+}
