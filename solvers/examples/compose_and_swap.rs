@@ -4,7 +4,8 @@
 //! Run: `cargo run -p truss-solvers --example compose_and_swap`
 
 use solvers::truss_opt::{
-    Barrier, BrokenRollers, LoopClosure, Motion, NlpSolver, Problem, RigidBody, RollerSpeedLimit, StepInput,
+    Barrier, BrokenRollers, LoopClosure, Motion, NlpSolver, Problem, RigidBody, RollerSpeedLimit,
+    StepInput,
 };
 use truss_model::{nalgebra::DVector, testbed_2d};
 
@@ -18,9 +19,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .with(BrokenRollers::new(vec![0]))
         .with(Barrier::default())
         .with(RollerSpeedLimit::default());
-    problem.set_state(&StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(vec![0.02, 0.01])))?;
+    problem.set_state(&StepInput::new(
+        truss.nominal_pose().clone(),
+        DVector::from_vec(vec![0.02, 0.01]),
+    ))?;
 
-    println!("{:<16} {:<10} {:>12} {:>6} {:>10} {:>12}", "backend", "status", "objective", "iter", "time_us", "ḋ_R1 (m/s)");
+    println!(
+        "{:<16} {:<10} {:>12} {:>6} {:>10} {:>12}",
+        "backend", "status", "objective", "iter", "time_us", "ḋ_R1 (m/s)"
+    );
     for name in solvers::available() {
         let mut solver: Box<dyn NlpSolver> = solvers::backend(name)?; // <- the one line to change
         let s = solver.solve(&problem, None)?;

@@ -4,7 +4,8 @@
 //! Run: `cargo run -p truss-solvers --example custom_piece`
 
 use solvers::truss_opt::{
-    ConstraintSet, LinearRowsMut, NlpSolver, Problem, Result, RowCounts, StepContext, StepInput, VarLayout,
+    ConstraintSet, LinearRowsMut, NlpSolver, Problem, Result, RowCounts, StepContext, StepInput,
+    VarLayout,
 };
 use truss_model::{nalgebra::DVector, testbed_2d};
 
@@ -19,9 +20,18 @@ impl ConstraintSet for Floor {
         "floor"
     }
     fn counts(&self, _: &StepContext) -> Result<RowCounts> {
-        Ok(RowCounts { ineq: 1, ..Default::default() })
+        Ok(RowCounts {
+            ineq: 1,
+            ..Default::default()
+        })
     }
-    fn linear(&self, ctx: &StepContext, vars: &VarLayout, _: LinearRowsMut<'_>, mut ineq: LinearRowsMut<'_>) -> Result<()> {
+    fn linear(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: LinearRowsMut<'_>,
+        mut ineq: LinearRowsMut<'_>,
+    ) -> Result<()> {
         let t = ctx.truss;
         let y = t.coord(t.target(), 1);
         ineq.a[(0, vars.xdot.start + y)] = -ctx.dt;
@@ -38,7 +48,10 @@ fn main() -> std::result::Result<(), Box<dyn std::error::Error>> {
     let mut problem = Problem::paper(&truss, vec![]).with(Floor { height: y0 - 0.01 });
     problem.remove("motion");
     let mut problem = problem.with(solvers::truss_opt::SoftMotion::default());
-    problem.set_state(&StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(vec![0.0, -0.05])))?;
+    problem.set_state(&StepInput::new(
+        truss.nominal_pose().clone(),
+        DVector::from_vec(vec![0.0, -0.05]),
+    ))?;
     for name in solvers::available() {
         let s = solvers::backend(name)?.solve(&problem, None)?;
         let ydot = s.xdot[truss.coord(truss.target(), 1)];

@@ -27,7 +27,9 @@ impl NlpSolver for PlainSlsqp {
 }
 
 fn make() -> Box<dyn NlpSolver> {
-    Box::new(PlainSlsqp(NloptSlsqp::new(SolverSettings::default()).with_hessian_scaling(false)))
+    Box::new(PlainSlsqp(
+        NloptSlsqp::new(SolverSettings::default()).with_hessian_scaling(false),
+    ))
 }
 
 fn main() {
@@ -42,7 +44,11 @@ fn main() {
     println!("agrees with the KKT oracle: ok");
     conformance::check_infeasible_reported(&make);
     println!("infeasible steps reported: ok");
-    for p in [conformance::hs21(), conformance::hs35(), conformance::hs71()] {
+    for p in [
+        conformance::hs21(),
+        conformance::hs35(),
+        conformance::hs71(),
+    ] {
         if conformance::check_classical(&make, &p) {
             println!("{}: optimum reached", p.name);
         }

@@ -445,10 +445,20 @@ pub fn check_backends_agree(a: MakeSolver, b: MakeSolver, rel: f64) -> usize {
         if !(sa.status.is_solved() && sb.status.is_solved()) {
             return Ok(());
         }
-        let ctx = p.context().map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let ctx = p
+            .context()
+            .map_err(|e| TestCaseError::fail(e.to_string()))?;
         let barrier = truss_opt::Barrier::default();
-        let bound = barrier.bound(ctx).map_err(|e| TestCaseError::fail(e.to_string()))? - defaults::SIGMA_MIN;
-        let slack = |sol: &Solution| barrier.h_next(ctx, &sol.xdot).map(|h| h - bound).unwrap_or(0.0);
+        let bound = barrier
+            .bound(ctx)
+            .map_err(|e| TestCaseError::fail(e.to_string()))?
+            - defaults::SIGMA_MIN;
+        let slack = |sol: &Solution| {
+            barrier
+                .h_next(ctx, &sol.xdot)
+                .map(|h| h - bound)
+                .unwrap_or(0.0)
+        };
         let df = (sa.objective - sb.objective).abs();
         let agree = df <= rel * (1.0 + sa.objective.abs().max(sb.objective.abs()));
         if slack(&sa) > 1e-6 && slack(&sb) > 1e-6 {

@@ -94,7 +94,11 @@ pub trait NlpProblem {
             let mut h = DVector::zeros(self.num_nonlinear_eq());
             let mut j = DMatrix::zeros(self.num_nonlinear_eq(), n);
             self.nonlinear_eq(z, &mut h, &mut j)?;
-            worst = worst.max(if h.iter().any(|v| v.is_nan()) { f64::INFINITY } else { h.amax() });
+            worst = worst.max(if h.iter().any(|v| v.is_nan()) {
+                f64::INFINITY
+            } else {
+                h.amax()
+            });
         }
         Ok(worst)
     }
@@ -102,7 +106,10 @@ pub trait NlpProblem {
 
 /// max(−v_i, 0) over the entries, with NaN counted as infinitely violated.
 pub(crate) fn worst_below_zero(v: &DVector<f64>) -> f64 {
-    v.iter().fold(0.0, |w: f64, &x| if x.is_nan() { f64::INFINITY } else { w.max(-x) })
+    v.iter().fold(
+        0.0,
+        |w: f64, &x| if x.is_nan() { f64::INFINITY } else { w.max(-x) },
+    )
 }
 
 /// Callback type of a vector function with Jacobian: (z, values, jacobian).

@@ -420,7 +420,13 @@ impl<'a> Problem<'a> {
                     let n = r
                         .nonlinear
                         .clone()
-                        .map(|i| if g[i].is_nan() { f64::INFINITY } else { (-g[i]).max(0.0) })
+                        .map(|i| {
+                            if g[i].is_nan() {
+                                f64::INFINITY
+                            } else {
+                                (-g[i]).max(0.0)
+                            }
+                        })
                         .fold(0.0, f64::max);
                     e.max(i).max(n)
                 }
