@@ -190,6 +190,7 @@ fn a_failed_roller_never_enlarges_the_reach_region() {
         },
         reach: ReachConfig {
             laps: 2,
+            rounds: 1,
             random_starts: 2,
             ..ReachConfig::default()
         },
@@ -314,6 +315,7 @@ fn results_are_identical_with_one_and_two_threads() {
         },
         reach: ReachConfig {
             laps: 2,
+            rounds: 1,
             random_starts: 1,
             ..ReachConfig::default()
         },

@@ -15,12 +15,16 @@ pub mod manipulability;
 pub mod plots;
 pub mod polygon;
 pub mod reach;
+mod reach_certify;
+mod reach_program;
+mod reach_search;
 pub mod sweep;
 pub mod workspace;
 
 pub use polygon::{area, signed_area};
 pub use reach::{
-    reach_direction, Certified, DirectionReach, ReachConfig, ReachRun, ReachSource, ReachStart,
+    default_reach_solver, reach_direction, Certified, DirectionReach, ReachConfig, ReachRun,
+    ReachSource, ReachStart,
 };
 pub use sweep::{
     displacement_bound, sweep_direction, BarrierMode, DirectionSweep, PredictionMode, StopReason,

@@ -281,7 +281,7 @@ fn directions_csv(dir: &Path, analysis: &WorkspaceAnalysis) -> Result<PathBuf, F
                 format!("{:.9}", d.reach),
                 format!("{:.9}", d.end.0),
                 format!("{:.9}", d.end.1),
-                d.stop.name().to_string(),
+                d.stop.describe(),
                 format!("{:.9}", d.sigma_trace.last().copied().unwrap_or(f64::NAN)),
             ]);
         }

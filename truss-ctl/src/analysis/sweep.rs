@@ -332,6 +332,14 @@ pub enum StopReason {
 }
 
 impl StopReason {
+    /// The name with the step status when there is one: "step_failed (infeasible)", ….
+    pub fn describe(&self) -> String {
+        match self {
+            StopReason::StepFailed { status } => format!("step_failed ({status})"),
+            other => other.name().to_string(),
+        }
+    }
+
     /// Short stable name ("step_failed", "threshold", …).
     pub fn name(&self) -> &'static str {
         match self {

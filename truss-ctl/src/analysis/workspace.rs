@@ -12,9 +12,20 @@
 //! order. Cumulative sets fail the rollers in that order, one more each time, up to m − D
 //! failed (fewer than D working rollers cannot move the target along a direction).
 //!
-//! **Reach, structurally monotone.** The program is solved in two passes per failure set: from
-//! the nominal pose and the set's own sweep end pose, then from the best configurations of the
-//! neighbouring directions and of every computed larger failure set in the same direction.
+//! **Reach: starts, exchange, and a structurally monotone maximum.** The program
+//! ([`super::reach`]) is local, so it is run from many certified starting configurations:
+//!
+//! 1. the nominal robot: pass 1 (every direction in parallel) from the nominal pose, the
+//!    sweep's end pose and random configurations; then laps of continuation in the
+//!    direction angle, each direction restarted from its neighbour's best configuration;
+//! 2. each single failure {i}: the same, plus the nominal robot's best configuration of the
+//!    same direction projected onto d_i = 0 (the healthy robot's answer, restricted);
+//! 3. with cumulative sets, the same for them, with projections from every smaller set and
+//!    restarts from every larger one;
+//! 4. rounds of exchange until nothing improves: every (set, direction) restarts from the
+//!    best configuration of every other set in the same direction (a larger set's directly,
+//!    a smaller set's projected), then laps.
+//!
 //! Finally each direction of set F takes the best certified configuration over every computed
 //! set G ⊇ F: such a configuration has d_G = 0, so it is one the robot with failures F can hold
 //! too. A failure can therefore never enlarge a reach region (the true reachable set has that
@@ -24,15 +35,12 @@
 //! deterministic; jobs run in parallel with rayon and are collected in order, so the results
 //! are bitwise identical whatever the thread count.
 
-use nalgebra::DVector;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
 use super::polygon::area;
-use super::reach::{reach_direction, DirectionReach, ReachConfig, ReachSource, ReachStart};
+use super::reach::{DirectionReach, ReachConfig};
 use super::sweep::{sweep_direction, BarrierMode, DirectionSweep, SweepConfig};
 use super::AnalysisError;
 
@@ -52,10 +60,10 @@ pub enum FailureScope {
 }
 
 impl FailureScope {
-    fn singles(self) -> bool {
+    pub(super) fn singles(self) -> bool {
         self != FailureScope::None
     }
-    fn cumulative(self) -> bool {
+    pub(super) fn cumulative(self) -> bool {
         matches!(self, FailureScope::Cumulative | FailureScope::All)
     }
 }
@@ -93,7 +101,8 @@ pub enum BarrierChoice {
 pub struct WorkspaceConfig {
     /// Sweep settings; its `barrier` is overridden by `barriers`.
     pub sweep: SweepConfig,
-    /// Reach settings (σ_min, vertical motion and solver are taken from `sweep`).
+    /// Reach settings (σ_min, vertical motion, length bounds and maximum distance are taken
+    /// from `sweep`).
     pub reach: ReachConfig,
     /// Rigidity guard(s). Default both.
     pub barriers: BarrierChoice,
@@ -129,7 +138,7 @@ impl WorkspaceConfig {
     }
 
     /// The sweep settings with barrier `barrier`.
-    fn sweep_with(&self, barrier: BarrierMode) -> SweepConfig {
+    pub(super) fn sweep_with(&self, barrier: BarrierMode) -> SweepConfig {
         SweepConfig {
             barrier,
             ..self.sweep.clone()
@@ -141,7 +150,6 @@ impl WorkspaceConfig {
         ReachConfig {
             sigma_min: self.sweep.sigma_min,
             vertical: self.sweep.vertical,
-            solver: self.sweep.solver.clone(),
             length_bounds: self.sweep.length_bounds,
             max_distance: self.sweep.max_distance,
             ..self.reach.clone()
@@ -293,12 +301,12 @@ pub struct WorkspaceAnalysis {
     pub comparison: Option<BarrierComparison>,
 }
 
-fn labels(failed: &[usize]) -> Vec<usize> {
+pub(super) fn labels(failed: &[usize]) -> Vec<usize> {
     failed.iter().map(|i| i + 1).collect()
 }
 
 /// Sweep every (set, direction) job in parallel, in order.
-fn sweep_sets(
+pub(super) fn sweep_sets(
     truss: &Truss,
     config: &SweepConfig,
     sets: &[Vec<usize>],
@@ -340,7 +348,7 @@ pub fn impact_ranking(areas: &[f64]) -> Vec<usize> {
 }
 
 /// Cumulative sets from an impact order (0-based): the first two, three, … up to `max_size`.
-fn cumulative_sets(order: &[usize], max_size: usize) -> Vec<Vec<usize>> {
+pub(super) fn cumulative_sets(order: &[usize], max_size: usize) -> Vec<Vec<usize>> {
     (2..=max_size.min(order.len()))
         .map(|k| {
             let mut s = order[..k].to_vec();
@@ -388,316 +396,6 @@ fn sweep_method(
     })
 }
 
-/// The program's starting points for failure set `failed` along direction `k`: the nominal
-/// pose, the set's sweep end pose, and [`ReachConfig::random_starts`] random configurations
-/// (roller displacements uniform in ±[`ReachConfig::random_scale`] m, failed rollers at 0,
-/// realised from the nominal pose; a ChaCha8 stream seeded by the direction, so deterministic
-/// and the same for every set).
-fn first_starts(
-    truss: &Truss,
-    config: &ReachConfig,
-    failed: &[usize],
-    k: usize,
-    sweep: &DirectionSweep,
-) -> Vec<ReachStart> {
-    let mut starts = vec![
-        ReachStart {
-            source: ReachSource::Nominal,
-            rollers: DVector::zeros(truss.num_rollers()),
-            pose: truss.nominal_pose().clone(),
-        },
-        ReachStart {
-            source: ReachSource::Sweep,
-            rollers: sweep.end_rollers.clone(),
-            pose: sweep.end_pose.clone(),
-        },
-    ];
-    // Seeded by the direction only: every failure set starts from the same random
-    // configurations, restricted to d_F = 0.
-    let mut rng = ChaCha8Rng::seed_from_u64(k as u64);
-    for _ in 0..config.random_starts {
-        let mut d = DVector::from_fn(truss.num_rollers(), |_, _| {
-            rng.gen_range(-config.random_scale..=config.random_scale)
-        });
-        for &i in failed {
-            d[i] = 0.0;
-        }
-        let lengths = truss.nominal_lengths() + truss.roller_matrix() * &d;
-        if let Ok(pose) = truss.realise(&lengths, truss.nominal_pose()) {
-            starts.push(ReachStart {
-                source: ReachSource::Random,
-                rollers: d,
-                pose,
-            });
-        }
-    }
-    starts
-}
-
-fn start_of(d: &DirectionReach, source: ReachSource) -> Option<ReachStart> {
-    d.best.as_ref().map(|c| ReachStart {
-        source,
-        rollers: c.rollers.clone(),
-        pose: c.pose.clone(),
-    })
-}
-
-/// Run the program for every (set, direction) job with the starts `starts(s, k)`.
-fn reach_jobs(
-    truss: &Truss,
-    config: &ReachConfig,
-    sweep: &SweepConfig,
-    sets: &[Vec<usize>],
-    starts: &(dyn Fn(usize, usize) -> Vec<ReachStart> + Sync),
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<Vec<DirectionReach>>, AnalysisError> {
-    let n = sweep.directions;
-    let jobs: Vec<(usize, usize)> = (0..sets.len())
-        .flat_map(|s| (0..n).map(move |k| (s, k)))
-        .collect();
-    let results: Vec<Result<DirectionReach, AnalysisError>> = jobs
-        .par_iter()
-        .map(|&(s, k)| {
-            let angle = 360.0 * k as f64 / n as f64;
-            let r = reach_direction(
-                truss,
-                config,
-                &sets[s],
-                angle,
-                sweep.direction(k),
-                &starts(s, k),
-            );
-            progress();
-            r
-        })
-        .collect();
-    let mut results = results.into_iter();
-    let mut out = Vec::with_capacity(sets.len());
-    for _ in sets {
-        out.push(results.by_ref().take(n).collect::<Result<Vec<_>, _>>()?);
-    }
-    Ok(out)
-}
-
-/// Keep the better of two results for one direction (the larger certified distance; the
-/// first on ties), merging the record of runs.
-fn better(mut a: DirectionReach, b: DirectionReach) -> DirectionReach {
-    if b.reach > a.reach {
-        let mut b = b;
-        let mut runs = a.runs;
-        runs.extend(b.runs);
-        b.runs = runs;
-        b
-    } else {
-        a.runs.extend(b.runs);
-        a
-    }
-}
-
-/// The program for `sets` (0-based), seeded by the sweeps `seeds` (one region per set, same
-/// order) and by `prior`, results already computed for other sets (each with its set).
-///
-/// Pass 1, every (set, direction) job in parallel: from the nominal pose, the set's sweep end
-/// pose and the best configuration of every prior set G ⊇ F in the same direction. Then, per
-/// set (sets in parallel), laps of continuation in the direction angle: forward k = 0 … N−1
-/// from the best configuration of direction k − 1, backward from that of k + 1 (each lap
-/// sees the updates of the lap so far), until a lap improves no direction by more than 1 µm
-/// or [`ReachConfig::laps`] laps ran. Returns the best result per set and direction.
-fn reach_sets(
-    truss: &Truss,
-    config: &ReachConfig,
-    sweep: &SweepConfig,
-    sets: &[Vec<usize>],
-    seeds: &[SweepRegion],
-    prior: &[(Vec<usize>, Vec<DirectionReach>)],
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<Vec<DirectionReach>>, AnalysisError> {
-    let pass1 = reach_jobs(
-        truss,
-        config,
-        sweep,
-        sets,
-        &|s, k| {
-            let mut starts = first_starts(truss, config, &sets[s], k, &seeds[s].directions[k]);
-            for (g, results) in prior {
-                if sets[s].iter().all(|i| g.contains(i)) {
-                    let source = ReachSource::Superset { rollers: labels(g) };
-                    starts.extend(start_of(&results[k], source));
-                }
-            }
-            starts
-        },
-        progress,
-    )?;
-    pass1
-        .into_par_iter()
-        .zip(sets.par_iter())
-        .map(|(best, set)| laps(truss, config, sweep, set, best, progress))
-        .collect()
-}
-
-/// Continuation laps around the circle of directions for one set (see [`reach_sets`]).
-fn laps(
-    truss: &Truss,
-    config: &ReachConfig,
-    sweep: &SweepConfig,
-    set: &[usize],
-    mut best: Vec<DirectionReach>,
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<DirectionReach>, AnalysisError> {
-    let n = best.len();
-    for lap in 0..config.laps {
-        let forward = lap % 2 == 0;
-        let mut improved = false;
-        for step in 0..n {
-            let (k, from) = if forward {
-                (step, (step + n - 1) % n)
-            } else {
-                (n - 1 - step, (2 * n - step) % n)
-            };
-            let Some(start) = start_of(&best[from], ReachSource::Neighbour) else {
-                progress();
-                continue;
-            };
-            let angle = 360.0 * k as f64 / n as f64;
-            let r = reach_direction(truss, config, set, angle, sweep.direction(k), &[start])?;
-            progress();
-            if r.reach > best[k].reach + 1e-6 {
-                improved = true;
-            }
-            let current = std::mem::replace(&mut best[k], r.clone());
-            best[k] = better(current, r);
-        }
-        if !improved {
-            break;
-        }
-    }
-    Ok(best)
-}
-
-/// The monotone maximum: each direction of set F takes the best certified configuration
-/// over every set G ⊇ F (one F can hold too, as d_G = 0 implies d_F = 0).
-fn monotone_max(sets: &[Vec<usize>], merged: &[Vec<DirectionReach>]) -> Vec<Vec<DirectionReach>> {
-    let mut finals = merged.to_vec();
-    for s in 0..sets.len() {
-        let supersets =
-            (0..sets.len()).filter(|&g| g != s && sets[s].iter().all(|i| sets[g].contains(i)));
-        for g in supersets {
-            for k in 0..merged[g].len() {
-                let cand = &merged[g][k];
-                if cand.reach > finals[s][k].reach {
-                    let mut d = cand.clone();
-                    d.source = ReachSource::Superset {
-                        rollers: labels(&sets[g]),
-                    };
-                    d.runs = std::mem::take(&mut finals[s][k].runs);
-                    finals[s][k] = d;
-                }
-            }
-        }
-    }
-    finals
-}
-
-fn reach_region(set: &[usize], directions: Vec<DirectionReach>) -> ReachRegion {
-    let boundary: Vec<(f64, f64)> = directions.iter().map(|d| d.end).collect();
-    ReachRegion {
-        rollers: labels(set),
-        area_m2: area(&boundary),
-        directions,
-    }
-}
-
-/// The reach method for every failure set of the scope; `sweeps` are the primary-barrier
-/// sweep regions of the same sets (nominal, singles, cumulative), used as starts.
-fn reach_method(
-    truss: &Truss,
-    config: &WorkspaceConfig,
-    sweeps: &MethodResult<SweepRegion>,
-    progress: &(dyn Fn() + Sync),
-) -> Result<MethodResult<ReachRegion>, AnalysisError> {
-    let reach = config.reach_config();
-    let sweep = config.sweep_with(config.primary_barrier());
-    let m = truss.num_rollers();
-    let mut sets = vec![Vec::new()];
-    let mut seeds = vec![sweeps.nominal.clone()];
-    if config.failures.singles() {
-        sets.extend((0..m).map(|i| vec![i]));
-        seeds.extend(sweeps.single.iter().cloned());
-    }
-    // Stage A: the singles, then the nominal robot seeded with their configurations.
-    let mut merged = reach_sets(
-        truss,
-        &reach,
-        &sweep,
-        &sets[1..],
-        &seeds[1..],
-        &[],
-        progress,
-    )?;
-    let prior: Vec<(Vec<usize>, Vec<DirectionReach>)> = sets[1..]
-        .iter()
-        .cloned()
-        .zip(merged.iter().cloned())
-        .collect();
-    let nominal = reach_sets(
-        truss,
-        &reach,
-        &sweep,
-        &sets[..1],
-        &seeds[..1],
-        &prior,
-        progress,
-    )?;
-    merged.splice(0..0, nominal);
-    let single_areas: Vec<f64> = monotone_max(&sets, &merged)
-        .iter()
-        .skip(1)
-        .map(|d| area(&d.iter().map(|x| x.end).collect::<Vec<_>>()))
-        .collect();
-    let order = impact_ranking(&single_areas);
-    // Stage B: the cumulative sets in that order; then the maximum over every set.
-    if config.failures.cumulative() {
-        let cumulative = cumulative_sets(&order, m.saturating_sub(truss.dim()));
-        let cum_seeds = sweep_sets(truss, &sweep, &cumulative, progress)?;
-        merged.extend(reach_sets(
-            truss,
-            &reach,
-            &sweep,
-            &cumulative,
-            &cum_seeds,
-            &[],
-            progress,
-        )?);
-        sets.extend(cumulative);
-    }
-    let finals = monotone_max(&sets, &merged);
-    let mut regions = finals
-        .into_iter()
-        .zip(sets.iter())
-        .map(|(d, s)| reach_region(s, d));
-    let nominal = regions
-        .next()
-        .ok_or(AnalysisError::config("directions", "no region"))?;
-    let single: Vec<ReachRegion> = regions
-        .by_ref()
-        .take(if config.failures.singles() { m } else { 0 })
-        .collect();
-    let cumulative: Vec<ReachRegion> = regions.collect();
-    let final_order = impact_ranking(&single.iter().map(|r| r.area_m2).collect::<Vec<_>>());
-    Ok(MethodResult {
-        nominal,
-        single,
-        ranking: labels(&final_order),
-        cumulative_order: if config.failures.cumulative() {
-            labels(&order)
-        } else {
-            Vec::new()
-        },
-        cumulative,
-    })
-}
-
 /// Compare the DTCBF and threshold sweeps of the nominal robot.
 pub fn compare_barriers(
     dtcbf: SweepRegion,
@@ -718,8 +416,8 @@ pub fn compare_barriers(
             angle_deg: a.angle_deg,
             dtcbf_reach: a.reach,
             threshold_reach: b.reach,
-            dtcbf_stop: a.stop.name().to_string(),
-            threshold_stop: b.stop.name().to_string(),
+            dtcbf_stop: a.stop.describe(),
+            threshold_stop: b.stop.describe(),
         })
         .collect();
     let gains: Vec<f64> = dtcbf
@@ -764,7 +462,9 @@ pub fn job_count(truss: &Truss, config: &WorkspaceConfig) -> u64 {
     let laps = config.reach.laps as u64;
     let reach = match config.method {
         Method::Sweep => 0,
-        _ => (1 + laps) * (1 + singles + cumulative) + cumulative,
+        _ => {
+            (1 + laps) * (1 + config.reach.rounds as u64) * (1 + singles + cumulative) + cumulative
+        }
     };
     n * (sets + comparison + reach)
 }
@@ -807,7 +507,9 @@ pub fn analyse(
     };
     let reach = match config.method {
         Method::Sweep => None,
-        _ => Some(reach_method(truss, config, &sweeps, progress)?),
+        _ => Some(super::reach_search::reach_method(
+            truss, config, &sweeps, progress,
+        )?),
     };
     Ok(WorkspaceAnalysis {
         truss: truss.name().to_string(),

@@ -15,9 +15,9 @@ use truss_model::Truss;
 use super::CommonArgs;
 use crate::analysis::plots::{set_label, write_figures};
 use crate::analysis::{
-    analyse, job_count, AnalysisError, BarrierChoice, FailureScope, Method, MethodResult,
-    PredictionMode, ReachConfig, RegionLike, SweepConfig, VerticalMotion, WorkspaceAnalysis,
-    WorkspaceConfig,
+    analyse, default_reach_solver, job_count, AnalysisError, BarrierChoice, FailureScope, Method,
+    MethodResult, PredictionMode, ReachConfig, RegionLike, SweepConfig, VerticalMotion,
+    WorkspaceAnalysis, WorkspaceConfig,
 };
 use crate::CliError;
 
@@ -40,9 +40,12 @@ pub struct WorkspaceArgs {
     /// Failure sets besides the nominal robot
     #[arg(long, value_enum, default_value = "single")]
     pub failures: FailureScope,
-    /// Backend: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
+    /// Backend of the sweep's control steps: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
     #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
     pub solver: String,
+    /// Backend of the reachability program
+    #[arg(long = "reach-solver", value_name = "NAME", default_value = default_reach_solver())]
+    pub reach_solver: String,
     /// DTCBF pose prediction: kinematic (holds on the exact kinematics) or euler (the paper's)
     #[arg(long, value_enum, default_value = "kinematic")]
     pub prediction: PredictionMode,
@@ -100,6 +103,7 @@ impl WorkspaceArgs {
             reach: ReachConfig {
                 laps: self.laps,
                 random_starts: self.random_starts,
+                solver: self.reach_solver.clone(),
                 ..ReachConfig::default()
             },
             barriers: self.barrier,
@@ -191,8 +195,10 @@ pub struct ComparisonReport {
 pub struct WorkspaceReport {
     /// Truss name.
     pub truss: String,
-    /// Backend.
+    /// Backend of the sweep steps.
     pub solver: String,
+    /// Backend of the reachability program.
+    pub reach_solver: String,
     /// Number of directions.
     pub directions: usize,
     /// Which region `area_m2` and `boundary` describe, e.g. "sweep, dtcbf, nominal".
@@ -272,7 +278,7 @@ fn report(
 ) -> WorkspaceReport {
     let sweep = a.sweep.as_ref().map(|m| {
         method_report(m, &|r| {
-            count(r.directions.iter().map(|d| d.stop.name().to_string()))
+            count(r.directions.iter().map(|d| d.stop.describe()))
         })
     });
     let reach = a
@@ -321,6 +327,7 @@ fn report(
     WorkspaceReport {
         truss: truss.name().to_string(),
         solver: args.solver.clone(),
+        reach_solver: args.reach_solver.clone(),
         directions: a.directions,
         main_region,
         area_m2,
@@ -438,8 +445,8 @@ fn method_text(truss: &str, name: &str, m: &MethodReport) -> String {
 
 fn text(r: &WorkspaceReport) -> String {
     let mut s = format!(
-        "workspace of {} ({} directions, {}): {:.3} m² ({}), {:.1} s\n",
-        r.truss, r.directions, r.solver, r.area_m2, r.main_region, r.runtime_s
+        "workspace of {} ({} directions; steps {}, reach {}): {:.3} m² ({}), {:.1} s\n",
+        r.truss, r.directions, r.solver, r.reach_solver, r.area_m2, r.main_region, r.runtime_s
     );
     if let Some(m) = &r.sweep {
         s += &method_text(&r.truss, "radial sweep", m);
