@@ -373,3 +373,62 @@ fn the_command_reports_area_and_boundary() {
         Err(e) => assert!(!e.to_string().contains('\n') && e.to_string().contains("directions")),
     }
 }
+
+#[test]
+fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
+    // The sweep's DTCBF stop is "no backend solves the step": re-solve the step at each
+    // direction's end pose, independently of the sweep, with every fallback; none may
+    // solve it. Without fallbacks the same directions
+    // include steps another backend does solve (the reason the fallbacks exist).
+    let t = truss("testbed-2d");
+    let with = SweepConfig {
+        directions: 24,
+        ..SweepConfig::default()
+    };
+    assert!(!with.fallbacks.is_empty() && !with.fallbacks.contains(&with.solver));
+    let without = SweepConfig {
+        fallbacks: Vec::new(),
+        ..with.clone()
+    };
+    // The fallbacks are cold-started fresh instances in the sweep, so this is the same
+    // computation (the main backend's warm-started attempt is not reproducible here).
+    let names = with.fallbacks.clone();
+    let solved_by_some = |config: &SweepConfig, d: &truss_ctl::analysis::DirectionSweep, k| {
+        let mut problem = config.problem(&t, &[]).unwrap_or_else(|e| panic!("{e}"));
+        problem
+            .set_state(&config.step_input(&t, &d.end_pose, k))
+            .unwrap_or_else(|e| panic!("{e}"));
+        names.iter().find(|name| {
+            let mut b = solvers::backend(name).unwrap_or_else(|e| panic!("{e}"));
+            b.solve(&problem, None)
+                .map(|s| s.status.is_solved())
+                .unwrap_or(false)
+        })
+    };
+    let (mut failed_with, mut rescuable_without, mut rescued) = (0, 0, 0);
+    for k in 0..with.directions {
+        let d = sweep_direction(&t, &with, &[], k).unwrap_or_else(|e| panic!("{e}"));
+        rescued += d.rescued;
+        if let StopReason::StepFailed { status } = &d.stop {
+            failed_with += 1;
+            assert_eq!(
+                solved_by_some(&with, &d, k),
+                None,
+                "{}°: stopped ({status}) on a step a backend solves",
+                d.angle_deg
+            );
+        }
+        let d = sweep_direction(&t, &without, &[], k).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(d.rescued, 0);
+        if matches!(d.stop, StopReason::StepFailed { .. })
+            && solved_by_some(&without, &d, k).is_some()
+        {
+            rescuable_without += 1;
+        }
+    }
+    assert!(
+        rescuable_without > 0 && rescued > 0,
+        "fallbacks never needed: {rescuable_without} rescuable stops, {rescued} rescued steps \
+         ({failed_with} failed stops with fallbacks)"
+    );
+}

@@ -27,8 +27,8 @@ pub use reach::{
     ReachSource, ReachStart,
 };
 pub use sweep::{
-    displacement_bound, sweep_direction, BarrierMode, DirectionSweep, PredictionMode, StopReason,
-    SweepConfig, VerticalMotion,
+    default_fallbacks, displacement_bound, fallbacks_for, sweep_direction, BarrierMode,
+    DirectionSweep, PredictionMode, StopReason, SweepConfig, VerticalMotion,
 };
 pub use workspace::{
     analyse, compare_barriers, impact_ranking, job_count, BarrierChoice, BarrierComparison,

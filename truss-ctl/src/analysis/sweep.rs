@@ -22,8 +22,9 @@
 //! satisfies its loop-closure and broken-roller rows (to the solver tolerance) this is
 //! x ← realise(L + Δt R ẋ*), the pose the kinematic barrier prediction computes.
 //!
-//! **Stops** ([`StopReason`]): the step is not solved (the paper's criterion with the
-//! DTCBF); with [`BarrierMode::Threshold`] the next pose has σ_crit < σ_min (the paper's
+//! **Stops** ([`StopReason`]): the step is not solved — by the backend, nor by any of
+//! [`SweepConfig::fallbacks`] cold-started (the paper's criterion with the DTCBF; a local
+//! backend's iteration limit or numerical failure alone does not end a direction); with [`BarrierMode::Threshold`] the next pose has σ_crit < σ_min (the paper's
 //! hard stop, the step is not taken); the next lengths have no realisation; the exact
 //! kinematics did not follow the command — the realised target displacement differs from the
 //! commanded Δt·b by more than [`SweepConfig::deviation`] of its length (progress stalls, or
@@ -123,6 +124,30 @@ pub struct SweepConfig {
     pub deviation: f64,
     /// Backend name. Default [`solvers::DEFAULT_BACKEND`].
     pub solver: String,
+    /// Backends tried in turn, cold-started, on a step `solver` does not solve; the sweep
+    /// stops only when none of them solves it (the paper stops when "the optimizer" finds no
+    /// solution: a local backend's iteration limit or numerical failure is not that).
+    /// Default [`default_fallbacks`].
+    pub fallbacks: Vec<String>,
+}
+
+/// [`fallbacks_for`] the default backend.
+pub fn default_fallbacks() -> Vec<String> {
+    fallbacks_for(solvers::DEFAULT_BACKEND)
+}
+
+/// The available backends other than `solver` among nlopt-slsqp, sqp-clarabel and
+/// osqp-linearised, in that order (fastest on failing steps first). argmin is left out: on a
+/// step it cannot solve it runs to its iteration cap (seconds per step in 3D, a 72-direction
+/// octahedron sweep took 18 min instead of 9 s) and on both presets it rescued no step the
+/// others had not; name it in [`SweepConfig::fallbacks`] to use it.
+pub fn fallbacks_for(solver: &str) -> Vec<String> {
+    let available = solvers::available();
+    ["nlopt-slsqp", "sqp-clarabel", "osqp-linearised"]
+        .into_iter()
+        .filter(|b| *b != solver && available.contains(b))
+        .map(str::to_string)
+        .collect()
 }
 
 impl Default for SweepConfig {
@@ -144,6 +169,7 @@ impl Default for SweepConfig {
             max_steps: None,
             deviation: 0.5,
             solver: solvers::DEFAULT_BACKEND.to_string(),
+            fallbacks: default_fallbacks(),
         }
     }
 }
@@ -194,6 +220,9 @@ impl SweepConfig {
             return Err(AnalysisError::config("max_steps", "must be at least 1"));
         }
         solvers::backend(&self.solver)?;
+        for name in &self.fallbacks {
+            solvers::backend(name)?;
+        }
         Ok(())
     }
 
@@ -247,6 +276,21 @@ impl SweepConfig {
             p.push(Box::new(EdgeLengthBounds::default()));
         }
         Ok(p)
+    }
+
+    /// The step input of direction `k` at pose `x`: the commanded target velocity of the
+    /// module docs (the last period shortened to the maximum distance).
+    pub fn step_input(&self, truss: &Truss, x: &DVector<f64>, k: usize) -> StepInput {
+        let (ux, uy) = self.direction(k);
+        let p0 = truss.target_position(truss.nominal_pose());
+        let p = truss.target_position(x);
+        let r = (p[0] - p0[0]) * ux + (p[1] - p0[1]) * uy;
+        let remaining = self.max_distance_for(truss) - r;
+        StepInput {
+            x: x.clone(),
+            dt: self.dt,
+            target_velocity: command(self, truss, x, &p0, (ux, uy), r, remaining),
+        }
     }
 }
 
@@ -305,9 +349,10 @@ pub fn displacement_bound(truss: &Truss) -> f64 {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 #[serde(tag = "reason", rename_all = "snake_case")]
 pub enum StopReason {
-    /// The step problem was not solved (status as in [`solvers::truss_opt::Status`]).
+    /// The step problem was not solved by the backend nor by any fallback (status as in
+    /// [`solvers::truss_opt::Status`]).
     StepFailed {
-        /// Verified status, e.g. "infeasible".
+        /// The main backend's verified status, e.g. "infeasible".
         status: String,
     },
     /// The step problem could not be assembled or handed to the backend.
@@ -365,6 +410,8 @@ pub struct DirectionSweep {
     pub reach: f64,
     /// Periods taken.
     pub steps: usize,
+    /// Periods the main backend did not solve and a fallback did.
+    pub rescued: usize,
     /// Why it ended.
     pub stop: StopReason,
     /// Smallest σ_crit along the way (nominal pose included).
@@ -393,6 +440,10 @@ pub fn sweep_direction(
 ) -> Result<DirectionSweep, AnalysisError> {
     let mut problem = config.problem(truss, failed)?;
     let mut solver = solvers::backend(&config.solver)?;
+    for name in &config.fallbacks {
+        solvers::backend(name)?;
+    }
+    let mut rescued = 0;
     let (ux, uy) = config.direction(k);
     let x0 = truss.nominal_pose().clone();
     let p0 = truss.target_position(&x0);
@@ -422,19 +473,15 @@ pub fn sweep_direction(
         if sigma_trace.len() > max_steps {
             break StopReason::MaxSteps;
         }
-        let velocity = command(config, truss, &x, &p0, (ux, uy), r, max_distance - r);
-        let input = StepInput {
-            x: x.clone(),
-            dt: config.dt,
-            target_velocity: velocity.clone(),
-        };
+        let input = config.step_input(truss, &x, k);
+        let velocity = input.target_velocity.clone();
         if let Err(e) = problem.set_state(&input) {
             break StopReason::StepError {
                 message: e.to_string(),
             };
         }
         let start = warm.as_ref().filter(|w| w.len() == problem.num_vars());
-        let solution = match solver.solve(&problem, start) {
+        let mut solution = match solver.solve(&problem, start) {
             Ok(s) => s,
             Err(e) => {
                 break StopReason::StepError {
@@ -443,9 +490,21 @@ pub fn sweep_direction(
             }
         };
         if !solution.status.is_solved() {
-            break StopReason::StepFailed {
-                status: solution.status.to_string(),
-            };
+            let status = solution.status.to_string();
+            // Fresh instances: a fallback's answer depends on this step's problem only.
+            match config
+                .fallbacks
+                .iter()
+                .filter_map(|name| solvers::backend(name).ok())
+                .filter_map(|mut b| b.solve(&problem, None).ok())
+                .find(|s| s.status.is_solved())
+            {
+                Some(s) => {
+                    solution = s;
+                    rescued += 1;
+                }
+                None => break StopReason::StepFailed { status },
+            }
         }
         let mut ddot = solution.roller_velocities.clone();
         for &i in failed {
@@ -487,6 +546,7 @@ pub fn sweep_direction(
         end,
         reach: radial(end),
         steps: sigma_trace.len() - 1,
+        rescued,
         stop,
         sigma_min_seen: sigma_trace.iter().copied().fold(f64::INFINITY, f64::min),
         sigma_trace,

@@ -15,9 +15,9 @@ use truss_model::Truss;
 use super::CommonArgs;
 use crate::analysis::plots::{set_label, write_figures};
 use crate::analysis::{
-    analyse, default_reach_solver, job_count, AnalysisError, BarrierChoice, FailureScope, Method,
-    MethodResult, PredictionMode, ReachConfig, RegionLike, SweepConfig, VerticalMotion,
-    WorkspaceAnalysis, WorkspaceConfig,
+    analyse, default_reach_solver, fallbacks_for, job_count, AnalysisError, BarrierChoice,
+    FailureScope, Method, MethodResult, PredictionMode, ReachConfig, RegionLike, SweepConfig,
+    VerticalMotion, WorkspaceAnalysis, WorkspaceConfig,
 };
 use crate::CliError;
 
@@ -43,6 +43,10 @@ pub struct WorkspaceArgs {
     /// Backend of the sweep's control steps: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
     #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
     pub solver: String,
+    /// Backends tried, cold-started, on a sweep step the main backend does not solve:
+    /// comma-separated names, `others` (nlopt-slsqp, sqp-clarabel, osqp-linearised but the main one) or `none`
+    #[arg(long, value_name = "NAMES", default_value = "others")]
+    pub fallback: String,
     /// Backend of the reachability program
     #[arg(long = "reach-solver", value_name = "NAME", default_value = default_reach_solver())]
     pub reach_solver: String,
@@ -85,6 +89,19 @@ pub struct WorkspaceArgs {
 }
 
 impl WorkspaceArgs {
+    /// The fallback backends `--fallback` names (checked by the analysis's validation).
+    pub fn fallbacks(&self) -> Vec<String> {
+        match self.fallback.trim() {
+            "others" => fallbacks_for(&self.solver),
+            "none" | "" => Vec::new(),
+            list => list
+                .split(',')
+                .map(|n| n.trim().to_string())
+                .filter(|n| !n.is_empty())
+                .collect(),
+        }
+    }
+
     /// The analysis settings these options describe.
     pub fn config(&self) -> WorkspaceConfig {
         WorkspaceConfig {
@@ -98,6 +115,7 @@ impl WorkspaceArgs {
                 speed_limit: self.speed_limit,
                 max_distance: self.max_distance,
                 solver: self.solver.clone(),
+                fallbacks: self.fallbacks(),
                 ..SweepConfig::default()
             },
             reach: ReachConfig {
@@ -127,7 +145,8 @@ pub struct RegionReport {
     pub preserved_pct: f64,
     /// End points (x, y) in direction order (m).
     pub boundary: Vec<[f64; 2]>,
-    /// How the directions ended: stop reasons (sweep) or best sources (reach), with counts.
+    /// How the directions ended: stop reasons (sweep) or best sources (reach), with counts;
+    /// for the sweep also `rescued_steps`, the steps a fallback backend solved.
     pub outcomes: BTreeMap<String, usize>,
 }
 
@@ -278,7 +297,12 @@ fn report(
 ) -> WorkspaceReport {
     let sweep = a.sweep.as_ref().map(|m| {
         method_report(m, &|r| {
-            count(r.directions.iter().map(|d| d.stop.describe()))
+            let mut c = count(r.directions.iter().map(|d| d.stop.describe()));
+            let rescued: usize = r.directions.iter().map(|d| d.rescued).sum();
+            if rescued > 0 {
+                c.insert("rescued_steps".to_string(), rescued);
+            }
+            c
         })
     });
     let reach = a
