@@ -372,6 +372,20 @@ fn the_command_reports_area_and_boundary() {
         Ok(()) => panic!("2 directions accepted"),
         Err(e) => assert!(!e.to_string().contains('\n') && e.to_string().contains("directions")),
     }
+    for (flag, value, named) in [
+        ("--deviation", "0", "deviation"),
+        ("--fallback", "simplex", "simplex"),
+    ] {
+        let bad = truss_ctl::cli::parse_from(["truss", "workspace", flag, value, "--quiet"])
+            .and_then(|cli| truss_ctl::cli::execute(&cli, &mut Vec::new()));
+        match bad {
+            Ok(()) => panic!("{flag} {value} accepted"),
+            Err(e) => assert!(
+                !e.to_string().contains('\n') && e.to_string().contains(named),
+                "{flag} {value}: {e}"
+            ),
+        }
+    }
 }
 
 #[test]

@@ -73,6 +73,10 @@ pub struct WorkspaceArgs {
     /// nominal distance]
     #[arg(long = "max-distance", value_name = "M")]
     pub max_distance: Option<f64>,
+    /// End a sweep direction when the realised target displacement of a step differs from
+    /// the commanded one by more than this fraction of the step length
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.5)]
+    pub deviation: f64,
     /// Direction index (0 … N−1) of the example σ_crit trajectory [default: the direction
     /// where the DTCBF gains most over the threshold]
     #[arg(long = "example-direction", value_name = "K")]
@@ -114,6 +118,7 @@ impl WorkspaceArgs {
                 length_bounds: !self.no_length_bounds,
                 speed_limit: self.speed_limit,
                 max_distance: self.max_distance,
+                deviation: self.deviation,
                 solver: self.solver.clone(),
                 fallbacks: self.fallbacks(),
                 ..SweepConfig::default()
