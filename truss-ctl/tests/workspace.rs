@@ -392,7 +392,7 @@ fn the_command_reports_area_and_boundary() {
 fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
     // The sweep's DTCBF stop is "no backend solves the step": re-solve the step at each
     // direction's end pose, independently of the sweep, with every fallback; none may
-    // solve it. Without fallbacks the same directions
+    // solve it, nor return a step truss-opt verifies as feasible. Without fallbacks the same directions
     // include steps another backend does solve (the reason the fallbacks exist).
     let t = truss("testbed-2d");
     let with = SweepConfig {
@@ -415,7 +415,11 @@ fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
         names.iter().find(|name| {
             let mut b = solvers::backend(name).unwrap_or_else(|e| panic!("{e}"));
             b.solve(&problem, None)
-                .map(|s| s.status.is_solved())
+                .map(|s| {
+                    s.status.is_solved()
+                        || (config.accept_feasible
+                            && s.max_violation <= solvers::truss_opt::defaults::VERIFY_TOL)
+                })
                 .unwrap_or(false)
         })
     };

@@ -23,7 +23,8 @@
 //! x ← realise(L + Δt R ẋ*), the pose the kinematic barrier prediction computes.
 //!
 //! **Stops** ([`StopReason`]): the step is not solved — by the backend, nor by any of
-//! [`SweepConfig::fallbacks`] cold-started (the paper's criterion with the DTCBF; a local
+//! [`SweepConfig::fallbacks`] cold-started, and none of them returned a verified-feasible
+//! step ([`SweepConfig::accept_feasible`]) — the paper's criterion with the DTCBF (a local
 //! backend's iteration limit or numerical failure alone does not end a direction); with [`BarrierMode::Threshold`] the next pose has σ_crit < σ_min (the paper's
 //! hard stop, the step is not taken); the next lengths have no realisation; the exact
 //! kinematics did not follow the command — the realised target displacement differs from the
@@ -35,6 +36,7 @@
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
+use solvers::truss_opt::defaults::VERIFY_TOL;
 use solvers::truss_opt::{EdgeLengthBounds, Motion, Problem, StepInput};
 use truss_model::Truss;
 
@@ -129,6 +131,17 @@ pub struct SweepConfig {
     /// solution: a local backend's iteration limit or numerical failure is not that).
     /// Default [`default_fallbacks`].
     pub fallbacks: Vec<String>,
+    /// When no backend converges, take a step a backend returned anyway if truss-opt's
+    /// verification finds every piece satisfied to [`VERIFY_TOL`] (iteration limit or
+    /// numerical failure at a feasible point: the step does what the motion row commands,
+    /// only its roller effort is not proven minimal). The paper's sweep stops on
+    /// infeasibility, not on optimality. Default true.
+    pub accept_feasible: bool,
+}
+
+/// A backend result truss-opt verified as satisfying every piece, whatever its status.
+fn verified_feasible(s: &solvers::truss_opt::Solution) -> bool {
+    s.max_violation <= VERIFY_TOL && s.z.iter().all(|v| v.is_finite())
 }
 
 /// [`fallbacks_for`] the default backend.
@@ -170,6 +183,7 @@ impl Default for SweepConfig {
             deviation: 0.5,
             solver: solvers::DEFAULT_BACKEND.to_string(),
             fallbacks: default_fallbacks(),
+            accept_feasible: true,
         }
     }
 }
@@ -412,6 +426,9 @@ pub struct DirectionSweep {
     pub steps: usize,
     /// Periods the main backend did not solve and a fallback did.
     pub rescued: usize,
+    /// Periods no backend solved to optimality but one returned a verified-feasible step
+    /// (taken with [`SweepConfig::accept_feasible`]).
+    pub unconverged: usize,
     /// Why it ended.
     pub stop: StopReason,
     /// Smallest σ_crit along the way (nominal pose included).
@@ -444,6 +461,7 @@ pub fn sweep_direction(
         solvers::backend(name)?;
     }
     let mut rescued = 0;
+    let mut unconverged = 0;
     let (ux, uy) = config.direction(k);
     let x0 = truss.nominal_pose().clone();
     let p0 = truss.target_position(&x0);
@@ -492,18 +510,36 @@ pub fn sweep_direction(
         if !solution.status.is_solved() {
             let status = solution.status.to_string();
             // Fresh instances: a fallback's answer depends on this step's problem only.
-            match config
-                .fallbacks
-                .iter()
-                .filter_map(|name| solvers::backend(name).ok())
-                .filter_map(|mut b| b.solve(&problem, None).ok())
-                .find(|s| s.status.is_solved())
-            {
-                Some(s) => {
+            // The first converged answer wins; failing that, with `accept_feasible`, the
+            // first verified-feasible one (the main backend's first).
+            let mut feasible =
+                (config.accept_feasible && verified_feasible(&solution)).then(|| solution.clone());
+            let mut converged = None;
+            for name in &config.fallbacks {
+                let Ok(mut b) = solvers::backend(name) else {
+                    continue;
+                };
+                let Ok(s) = b.solve(&problem, None) else {
+                    continue;
+                };
+                if s.status.is_solved() {
+                    converged = Some(s);
+                    break;
+                }
+                if feasible.is_none() && config.accept_feasible && verified_feasible(&s) {
+                    feasible = Some(s);
+                }
+            }
+            match (converged, feasible) {
+                (Some(s), _) => {
                     solution = s;
                     rescued += 1;
                 }
-                None => break StopReason::StepFailed { status },
+                (None, Some(s)) => {
+                    solution = s;
+                    unconverged += 1;
+                }
+                (None, None) => break StopReason::StepFailed { status },
             }
         }
         let mut ddot = solution.roller_velocities.clone();
@@ -547,6 +583,7 @@ pub fn sweep_direction(
         reach: radial(end),
         steps: sigma_trace.len() - 1,
         rescued,
+        unconverged,
         stop,
         sigma_min_seen: sigma_trace.iter().copied().fold(f64::INFINITY, f64::min),
         sigma_trace,

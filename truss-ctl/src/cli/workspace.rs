@@ -47,6 +47,10 @@ pub struct WorkspaceArgs {
     /// comma-separated names, `others` (nlopt-slsqp, sqp-clarabel, osqp-linearised but the main one) or `none`
     #[arg(long, value_name = "NAMES", default_value = "others")]
     pub fallback: String,
+    /// End a sweep direction on a step no backend solves to optimality, even when one
+    /// returned a verified-feasible step (by default such a step is taken)
+    #[arg(long)]
+    pub require_optimal: bool,
     /// Backend of the reachability program
     #[arg(long = "reach-solver", value_name = "NAME", default_value = default_reach_solver())]
     pub reach_solver: String,
@@ -121,6 +125,7 @@ impl WorkspaceArgs {
                 deviation: self.deviation,
                 solver: self.solver.clone(),
                 fallbacks: self.fallbacks(),
+                accept_feasible: !self.require_optimal,
                 ..SweepConfig::default()
             },
             reach: ReachConfig {
@@ -151,7 +156,8 @@ pub struct RegionReport {
     /// End points (x, y) in direction order (m).
     pub boundary: Vec<[f64; 2]>,
     /// How the directions ended: stop reasons (sweep) or best sources (reach), with counts;
-    /// for the sweep also `rescued_steps`, the steps a fallback backend solved.
+    /// for the sweep also `rescued_steps`, the steps a fallback backend solved, and
+    /// `unconverged_steps`, the verified-feasible steps no backend solved to optimality.
     pub outcomes: BTreeMap<String, usize>,
 }
 
@@ -306,6 +312,10 @@ fn report(
             let rescued: usize = r.directions.iter().map(|d| d.rescued).sum();
             if rescued > 0 {
                 c.insert("rescued_steps".to_string(), rescued);
+            }
+            let unconverged: usize = r.directions.iter().map(|d| d.unconverged).sum();
+            if unconverged > 0 {
+                c.insert("unconverged_steps".to_string(), unconverged);
             }
             c
         })
