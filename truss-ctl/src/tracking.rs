@@ -164,24 +164,35 @@ pub fn plant_failures(plant: &SimulatedPlantConfig) -> Vec<usize> {
     all
 }
 
-/// Run the square path once.
-pub fn run_track(
-    truss: &Truss,
+/// The loop of one run: the controller (told the plant's failures when the run is failure
+/// aware), the simulated plant and the estimator of `config.mode`.
+fn build_loop<'a>(
+    truss: &'a Truss,
     config: &TrackConfig,
     solver: &str,
-) -> Result<TrackResult, TrackError> {
+) -> Result<(Controller<'a>, SimulatedPlant, Box<dyn Estimator>), TrackError> {
     let backend = solvers::backend(solver)?;
     let known = if config.failure_aware {
         plant_failures(&config.plant)
     } else {
         Vec::new()
     };
-    let mut controller = Controller::new(truss, config.controller.clone(), backend, known)?;
-    let mut plant = SimulatedPlant::new(truss, config.plant.clone())?;
-    let mut estimator: Box<dyn Estimator> = match config.mode {
+    let controller = Controller::new(truss, config.controller.clone(), backend, known)?;
+    let plant = SimulatedPlant::new(truss, config.plant.clone())?;
+    let estimator: Box<dyn Estimator> = match config.mode {
         LoopMode::Open => Box::new(OpenLoopEstimator::new(truss)),
         LoopMode::Closed => Box::new(ForwardKinematicsEstimator::new(truss, config.estimator)?),
     };
+    Ok((controller, plant, estimator))
+}
+
+/// Run the square path once.
+pub fn run_track(
+    truss: &Truss,
+    config: &TrackConfig,
+    solver: &str,
+) -> Result<TrackResult, TrackError> {
+    let (mut controller, mut plant, mut estimator) = build_loop(truss, config, solver)?;
     let mut detector = match &config.detector {
         Some(c) => Some(FailureDetector::new(truss.num_rollers(), c.clone())?),
         None => None,
@@ -301,18 +312,7 @@ pub fn run_radial(
     distance: f64,
     steps: usize,
 ) -> Result<RadialResult, TrackError> {
-    let backend = solvers::backend(solver)?;
-    let known = if config.failure_aware {
-        plant_failures(&config.plant)
-    } else {
-        Vec::new()
-    };
-    let mut controller = Controller::new(truss, config.controller.clone(), backend, known)?;
-    let mut plant = SimulatedPlant::new(truss, config.plant.clone())?;
-    let mut estimator: Box<dyn Estimator> = match config.mode {
-        LoopMode::Open => Box::new(OpenLoopEstimator::new(truss)),
-        LoopMode::Closed => Box::new(ForwardKinematicsEstimator::new(truss, config.estimator)?),
-    };
+    let (mut controller, mut plant, mut estimator) = build_loop(truss, config, solver)?;
     let x0 = truss.nominal_pose().clone();
     estimator.reset(&x0, plant.encoders())?;
     let start = truss.target_position(&x0);
