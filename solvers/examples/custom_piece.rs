@@ -4,8 +4,7 @@
 //! Run: `cargo run -p truss-solvers --example custom_piece`
 
 use solvers::truss_opt::{
-    ConstraintSet, LinearRowsMut, NlpSolver, Problem, Result, RowCounts, StepContext, StepInput,
-    VarLayout,
+    ConstraintSet, LinearRowsMut, Problem, Result, RowCounts, StepContext, StepInput, VarLayout,
 };
 use truss_model::{nalgebra::DVector, testbed_2d};
 

@@ -14,7 +14,7 @@
 use nalgebra::DVector;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestCaseError, TestRunner};
-use truss_model::{ModelError, Truss};
+use truss_model::Truss;
 use truss_opt::{
     defaults, GenericNlp, KktOracle, NlpSolver, Problem, RollerSpeedLimit, ScalarFn, Solution,
     Status, StepInput, VectorFn,
@@ -83,11 +83,6 @@ pub struct ScenarioParams {
     pub max_failures: usize,
 }
 
-fn roller_pose(truss: &Truss, d: &DVector<f64>) -> Result<DVector<f64>, ModelError> {
-    let lengths = truss.nominal_lengths() + truss.roller_matrix() * d;
-    truss.realise(&lengths, truss.nominal_pose())
-}
-
 /// Build the scenario; `None` when the drawn pose has no realisation (the strategy filters it).
 pub fn build_scenario(p: &ScenarioParams) -> Option<Scenario> {
     let name = TRUSSES[p.truss % TRUSSES.len()];
@@ -101,42 +96,14 @@ pub fn build_scenario(p: &ScenarioParams) -> Option<Scenario> {
     dir /= norm;
     let x = if p.near_boundary {
         // Bisection on the displacement scale s for σ_crit(s) ∈ [1.0, 1.6]·σ_min.
-        let sigma = |s: f64| -> Option<f64> {
-            truss
-                .sigma_crit(&roller_pose(&truss, &(&dir * s)).ok()?)
-                .ok()
-        };
-        let target = defaults::SIGMA_MIN * 1.3;
-        let (mut lo, mut hi) = (0.0, 0.0);
-        let mut s = 0.05;
-        while s < 2.0 {
-            match sigma(s) {
-                Some(v) if v > target => lo = s,
-                _ => {
-                    hi = s;
-                    break;
-                }
-            }
-            s *= 1.5;
-        }
-        if hi == 0.0 {
-            return None;
-        }
-        for _ in 0..40 {
-            let mid = 0.5 * (lo + hi);
-            match sigma(mid) {
-                Some(v) if v > target => lo = mid,
-                _ => hi = mid,
-            }
-        }
-        let x = roller_pose(&truss, &(&dir * lo)).ok()?;
+        let (x, _) = truss.pose_at_margin(&dir, defaults::SIGMA_MIN * 1.3, 0.05)?;
         let s = truss.sigma_crit(&x).ok()?;
         if !(s >= defaults::SIGMA_MIN && s <= 1.6 * defaults::SIGMA_MIN) {
             return None;
         }
         x
     } else {
-        roller_pose(&truss, &(&dir * p.magnitude)).ok()?
+        truss.pose_at_rollers(&(&dir * p.magnitude)).ok()?
     };
     if truss.sigma_crit(&x).ok()? < defaults::SIGMA_MIN {
         return None;

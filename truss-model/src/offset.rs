@@ -239,7 +239,6 @@ impl Truss {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
 
     #[test]
     fn equilateral_inset_is_sqrt3_r() {

@@ -135,6 +135,61 @@ impl Truss {
         }
         None
     }
+
+    /// The pose at roller displacements `d` (m, one per active roller) from the nominal
+    /// configuration: tube lengths L₀ + Bᵀ d, realised from the nominal pose.
+    pub fn pose_at_rollers(&self, d: &DVector<f64>) -> Result<DVector<f64>> {
+        if d.len() != self.num_rollers() {
+            return Err(ModelError::SizeMismatch {
+                what: "roller displacements".into(),
+                expected: self.num_rollers(),
+                got: d.len(),
+            });
+        }
+        let lengths = self.nominal_lengths() + self.roller_matrix() * d;
+        self.realise(&lengths, self.nominal_pose())
+    }
+
+    /// Along the roller direction `dir`, a scale s with σ_crit of
+    /// [`Truss::pose_at_rollers`]`(s·dir)` just above `target`: the bracket grows from
+    /// `first` by factors of 1.5 until σ_crit ≤ `target` (or no realisation) or s reaches
+    /// 2, then 40 bisections. The pose and s; `None` when σ_crit stays above `target`
+    /// (a pose at a chosen rigidity margin, e.g. for near-boundary test and benchmark cases).
+    pub fn pose_at_margin(
+        &self,
+        dir: &DVector<f64>,
+        target: f64,
+        first: f64,
+    ) -> Option<(DVector<f64>, f64)> {
+        let above = |s: f64| {
+            self.pose_at_rollers(&(dir * s))
+                .and_then(|x| self.sigma_crit(&x))
+                .is_ok_and(|v| v > target)
+        };
+        let (mut lo, mut hi) = (0.0, 0.0);
+        let mut s = first;
+        while s < 2.0 {
+            if above(s) {
+                lo = s;
+            } else {
+                hi = s;
+                break;
+            }
+            s *= 1.5;
+        }
+        if hi == 0.0 {
+            return None;
+        }
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if above(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Some((self.pose_at_rollers(&(dir * lo)).ok()?, lo))
+    }
 }
 
 #[cfg(test)]
@@ -163,5 +218,40 @@ mod tests {
         l[0] = 2.5;
         let e = t.realise(&l, t.nominal_pose()).unwrap_err();
         assert!(matches!(e, ModelError::NoRealisation { .. }));
+    }
+
+    #[test]
+    fn pose_at_rollers_keeps_perimeters_and_checks_sizes() {
+        let t = crate::testbed_2d();
+        let x0 = t.pose_at_rollers(&DVector::zeros(t.num_rollers())).unwrap();
+        assert!((x0 - t.nominal_pose()).amax() < 1e-12);
+        let d = DVector::from_fn(t.num_rollers(), |i, _| 0.02 * (i as f64 - 2.0));
+        let x = t.pose_at_rollers(&d).unwrap();
+        let l = t.edge_lengths(&x).unwrap();
+        let expected = t.nominal_lengths() + t.roller_matrix() * &d;
+        assert!((l - expected).amax() < 1e-10);
+        assert!(matches!(
+            t.pose_at_rollers(&DVector::zeros(2)),
+            Err(ModelError::SizeMismatch { .. })
+        ));
+    }
+
+    #[test]
+    fn pose_at_margin_lands_just_above_the_target() {
+        // σ_crit is continuous along the ray, so after 40 bisections the pose's margin is
+        // within Lipschitz · bracket / 2⁴⁰ of the target, above it.
+        for t in [crate::testbed_2d(), crate::octahedron_3d()] {
+            let dir = DVector::from_fn(t.num_rollers(), |i, _| if i % 2 == 0 { 1.0 } else { -0.5 });
+            let target = 0.065;
+            let (x, s) = t.pose_at_margin(&dir, target, 0.02).unwrap();
+            let sigma = t.sigma_crit(&x).unwrap();
+            assert!(
+                sigma > target && sigma - target < 1e-6,
+                "{}: σ {sigma} at s {s}",
+                t.name()
+            );
+            // Within 2 mm of roller travel the margin stays near its nominal value.
+            assert!(t.pose_at_margin(&(&dir * 1e-3), target, 0.02).is_none());
+        }
     }
 }

@@ -21,7 +21,7 @@ use serde::Serialize;
 use solvers::truss_opt::{
     defaults, Barrier, KktOracle, NlpSolver, OptError, Prediction, Problem, StepInput,
 };
-use truss_model::{ModelError, Truss};
+use truss_model::Truss;
 
 use super::BenchError;
 use crate::controller::{build_problem, ControllerConfig};
@@ -172,41 +172,6 @@ fn at_speed(v: DVector<f64>, dim: usize) -> DVector<f64> {
     }
 }
 
-fn roller_pose(truss: &Truss, d: &DVector<f64>) -> Result<DVector<f64>, ModelError> {
-    let lengths = truss.nominal_lengths() + truss.roller_matrix() * d;
-    truss.realise(&lengths, truss.nominal_pose())
-}
-
-/// Bisect the displacement scale along `dir` for σ_crit = `target`; the pose, or `None`
-/// when σ_crit never falls that low within 2 m of roller travel.
-fn pose_at_margin(truss: &Truss, dir: &DVector<f64>, target: f64) -> Option<(DVector<f64>, f64)> {
-    let sigma =
-        |s: f64| -> Option<f64> { truss.sigma_crit(&roller_pose(truss, &(dir * s)).ok()?).ok() };
-    let (mut lo, mut hi) = (0.0, 0.0);
-    let mut s = 0.02;
-    while s < 2.0 {
-        match sigma(s) {
-            Some(v) if v > target => lo = s,
-            _ => {
-                hi = s;
-                break;
-            }
-        }
-        s *= 1.5;
-    }
-    if hi == 0.0 {
-        return None;
-    }
-    for _ in 0..40 {
-        let mid = 0.5 * (lo + hi);
-        match sigma(mid) {
-            Some(v) if v > target => lo = mid,
-            _ => hi = mid,
-        }
-    }
-    Some((roller_pose(truss, &(dir * lo)).ok()?, lo))
-}
-
 /// A near-boundary case for `failures` on which the barrier is active at the solution of
 /// `reference` (module documentation). Errors when no direction among the first 64 gives one.
 pub fn near_boundary_case(
@@ -235,10 +200,10 @@ pub fn near_boundary_case(
             continue;
         }
         dir /= norm;
-        let Some((x, s)) = pose_at_margin(truss, &dir, target) else {
+        let Some((x, s)) = truss.pose_at_margin(&dir, target, 0.02) else {
             continue;
         };
-        let Ok(ahead) = roller_pose(truss, &(&dir * (s + 1e-3))) else {
+        let Ok(ahead) = truss.pose_at_rollers(&(&dir * (s + 1e-3))) else {
             continue;
         };
         let velocity = at_speed(
