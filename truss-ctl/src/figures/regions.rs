@@ -10,7 +10,10 @@ use super::render::{
     band_swatch, bounds, colour, draw_err, draw_legend, draw_mesh, line_swatch, linear_chart,
     pad_linear, render, titled, DrawResult, Figure, Ranges, CONTEXT_GREY, TITLE_FONT,
 };
-use super::{Axes, FigureError, FigureFiles, Segment};
+use super::{Axes, FigureError, FigureFiles, LegendPosition, Segment};
+
+/// Extra width beside the data, as a fraction of its padded span, kept free for the legend.
+const LEGEND_ROOM: f64 = 0.45;
 
 /// A labelled region of the plane, e.g. the workspace of the target vertex when one roller
 /// has failed.
@@ -110,8 +113,15 @@ impl Figure for RegionsFigure<'_> {
             .chain(self.truss_segments.iter().flat_map(|&(a, b)| [a, b]))
             .chain(self.markers.iter().map(|&(_, p)| p));
         let b = bounds(all);
+        // Room beside the data for the legend, on its side, so that it hides no boundary.
+        let (mut x0, mut x1) = pad_linear(b.map(|r| r.x));
+        let room = LEGEND_ROOM * (x1 - x0);
+        match self.axes.legend {
+            LegendPosition::UpperRight | LegendPosition::LowerRight => x1 += room,
+            LegendPosition::UpperLeft | LegendPosition::LowerLeft => x0 -= room,
+        }
         let ranges = Ranges {
-            x: pad_linear(b.map(|r| r.x)),
+            x: (x0, x1),
             y: pad_linear(b.map(|r| r.y)),
         };
         let mut chart = linear_chart(&area, ranges, self.axes.equal_aspect)?;

@@ -136,7 +136,18 @@ pub(crate) fn titled<DB: DrawingBackend>(
     title: &str,
     px: u32,
 ) -> DrawResult<DrawingArea<DB, Shift>> {
-    area.titled(title, font(px).color(&BLACK)).map_err(draw_err)
+    // Shrink the font until the title fits the width (long failure-set titles), not below
+    // 60 % of the requested size.
+    let width = area.dim_in_pixel().0.saturating_sub(24);
+    let mut size = px;
+    while size > px * 3 / 5 {
+        match area.estimate_text_size(title, &font(size).into()) {
+            Ok((w, _)) if w > width => size = size * 9 / 10,
+            _ => break,
+        }
+    }
+    area.titled(title, font(size).color(&BLACK))
+        .map_err(draw_err)
 }
 
 /// A 2-D chart with x coordinates `X` and y coordinates `Y`.
