@@ -450,3 +450,47 @@ fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
          ({failed_with} failed stops with fallbacks)"
     );
 }
+
+#[test]
+fn the_programs_cumulative_sets_follow_its_final_ranking() {
+    // The exchange rounds can reorder the single failures after the cumulative sets were
+    // chosen; the analysis then recomputes them in the new order. On this light
+    // configuration the first-pass order (3, 4, 2, 1, 5, 6) differs from the final one.
+    let t = truss("testbed-2d");
+    let config = WorkspaceConfig {
+        sweep: SweepConfig {
+            directions: 12,
+            ..SweepConfig::default()
+        },
+        reach: ReachConfig {
+            laps: 1,
+            random_starts: 1,
+            ..ReachConfig::default()
+        },
+        method: Method::Reach,
+        failures: FailureScope::Cumulative,
+        barriers: BarrierChoice::Dtcbf,
+        ..WorkspaceConfig::default()
+    };
+    let a = run(&t, &config);
+    let Some(reach) = &a.reach else {
+        panic!("the program was asked for")
+    };
+    assert_eq!(reach.cumulative_order, reach.ranking);
+    let max_size = t.num_rollers() - t.dim();
+    assert_eq!(reach.cumulative.len(), max_size - 1);
+    for (k, region) in reach.cumulative.iter().enumerate() {
+        let mut expected = reach.ranking[..k + 2].to_vec();
+        expected.sort_unstable();
+        assert_eq!(region.rollers(), expected.as_slice());
+    }
+    // Each set's region lies within its subsets' in every direction (monotone maximum).
+    let chain: Vec<_> = std::iter::once(&reach.single[reach.ranking[0] - 1])
+        .chain(&reach.cumulative)
+        .collect();
+    for pair in chain.windows(2) {
+        for (big, small) in pair[0].directions.iter().zip(&pair[1].directions) {
+            assert!(small.reach <= big.reach + 1e-12, "{}°", big.angle_deg);
+        }
+    }
+}

@@ -326,6 +326,10 @@ fn monotone_max(sets: &[Vec<usize>], merged: &[Vec<DirectionReach>]) -> Vec<Vec<
     finals
 }
 
+/// Largest number of times the cumulative sets are recomputed because the exchange rounds
+/// reordered the single failures (see [`reach_method`]).
+const CUMULATIVE_PASSES: usize = 3;
+
 fn reach_region(set: &[usize], directions: Vec<DirectionReach>) -> ReachRegion {
     let boundary: Vec<(f64, f64)> = directions.iter().map(|d| d.end).collect();
     ReachRegion {
@@ -378,39 +382,65 @@ pub(super) fn reach_method(
         .skip(1)
         .map(|d| area(&d.iter().map(|x| x.end).collect::<Vec<_>>()))
         .collect();
-    let order = impact_ranking(&single_areas);
-    // Stage B: the cumulative sets in that order; then the maximum over every set.
-    if config.failures.cumulative() {
-        let cumulative = cumulative_sets(&order, m.saturating_sub(truss.dim()));
-        let cum_seeds = sweep_sets(truss, &sweep, &cumulative, progress)?;
-        let prior: Vec<(Vec<usize>, Vec<DirectionReach>)> =
-            sets.iter().cloned().zip(merged.iter().cloned()).collect();
-        merged.extend(reach_sets(
-            truss,
-            &reach,
-            &sweep,
-            &cumulative,
-            &cum_seeds,
-            &prior,
-            progress,
-        )?);
-        sets.extend(cumulative);
-    }
-    // Stage C: exchange between the sets until nothing improves.
-    let finals = refine(truss, &reach, &sweep, &sets, merged, progress)?;
-    let mut regions = finals
-        .into_iter()
-        .zip(sets.iter())
-        .map(|(d, s)| reach_region(s, d));
-    let nominal = regions
-        .next()
-        .ok_or(AnalysisError::config("directions", "no region"))?;
-    let single: Vec<ReachRegion> = regions
-        .by_ref()
-        .take(if config.failures.singles() { m } else { 0 })
-        .collect();
-    let cumulative: Vec<ReachRegion> = regions.collect();
-    let final_order = impact_ranking(&single.iter().map(|r| r.area_m2).collect::<Vec<_>>());
+    let mut order = impact_ranking(&single_areas);
+    // Stages B and C, repeated while the exchange rounds reorder the single failures (at
+    // most CUMULATIVE_PASSES times): the cumulative sets in the current order, then
+    // exchange between every set computed so far (earlier orders' sets stay as sources).
+    let singles_end = sets.len();
+    let mut cumulative_sets_used: Vec<Vec<usize>> = Vec::new();
+    let mut pass = 0;
+    let (finals, final_order) = loop {
+        pass += 1;
+        if config.failures.cumulative() {
+            let wanted = cumulative_sets(&order, m.saturating_sub(truss.dim()));
+            let new: Vec<Vec<usize>> = wanted
+                .iter()
+                .filter(|w| !sets.contains(w))
+                .cloned()
+                .collect();
+            if !new.is_empty() {
+                let cum_seeds = sweep_sets(truss, &sweep, &new, progress)?;
+                let prior: Vec<(Vec<usize>, Vec<DirectionReach>)> =
+                    sets.iter().cloned().zip(merged.iter().cloned()).collect();
+                merged.extend(reach_sets(
+                    truss, &reach, &sweep, &new, &cum_seeds, &prior, progress,
+                )?);
+                sets.extend(new);
+            }
+            cumulative_sets_used = wanted;
+        }
+        let finals = refine(truss, &reach, &sweep, &sets, merged, progress)?;
+        let final_order = impact_ranking(
+            &finals[1..singles_end]
+                .iter()
+                .map(|d| area(&d.iter().map(|x| x.end).collect::<Vec<_>>()))
+                .collect::<Vec<_>>(),
+        );
+        if !config.failures.cumulative() || final_order == order || pass >= CUMULATIVE_PASSES {
+            break (finals, final_order);
+        }
+        order = final_order;
+        merged = finals;
+    };
+    let region_of = |set: &Vec<usize>| -> Result<ReachRegion, AnalysisError> {
+        let i = sets
+            .iter()
+            .position(|s| s == set)
+            .ok_or(AnalysisError::config(
+                "failures",
+                "a failure set was not computed",
+            ))?;
+        Ok(reach_region(set, finals[i].clone()))
+    };
+    let nominal = region_of(&sets[0])?;
+    let single = sets[1..singles_end]
+        .iter()
+        .map(&region_of)
+        .collect::<Result<Vec<_>, _>>()?;
+    let cumulative = cumulative_sets_used
+        .iter()
+        .map(&region_of)
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(MethodResult {
         nominal,
         single,
