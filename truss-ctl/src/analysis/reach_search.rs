@@ -53,8 +53,7 @@ fn first_starts(
         }
         // Halved until the tube lengths have a realisation (at most four times).
         for _ in 0..5 {
-            let lengths = truss.nominal_lengths() + truss.roller_matrix() * &d;
-            if let Ok(pose) = truss.realise(&lengths, truss.nominal_pose()) {
+            if let Ok(pose) = truss.pose_at_rollers(&d) {
                 starts.push(ReachStart {
                     source: ReachSource::Random,
                     rollers: d,
@@ -330,11 +329,15 @@ fn monotone_max(sets: &[Vec<usize>], merged: &[Vec<DirectionReach>]) -> Vec<Vec<
 /// reordered the single failures (see [`reach_method`]).
 const CUMULATIVE_PASSES: usize = 3;
 
+/// Area of the polygon of the directions' end points (m²).
+fn region_area(directions: &[DirectionReach]) -> f64 {
+    area(&directions.iter().map(|d| d.end).collect::<Vec<_>>())
+}
+
 fn reach_region(set: &[usize], directions: Vec<DirectionReach>) -> ReachRegion {
-    let boundary: Vec<(f64, f64)> = directions.iter().map(|d| d.end).collect();
     ReachRegion {
         rollers: labels(set),
-        area_m2: area(&boundary),
+        area_m2: region_area(&directions),
         directions,
     }
 }
@@ -380,7 +383,7 @@ pub(super) fn reach_method(
     let single_areas: Vec<f64> = monotone_max(&sets, &merged)
         .iter()
         .skip(1)
-        .map(|d| area(&d.iter().map(|x| x.end).collect::<Vec<_>>()))
+        .map(|d| region_area(d))
         .collect();
     let mut order = impact_ranking(&single_areas);
     // Stages B and C, repeated while the exchange rounds reorder the single failures (at
@@ -413,7 +416,7 @@ pub(super) fn reach_method(
         let final_order = impact_ranking(
             &finals[1..singles_end]
                 .iter()
-                .map(|d| area(&d.iter().map(|x| x.end).collect::<Vec<_>>()))
+                .map(|d| region_area(d))
                 .collect::<Vec<_>>(),
         );
         if !config.failures.cumulative() || final_order == order || pass >= CUMULATIVE_PASSES {

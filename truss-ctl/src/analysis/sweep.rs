@@ -295,15 +295,27 @@ impl SweepConfig {
     /// The step input of direction `k` at pose `x`: the commanded target velocity of the
     /// module docs (the last period shortened to the maximum distance).
     pub fn step_input(&self, truss: &Truss, x: &DVector<f64>, k: usize) -> StepInput {
-        let (ux, uy) = self.direction(k);
         let p0 = truss.target_position(truss.nominal_pose());
+        self.step_input_from(truss, x, k, &p0, self.max_distance_for(truss))
+    }
+
+    /// [`SweepConfig::step_input`] with the nominal target position `p0` and the maximum
+    /// distance in force already known (the sweep loop computes them once per direction).
+    fn step_input_from(
+        &self,
+        truss: &Truss,
+        x: &DVector<f64>,
+        k: usize,
+        p0: &DVector<f64>,
+        max_distance: f64,
+    ) -> StepInput {
+        let (ux, uy) = self.direction(k);
         let p = truss.target_position(x);
         let r = (p[0] - p0[0]) * ux + (p[1] - p0[1]) * uy;
-        let remaining = self.max_distance_for(truss) - r;
         StepInput {
             x: x.clone(),
             dt: self.dt,
-            target_velocity: command(self, truss, x, &p0, (ux, uy), r, remaining),
+            target_velocity: command(self, truss, x, p0, (ux, uy), r, max_distance - r),
         }
     }
 }
@@ -491,7 +503,7 @@ pub fn sweep_direction(
         if sigma_trace.len() > max_steps {
             break StopReason::MaxSteps;
         }
-        let input = config.step_input(truss, &x, k);
+        let input = config.step_input_from(truss, &x, k, &p0, max_distance);
         let velocity = input.target_velocity.clone();
         if let Err(e) = problem.set_state(&input) {
             break StopReason::StepError {

@@ -16,8 +16,8 @@ use super::CommonArgs;
 use crate::analysis::plots::{set_label, write_figures};
 use crate::analysis::{
     analyse, default_reach_solver, fallbacks_for, job_count, AnalysisError, BarrierChoice,
-    FailureScope, Method, MethodResult, PredictionMode, ReachConfig, RegionLike, SweepConfig,
-    VerticalMotion, WorkspaceAnalysis, WorkspaceConfig,
+    DirectionSweep, FailureScope, Method, MethodResult, PredictionMode, ReachConfig, RegionLike,
+    SweepConfig, VerticalMotion, WorkspaceAnalysis, WorkspaceConfig,
 };
 use crate::CliError;
 
@@ -309,13 +309,15 @@ fn report(
     let sweep = a.sweep.as_ref().map(|m| {
         method_report(m, &|r| {
             let mut c = count(r.directions.iter().map(|d| d.stop.describe()));
-            let rescued: usize = r.directions.iter().map(|d| d.rescued).sum();
-            if rescued > 0 {
-                c.insert("rescued_steps".to_string(), rescued);
-            }
-            let unconverged: usize = r.directions.iter().map(|d| d.unconverged).sum();
-            if unconverged > 0 {
-                c.insert("unconverged_steps".to_string(), unconverged);
+            let steps: [(&str, fn(&DirectionSweep) -> usize); 2] = [
+                ("rescued_steps", |d| d.rescued),
+                ("unconverged_steps", |d| d.unconverged),
+            ];
+            for (key, of) in steps {
+                let n: usize = r.directions.iter().map(of).sum();
+                if n > 0 {
+                    c.insert(key.to_string(), n);
+                }
             }
             c
         })
