@@ -193,35 +193,26 @@ pub trait RegionLike {
     fn reaches(&self) -> Vec<f64>;
 }
 
-impl RegionLike for SweepRegion {
-    fn rollers(&self) -> &[usize] {
-        &self.rollers
-    }
-    fn area_m2(&self) -> f64 {
-        self.area_m2
-    }
-    fn boundary(&self) -> Vec<(f64, f64)> {
-        self.directions.iter().map(|d| d.end).collect()
-    }
-    fn reaches(&self) -> Vec<f64> {
-        self.directions.iter().map(|d| d.reach).collect()
-    }
+/// Both region types hold `rollers`, `area_m2` and `directions` with `end` and `reach`.
+macro_rules! region_like {
+    ($($region:ty),*) => {$(
+        impl RegionLike for $region {
+            fn rollers(&self) -> &[usize] {
+                &self.rollers
+            }
+            fn area_m2(&self) -> f64 {
+                self.area_m2
+            }
+            fn boundary(&self) -> Vec<(f64, f64)> {
+                self.directions.iter().map(|d| d.end).collect()
+            }
+            fn reaches(&self) -> Vec<f64> {
+                self.directions.iter().map(|d| d.reach).collect()
+            }
+        }
+    )*};
 }
-
-impl RegionLike for ReachRegion {
-    fn rollers(&self) -> &[usize] {
-        &self.rollers
-    }
-    fn area_m2(&self) -> f64 {
-        self.area_m2
-    }
-    fn boundary(&self) -> Vec<(f64, f64)> {
-        self.directions.iter().map(|d| d.end).collect()
-    }
-    fn reaches(&self) -> Vec<f64> {
-        self.directions.iter().map(|d| d.reach).collect()
-    }
-}
+region_like!(SweepRegion, ReachRegion);
 
 /// The regions of one method: nominal, single failures, ranking, cumulative sets.
 #[derive(Debug, Clone, PartialEq, Serialize)]
