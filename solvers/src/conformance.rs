@@ -75,7 +75,7 @@ pub struct ScenarioParams {
     pub near_boundary: bool,
     /// Velocity direction (entries in [−1, 1]) and speed (m/s).
     pub direction: Vec<f64>,
-    /// Speed, at most the SPEC target speed.
+    /// Speed, at most the default target speed.
     pub speed: f64,
     /// Failure mask bits (at most `max_failures` are used).
     pub failure_bits: u32,
@@ -400,7 +400,7 @@ pub fn check_warm_equals_cold(make: MakeSolver) {
 /// remaining problem, a convex QP whose reduced Hessian is positive definite (RᵀR on the
 /// null space of the rigid-body rows), so both equal its unique minimiser and the objectives
 /// differ only by the backends' KKT accuracy: below 1e-6·(1 + |f|) for every backend here.
-/// With the barrier active the step is nonconvex (SPEC §6: local optima up to 30× apart) and
+/// With the barrier active the step is nonconvex (docs/conventions.md §6: local optima up to 30× apart) and
 /// backends legitimately stop at different local optima; there the property checked is that
 /// both solutions satisfy every constraint, and the number of disagreements is returned.
 pub fn check_backends_agree(a: MakeSolver, b: MakeSolver, rel: f64) -> usize {

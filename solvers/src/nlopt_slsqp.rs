@@ -31,7 +31,7 @@
 //!    optima, and a warm start from the previous step's z can land in a different one than
 //!    z = 0 (octahedron-chain-2 near the boundary: −0.0160 from zero, −0.1437 warm; a drifted
 //!    testbed pose: 0.0949 from zero, 11.9 from the warm start's basin). Steps 4–5 therefore
-//!    run from z = 0 first, the SPEC's start ("from a zero start SLSQP found the best of 30
+//!    run from z = 0 first, the documented default start (docs/conventions.md §6) ("from a zero start SLSQP found the best of 30
 //!    random starts"), and from the given start only when that does not solve and no callback
 //!    failed. The command is then a function of the state alone, and warm and cold solves
 //!    agree whenever the zero start solves. Problems without nonlinear rows are convex and

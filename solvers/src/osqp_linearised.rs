@@ -10,7 +10,7 @@
 //!
 //! **Starts.** Otherwise the problem is nonconvex (the barrier) and has several local optima; a
 //! warm start from the previous step's z can reach a different one than z = 0. The iteration
-//! therefore runs from z_0 = 0, the SPEC's start, and from `start` only when that run does not
+//! therefore runs from z_0 = 0, the documented default start (docs/conventions.md §6), and from `start` only when that run does not
 //! solve (within the `max_iter` QPs left), as nlopt-slsqp and sqp-clarabel do: the command is a
 //! function of the state, so warm and cold solves agree; `start` still warm-starts OSQP.
 //! Problems without nonlinear rows are convex: one QP, warm-started from `start`.
@@ -267,7 +267,7 @@ mod tests {
     use truss_model::{octahedron_3d, testbed_2d, Truss};
     use truss_opt::{GenericNlp, KktOracle, Multipliers, OptError, Problem, Solution, StepInput};
 
-    /// The paper's defaults (SPEC §2).
+    /// The paper's defaults (docs/conventions.md §2).
     const ALPHA: f64 = 0.2;
     const SIGMA_MIN: f64 = 0.05;
     const DT: f64 = 0.5;

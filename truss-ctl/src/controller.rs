@@ -20,7 +20,7 @@ use solvers::truss_opt::{
 };
 use truss_model::Truss;
 
-/// Controller settings; defaults are SPEC §2.
+/// Controller settings; defaults are docs/conventions.md §2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {

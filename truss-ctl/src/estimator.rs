@@ -1,10 +1,10 @@
-//! State estimators (SPEC §3, paper §III-F): the controller's belief x̂ about the joint
+//! State estimators (docs/conventions.md §3, paper §III-F): the controller's belief x̂ about the joint
 //! positions, updated once per control period.
 //!
 //! - [`OpenLoopEstimator`], the scheme of Usevitch et al.: x̂ ← x̂ + Δt ẋ*, integrating the
 //!   commanded joint velocity and ignoring the encoders. It inherits every plant error
 //!   (failure, slow rollers, lag) and, being an Euler step in x, does not keep tube perimeters:
-//!   near the rigidity boundary they drift far from the true ones (SPEC §6: 3.0 m to over
+//!   near the rigidity boundary they drift far from the true ones (docs/conventions.md §6: 3.0 m to over
 //!   7 m in 180 steps).
 //! - [`ForwardKinematicsEstimator`], the paper's closed loop: roller velocities from encoder
 //!   differences ḋ̂_k = (e_k − e_{k−1})/Δt, optionally averaged over the last w periods, mapped
@@ -147,7 +147,7 @@ impl Shape {
 /// The open-loop estimator x̂_{k+1} = x̂_k + Δt ẋ*_k (Usevitch et al.): encoders are
 /// checked for size but not used.
 ///
-/// Known property of the scheme (SPEC §6): an Euler step in x does not keep tube perimeters,
+/// Known property of the scheme (docs/conventions.md §6): an Euler step in x does not keep tube perimeters,
 /// and nothing corrects a roller that moved differently from its command, so x̂ drifts from the
 /// truth without bound.
 #[derive(Debug, Clone)]

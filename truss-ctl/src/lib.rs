@@ -1,4 +1,4 @@
-//! Closed-loop control of isoperimetric truss robots (SPEC §3–5): the `truss` command line,
+//! Closed-loop control of isoperimetric truss robots (docs/conventions.md §3–5): the `truss` command line,
 //! and (as they land) the controller, simulated plant, estimators and analyses it drives.
 //!
 //! The binary is a thin shell over [`cli`]: [`cli::parse`] reads the arguments,

@@ -1,4 +1,4 @@
-//! Reference paths and tracking error (SPEC §3): the square path and the distance from a
+//! Reference paths and tracking error (docs/conventions.md §3): the square path and the distance from a
 //! traced path to a closed polyline.
 
 use nalgebra::DVector;
@@ -8,12 +8,12 @@ use nalgebra::DVector;
 pub struct SquarePath {
     /// Corners in visiting order (D entries each, m).
     pub corners: Vec<DVector<f64>>,
-    /// Distance at which a corner is reached (m). SPEC: 5 mm.
+    /// Distance at which a corner is reached (m). Default: 5 mm.
     pub tolerance: f64,
 }
 
 impl SquarePath {
-    /// The SPEC square: side `side` (m) centred on `centre`, in the x–y plane (for 3D trusses
+    /// The standard square (docs/conventions.md §3): side `side` (m) centred on `centre`, in the x–y plane (for 3D trusses
     /// the horizontal plane at the centre's height), visited counter-clockwise from the
     /// lower-left corner and closed by returning to it.
     pub fn centred(centre: &DVector<f64>, side: f64) -> Self {

@@ -1,4 +1,4 @@
-//! The simulated robot (SPEC §3 "Plant"): the ground truth a controller and its estimator
+//! The simulated robot (docs/conventions.md §3 "Plant"): the ground truth a controller and its estimator
 //! are tested against.
 //!
 //! The state lives in roller space. With roller displacements d (active rollers, m) the tube
@@ -133,7 +133,7 @@ pub struct TimedFailure {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EdgeBowing {
-    /// 0-based edge index (SPEC edge order).
+    /// 0-based edge index (docs/conventions.md §1 edge order).
     pub edge: usize,
     /// Fraction of the tube length lost: joint distance = (1 − fraction)·tube length;
     /// in [0, 1).
@@ -185,7 +185,7 @@ impl Default for SimulatedPlantConfig {
     }
 }
 
-/// The simulated robot of SPEC §3 (see the module documentation for its equations).
+/// The simulated robot of docs/conventions.md §3 (see the module documentation for its equations).
 #[derive(Debug, Clone)]
 pub struct SimulatedPlant {
     truss: Truss,

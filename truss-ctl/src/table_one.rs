@@ -1,4 +1,4 @@
-//! The paper's Table I in simulation (SPEC §3): ten scenarios over four actuator conditions,
+//! The paper's Table I in simulation (docs/conventions.md §3): ten scenarios over four actuator conditions,
 //! each repeated over seeds, with RMSE, endpoint spread and improvements.
 //!
 //! The simulated robot differs from the controller's model by a seeded "hardware-like"

@@ -1,4 +1,4 @@
-//! Square-path tracking in simulation (SPEC §3): the controller, a simulated plant and an
+//! Square-path tracking in simulation (docs/conventions.md §3): the controller, a simulated plant and an
 //! estimator in closed (or open) loop, with the tracking error measured on the plant's true
 //! pose. Optionally a [`FailureDetector`] watches commands and encoders: a roller it flags
 //! enters A_broken from the next period, and its confident speed-factor estimates are
@@ -50,9 +50,9 @@ pub struct TrackConfig {
     pub plant: SimulatedPlantConfig,
     /// Forward-kinematics estimator settings (closed loop).
     pub estimator: ForwardKinematicsConfig,
-    /// Side of the square (m). SPEC: 0.45.
+    /// Side of the square (m). Default: 0.45.
     pub side: f64,
-    /// Corner tolerance (m). SPEC: 0.005.
+    /// Corner tolerance (m). Default: 0.005.
     pub corner_tolerance: f64,
     /// Give up after this many periods.
     pub max_steps: usize,

@@ -1,5 +1,5 @@
 //! Closed loop against open loop, failure-aware against failure-unaware, and the barrier on
-//! the simulated plant (issue "Closed loop", SPEC §3).
+//! the simulated plant (issue "Closed loop", docs/conventions.md §3).
 
 use nalgebra::DVector;
 use truss_ctl::table_one::{run_table, Condition, ScenarioSummary, TableConfig};
@@ -137,7 +137,7 @@ fn kinematic_prediction_keeps_the_true_barrier_at_the_rigidity_boundary() {
     );
 }
 
-/// The paper's Euler prediction x_k + Δt ẋ does not transfer to the exact kinematics (SPEC
+/// The paper's Euler prediction x_k + Δt ẋ does not transfer to the exact kinematics (docs/conventions.md
 /// §6): along the same pushes, some run either lets the true σ_crit fall below σ_min or
 /// drives a tube past flat (the plant reports no realisation).
 #[test]

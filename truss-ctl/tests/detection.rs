@@ -19,7 +19,7 @@ use truss_ctl::{
 };
 use truss_model::testbed_2d;
 
-/// Control period of SPEC §2 (s).
+/// Control period of docs/conventions.md §2 (s).
 const DT: f64 = 0.5;
 const SOLVER: &str = solvers::DEFAULT_BACKEND;
 

@@ -1,4 +1,4 @@
-//! The estimators against the simulated plant (SPEC §3, paper §III-F): the forward-kinematics
+//! The estimators against the simulated plant (docs/conventions.md §3, paper §III-F): the forward-kinematics
 //! estimator tracks a perfect plant with the integration error of its scheme, sees what the
 //! open loop cannot (a slow roller), and its moving average tames encoder noise.
 
@@ -11,7 +11,7 @@ use truss_ctl::{
 };
 use truss_model::{octahedron_3d, testbed_2d, Truss};
 
-/// Control period of SPEC §2 (s).
+/// Control period of docs/conventions.md §2 (s).
 const DT: f64 = 0.5;
 
 /// Smooth roller velocities (m/s) at time t: ḋ_i = 0.02 sin(ω_i t + φ_i), with distinct

@@ -1,4 +1,4 @@
-//! Manipulability along the square path (SPEC §4): the properties every result must have,
+//! Manipulability along the square path (docs/conventions.md §4): the properties every result must have,
 //! checked on both presets against quantities recomputed here from truss-model, and
 //! `truss manipulability` run as a user would.
 

@@ -1,4 +1,4 @@
-//! The simulated plant against its definition (SPEC §3): roller-space state with exactly
+//! The simulated plant against its definition (docs/conventions.md §3): roller-space state with exactly
 //! conserved perimeters, realised poses, per-roller failures, speed factors, motor lag,
 //! encoder quantisation and seeded noise, unmodelled bowing, and transactional failure.
 
@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use truss_ctl::{EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor};
 use truss_model::{octahedron_3d, testbed_2d, Truss};
 
-/// Control period of SPEC §2 (s).
+/// Control period of docs/conventions.md §2 (s).
 const DT: f64 = 0.5;
 
 /// Bounded random roller commands (m/s): u = 0.05 ξ − 0.1 d with ξ uniform in [−1, 1]

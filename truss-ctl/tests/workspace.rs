@@ -1,4 +1,4 @@
-//! The workspace analysis (issue 6, SPEC §4): the area routine, the sweep on a toy region,
+//! The workspace analysis (issue 6, docs/conventions.md §4): the area routine, the sweep on a toy region,
 //! monotonicity of the reachability program under failures, the DTCBF against the fixed
 //! threshold on both presets, and determinism across thread counts.
 
@@ -163,7 +163,7 @@ fn the_dtcbf_region_exceeds_the_threshold_region_on_both_presets() {
             c.threshold.area_m2
         );
         // With the kinematic prediction the barrier holds on the exact kinematics
-        // (SPEC §6: to 1e-9), at every pose of every direction.
+        // (docs/conventions.md §6: to 1e-9), at every pose of every direction.
         assert!(
             c.dtcbf_sigma_min_seen >= config.sweep.sigma_min - 1e-9,
             "{name}: σ_crit fell to {}",
@@ -265,7 +265,7 @@ fn a_failed_roller_never_enlarges_the_reach_region() {
         reach.nominal.area_m2,
         reach.single.iter().map(|r| r.area_m2).collect::<Vec<_>>()
     );
-    // The sweep's own results, reported as they are (a failure can enlarge them: SPEC §6).
+    // The sweep's own results, reported as they are (a failure can enlarge them: docs/conventions.md §6).
     println!(
         "sweep: nominal {:.3} m², singles {:?}",
         sweep.nominal.area_m2,

@@ -20,7 +20,7 @@ struct TriangleSpec {
 }
 
 /// Builds a [`Truss`] from labelled parts; [`TrussBuilder::build`] validates everything
-/// (SPEC §1) and returns a typed [`ModelError`] naming the first offending item.
+/// (docs/conventions.md §1) and returns a typed [`ModelError`] naming the first offending item.
 ///
 /// ```
 /// use truss_model::TrussBuilder;

@@ -1,7 +1,7 @@
 //! Kinematics at a pose x: edge lengths, the rigidity matrix R(x), inverse kinematics,
 //! loop-closure rows, the forward-kinematics Jacobian J(x) and task-space measures.
 //!
-//! Equations (SPEC §1, paper Eqs. 1–3 and 8):
+//! Equations (docs/conventions.md §1, paper Eqs. 1–3 and 8):
 //! - L̇ = R(x) ẋ, row e = (i, j): n_e = (p_i − p_j)/‖p_i − p_j‖ at columns of i, −n_e at j;
 //! - L̇ = Bᵀ ḋ, inverse kinematics ḋ = (Bᵀ)⁺ R ẋ;
 //! - ẋ = [R; A_fixed]⁻¹ [Bᵀ; 0] ḋ = J(x) ḋ.

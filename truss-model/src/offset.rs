@@ -1,4 +1,4 @@
-//! The offset model (SPEC §1): each roller's tube corner is inset from its joint centre by a
+//! The offset model (docs/conventions.md §1): each roller's tube corner is inset from its joint centre by a
 //! fixed distance r along the interior angle bisector of its tube triangle.
 //!
 //! For a triangle with joint-to-joint sides L_ab, L_bc, L_ca and corner angles A, B, C

@@ -1,4 +1,4 @@
-//! The two presets of SPEC §1, numbered exactly as the paper numbers them.
+//! The two presets of docs/conventions.md §1, numbered exactly as the paper numbers them.
 
 use crate::{ModelError, Result, Truss, TrussBuilder};
 

@@ -1,5 +1,5 @@
 //! Realisation: joint positions whose edge lengths equal a given length vector, found by
-//! Newton's method with continuation, the fixed coordinates held (SPEC §3, §6).
+//! Newton's method with continuation, the fixed coordinates held (docs/conventions.md §3, §6).
 //!
 //! Solves F(x) = [L(x) − L*; A_fixed (x − x_start)] = 0 with the Jacobian [R(x); A_fixed],
 //! moving the length target from L(x_start) to L* in as few continuation steps as converge

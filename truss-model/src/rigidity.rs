@@ -1,7 +1,7 @@
 //! Rigidity margin: the singular values of R(x), σ_crit and its (sub)gradient.
 //!
 //! σ_crit is the (D(D+1)/2 + 1)-th smallest singular value of R counting the D(D+1)/2
-//! structural zeros (SPEC §1). For a minimally rigid truss R has fewer rows than columns and
+//! structural zeros (docs/conventions.md §1). For a minimally rigid truss R has fewer rows than columns and
 //! σ_crit is simply its smallest singular value.
 //!
 //! **Repeated values.** In symmetric poses σ_crit is repeated (testbed nominal: multiplicity 2;

@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-/// Physical limits of the hardware (SPEC §1 "Physical limits").
+/// Physical limits of the hardware (docs/conventions.md §1 "Physical limits").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicalLimits {
     /// Shortest allowed tube segment between two rollers, m. Default 0.15.
@@ -72,7 +72,7 @@ pub struct FixedCoord {
 
 /// A validated isoperimetric truss. Construct it with [`crate::TrussBuilder`], a preset
 /// ([`crate::preset`]), a generator ([`crate::generators`]) or a TOML description
-/// ([`crate::TrussDescription`]); every constructor checks it (SPEC §1) so that a `Truss` value
+/// ([`crate::TrussDescription`]); every constructor checks it (docs/conventions.md §1) so that a `Truss` value
 /// is always infinitesimally rigid at its nominal pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Truss {
@@ -137,7 +137,7 @@ impl Truss {
     pub fn triangles(&self) -> &[Triangle] {
         &self.triangles
     }
-    /// Edges in SPEC order: triangle by triangle, (a,b), (b,c), (c,a).
+    /// Edges in the documented order (docs/conventions.md §1): triangle by triangle, (a,b), (b,c), (c,a).
     pub fn edges(&self) -> &[Edge] {
         &self.edges
     }

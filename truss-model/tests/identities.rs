@@ -1,4 +1,4 @@
-//! Algebraic identities of the kinematic model (SPEC §1), one generic property suite run on
+//! Algebraic identities of the kinematic model (docs/conventions.md §1), one generic property suite run on
 //! every preset and generator at random poses near nominal (each coordinate within ±0.05 m):
 //!
 //! - R J = Bᵀ, A_fixed J = 0, A_loop J = 0 (J solves [R; A_fixed] J = [Bᵀ; 0]);
@@ -319,7 +319,7 @@ fn identities_hold_on_octahedron_chain_2() {
 }
 
 /// Bᵀ is constant: each column is +1 at the edge leaving the roller's vertex and −1 at the
-/// edge arriving there (SPEC sign convention), so each triangle's three rows sum to zero.
+/// edge arriving there (sign convention of docs/conventions.md §1), so each triangle's three rows sum to zero.
 #[test]
 fn roller_matrix_rows_sum_to_zero_per_triangle() {
     for truss in all_trusses() {

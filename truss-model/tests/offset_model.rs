@@ -1,4 +1,4 @@
-//! The offset model (SPEC §1): tube corners inset by r along each corner's interior bisector.
+//! The offset model (docs/conventions.md §1): tube corners inset by r along each corner's interior bisector.
 //! ℓ = f(L; r) maps joint-to-joint side lengths to tube side lengths, triangle by triangle;
 //! J_r = [R; A_fixed]⁻¹ [(∂f/∂L)⁻¹ Bᵀ; 0]. Checked here: r = 0 is the simplified model, ∂f/∂L
 //! and J_r against differences, f⁻¹ ∘ f = id, and infeasible insets are typed errors.

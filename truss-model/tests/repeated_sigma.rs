@@ -1,4 +1,4 @@
-//! σ_crit at and near repeated values (SPEC §1 WARNING): the nominal poses of `testbed-2d`
+//! σ_crit at and near repeated values (docs/conventions.md §1 WARNING): the nominal poses of `testbed-2d`
 //! (σ_4 = σ_5, multiplicity 2) and `octahedron-3d` (multiplicity 5) are symmetric, and σ_crit
 //! is not differentiable there. These tests pin down what the code does:
 //!
@@ -23,7 +23,7 @@ use truss_model::{octahedron_3d, testbed_2d, RigiditySpectrum, Truss, CLUSTER_TO
 
 /// The symmetric presets with the multiplicity of σ_crit at their nominal pose: 2 for the
 /// testbed (σ_crit = 0.7569…, next value 1.0) and 5 for the octahedron (σ_crit = 1, next √2),
-/// as SPEC §1 states.
+/// as docs/conventions.md §1 states.
 fn repeated_cases() -> [(Truss, usize); 2] {
     [(testbed_2d(), 2), (octahedron_3d(), 5)]
 }

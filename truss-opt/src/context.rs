@@ -11,14 +11,14 @@ use crate::{OptError, Result};
 pub struct StepInput {
     /// Current pose x_k (D·N, m).
     pub x: DVector<f64>,
-    /// Control period Δt (s). SPEC default 0.5.
+    /// Control period Δt (s). Default 0.5.
     pub dt: f64,
     /// Commanded target-vertex velocity b_move (D, m/s), read by the motion pieces.
     pub target_velocity: DVector<f64>,
 }
 
 impl StepInput {
-    /// A step input with the SPEC default period Δt = 0.5 s.
+    /// A step input with the Default period Δt = 0.5 s.
     pub fn new(x: DVector<f64>, target_velocity: DVector<f64>) -> Self {
         Self {
             x,
@@ -28,7 +28,7 @@ impl StepInput {
     }
 }
 
-/// Quantities at x_k (SPEC §2), computed once per step by [`crate::Problem::set_state`].
+/// Quantities at x_k (docs/conventions.md §2), computed once per step by [`crate::Problem::set_state`].
 #[derive(Debug, Clone)]
 pub struct StepContext<'a> {
     /// The truss.

@@ -1,4 +1,4 @@
-//! SPEC §2 defaults, in one place.
+//! docs/conventions.md §2 defaults, in one place.
 
 /// Control period Δt, s (2 Hz).
 pub const DT: f64 = 0.5;

@@ -37,7 +37,7 @@ pub struct LinearRowsMut<'m> {
     pub b: DVectorViewMut<'m, f64>,
 }
 
-/// One piece of the control-step problem (SPEC §2): motion, rigid body, loop closure, broken
+/// One piece of the control-step problem (docs/conventions.md §2): motion, rigid body, loop closure, broken
 /// rollers, barrier, or one of your own.
 ///
 /// A piece declares its row counts at a step ([`ConstraintSet::counts`]), fills its linear

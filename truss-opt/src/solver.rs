@@ -9,7 +9,7 @@ use crate::{NlpProblem, OptError, Problem, RawSolution, Result, Solution};
 /// Settings every backend honours (each backend may add its own).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
-    /// Iteration cap (outer iterations for nested methods). Default 100 (SPEC §2).
+    /// Iteration cap (outer iterations for nested methods). Default 100 (docs/conventions.md §2).
     pub max_iter: usize,
     /// Feasibility tolerance the backend solves to (absolute). Default 1e-7.
     pub feas_tol: f64,

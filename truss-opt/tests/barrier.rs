@@ -109,7 +109,7 @@ fn near_the_repeated_nominal_sigma_every_cluster_row_is_present_and_correct() {
     let spectrum = truss_model::RigiditySpectrum::new(&t, &x0).unwrap();
     assert!(
         spectrum.cluster(1e-9) >= 2,
-        "testbed nominal σ_crit is repeated (SPEC §1)"
+        "testbed nominal σ_crit is repeated (docs/conventions.md §1)"
     );
     // At the repeated pose the barrier constrains the whole cluster.
     let p = problem_at(&t, x0.clone(), Barrier::default());

@@ -1,4 +1,4 @@
-//! Each piece's rows against matrices built by hand from the SPEC definitions on testbed-2d.
+//! Each piece's rows against matrices built by hand from the definitions in docs/conventions.md on testbed-2d.
 
 use nalgebra::{DMatrix, DVector};
 use truss_model::{testbed_2d, Truss};
@@ -23,7 +23,7 @@ fn input(t: &Truss) -> StepInput {
     StepInput::new(perturbed_pose(t), DVector::from_vec(vec![0.02, -0.01]))
 }
 
-/// R(x) built directly from SPEC §1: row e = (i, j) holds n_e at i and −n_e at j.
+/// R(x) built directly from docs/conventions.md §1: row e = (i, j) holds n_e at i and −n_e at j.
 fn rigidity_by_hand(t: &Truss, x: &DVector<f64>) -> DMatrix<f64> {
     let mut r = DMatrix::zeros(t.num_edges(), t.num_coords());
     for (e, edge) in t.edges().iter().enumerate() {

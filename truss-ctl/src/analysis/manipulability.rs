@@ -1,9 +1,9 @@
-//! Manipulability along the square path, each roller failed in turn (SPEC §4; paper §IV-A,
+//! Manipulability along the square path, each roller failed in turn (docs/conventions.md §4; paper §IV-A,
 //! Eq. 9 and the figure "Manipulability analysis").
 //!
 //! # Trajectory
 //!
-//! The target vertex follows the SPEC §3 square (side 0.45 m, centred on its nominal
+//! The target vertex follows the docs/conventions.md §3 square (side 0.45 m, centred on its nominal
 //! position, corners in turn, each reached within 5 mm) in the controller's model with all
 //! rollers on: at every period Δt the [`Controller`] solves for ẋ* at the current pose x, and
 //! the pose advances by realising the lengths the step predicts,
@@ -45,7 +45,7 @@ use truss_model::{condition_number, manipulability, ModelError, Truss};
 use crate::controller::{Controller, ControllerConfig, HaltRecord};
 use crate::path::SquarePath;
 
-/// Settings of [`run_manipulability`]; defaults are SPEC §2–3.
+/// Settings of [`run_manipulability`]; defaults are docs/conventions.md §2–3.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ManipulabilityConfig {

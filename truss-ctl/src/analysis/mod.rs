@@ -1,4 +1,4 @@
-//! Analyses of SPEC §4: the workspace of the target vertex by radial sweeps and by a
+//! Analyses of docs/conventions.md §4: the workspace of the target vertex by radial sweeps and by a
 //! reachability program, per roller failure, and the DTCBF against a fixed threshold.
 //!
 //! - [`sweep`]: the paper's radial sweep along one direction (greedy control steps on the

@@ -17,7 +17,7 @@
 //! Every feasible x is a configuration of the tubes with d = (Bᵀ)⁺(L(x) − L₀), d_F = 0, that
 //! holds rigid with margin σ_min: a failure adds equality rows, so the feasible set can only
 //! shrink. Rows j ≥ 1 of the σ block are implied by row 0 but carry the gradients of the other
-//! singular pairs, which matters where σ_crit is repeated (SPEC §1).
+//! singular pairs, which matters where σ_crit is repeated (docs/conventions.md §1).
 //!
 //! **Solution.** A local solver (any backend of the registry, on a [`GenericNlp`] in
 //! variables z = [x − x_s; t − t_s], so z = 0 is the start) is run from each start given

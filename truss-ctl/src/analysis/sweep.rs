@@ -1,4 +1,4 @@
-//! The radial sweep (SPEC §4, paper §IV-B/C): from the nominal pose, command the target
+//! The radial sweep (docs/conventions.md §4, paper §IV-B/C): from the nominal pose, command the target
 //! vertex outwards along one direction of the horizontal plane, step after step, until the
 //! step problem fails, the rigidity threshold would be crossed, or progress stops.
 //!
@@ -15,10 +15,10 @@
 //! the DTCBF unless [`BarrierMode::Threshold`]) plus the length bounds
 //! L_min ≤ L + Δt R ẋ when [`SweepConfig::length_bounds`] is on.
 //!
-//! **Exact kinematics.** The robot is integrated in roller space, as the plant of SPEC §3:
+//! **Exact kinematics.** The robot is integrated in roller space, as the plant of docs/conventions.md §3:
 //! d ← d + Δt ḋ*, ḋ* = (Bᵀ)⁺ R ẋ* with the failed rollers' entries set to exactly zero,
 //! x ← realise(L₀ + Bᵀ d) by Newton with continuation from the previous pose. Perimeters
-//! are exact; Euler integration of ẋ would let them drift (SPEC §6). Whenever the step
+//! are exact; Euler integration of ẋ would let them drift (docs/conventions.md §6). Whenever the step
 //! satisfies its loop-closure and broken-roller rows (to the solver tolerance) this is
 //! x ← realise(L + Δt R ẋ*), the pose the kinematic barrier prediction computes.
 //!
@@ -88,7 +88,7 @@ pub enum VerticalMotion {
     Free,
 }
 
-/// Settings of a radial sweep. Defaults: SPEC §2 (Δt 0.5 s, 0.05 m/s, k_f 1, σ_min 0.05,
+/// Settings of a radial sweep. Defaults: docs/conventions.md §2 (Δt 0.5 s, 0.05 m/s, k_f 1, σ_min 0.05,
 /// α 0.2), 72 directions, DTCBF with the kinematic prediction, length bounds on, in 3D the
 /// target's z free.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

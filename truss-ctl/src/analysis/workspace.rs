@@ -1,4 +1,4 @@
-//! The workspace analysis (SPEC §4, paper §IV-B/C): regions over all directions for the
+//! The workspace analysis (docs/conventions.md §4, paper §IV-B/C): regions over all directions for the
 //! nominal robot, every single roller failure and cumulative failure sets in impact order,
 //! by the radial sweep and by the reachability program, and the DTCBF against the fixed
 //! threshold.

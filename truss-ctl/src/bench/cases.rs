@@ -6,7 +6,7 @@
 //! space (failed rollers stay still), realise the lengths L₀ + Bᵀ(s·d) exactly, and bisect on
 //! the scale s until σ_crit = [`NEAR_BOUNDARY_MARGIN`]·σ_min. The commanded target velocity
 //! continues the motion that led there (the finite-difference direction of the target along
-//! d, at the SPEC target speed), so the step pushes on the boundary. A candidate is accepted
+//! d, at the default target speed), so the step pushes on the boundary. A candidate is accepted
 //! only when the barrier is *active*: the barrier-free step (the same problem without the
 //! DTCBF, solved exactly by the KKT oracle) violates h(x⁺) ≥ (1 − α)h(x_k), and the
 //! reference backend's solution has slack h(x⁺) − (1 − α)h(x_k) within
@@ -141,7 +141,7 @@ pub fn barrier_slack(
     }
 }
 
-/// The nominal-pose case: the target heads for the square path's first corner at the SPEC
+/// The nominal-pose case: the target heads for the square path's first corner at the default
 /// target speed (the first step of a square-path run).
 pub fn nominal_case(truss: &Truss, failures: &[usize]) -> Result<StepCase, BenchError> {
     let x = truss.nominal_pose().clone();

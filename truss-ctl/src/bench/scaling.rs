@@ -2,7 +2,7 @@
 //! lattices and 3D octahedron chains, with a power law fitted per backend and family.
 //!
 //! Each point is the nominal-pose step of one truss (the first step of its square path: the
-//! target heads for the first corner at the SPEC speed), solved from zero `repeats` times
+//! target heads for the first corner at the default target speed), solved from zero `repeats` times
 //! after one untimed solve, or fewer when the point's time allowance runs out (at least 3).
 //! A backend whose median *step* time at some size exceeds the per-point budget is not run at
 //! the larger sizes of that family; those points are listed as skipped, with the reason.

@@ -1,4 +1,4 @@
-//! `truss bench`: per-step solve time per backend (SPEC §5, issue 7), or with `--scaling` the
+//! `truss bench`: per-step solve time per backend (docs/conventions.md §5, issue 7), or with `--scaling` the
 //! scaling study over truss sizes. The measurements are [`crate::bench`]'s.
 
 use std::io::Write;

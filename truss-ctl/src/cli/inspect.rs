@@ -1,6 +1,6 @@
-//! `truss inspect`: a truss at its nominal pose (SPEC §5) — vertices, tubes, edges, rollers,
+//! `truss inspect`: a truss at its nominal pose (docs/conventions.md §5) — vertices, tubes, edges, rollers,
 //! the rigidity margin σ_crit, the target's manipulability and anisotropy, and the
-//! forward-kinematics Jacobian J (SPEC §1).
+//! forward-kinematics Jacobian J (docs/conventions.md §1).
 
 use std::io::Write;
 
@@ -38,11 +38,11 @@ pub struct InspectReport {
     pub vertices: Vec<VertexReport>,
     /// Tubes in order T1, T2, ….
     pub triangles: Vec<TriangleReport>,
-    /// Edges in SPEC order (the rows of R and Bᵀ).
+    /// Edges in the documented order (docs/conventions.md §1) (the rows of R and Bᵀ).
     pub edges: Vec<EdgeReport>,
     /// Active rollers in triangle order, corner order (the columns of J).
     pub rollers: Vec<RollerReport>,
-    /// σ_crit of R at the nominal pose (SPEC §1).
+    /// σ_crit of R at the nominal pose (docs/conventions.md §1).
     pub sigma_crit: f64,
     /// How many singular values of R coincide with σ_crit (within the library's
     /// `CLUSTER_TOL`); 1 when σ_crit is simple.

@@ -1,5 +1,5 @@
 //! `truss manipulability`: manipulability and condition number of the target vertex along
-//! the square path, each roller failed in turn, with ellipses at the four corners (SPEC §4,
+//! the square path, each roller failed in turn, with ellipses at the four corners (docs/conventions.md §4,
 //! §5; [`crate::analysis::manipulability`]).
 
 use std::io::Write;

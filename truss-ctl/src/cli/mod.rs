@@ -1,4 +1,4 @@
-//! The `truss` command line (SPEC §5): the top-level parser, the options every subcommand
+//! The `truss` command line (docs/conventions.md §5): the top-level parser, the options every subcommand
 //! shares, and dispatch. One file per subcommand; each exposes an `…Args` struct (flattening
 //! [`CommonArgs`]) and a `run` that writes to a given stream.
 //!

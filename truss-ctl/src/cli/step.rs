@@ -1,4 +1,4 @@
-//! `truss step`: one control step (SPEC §5).
+//! `truss step`: one control step (docs/conventions.md §5).
 
 use std::io::Write;
 use std::path::PathBuf;

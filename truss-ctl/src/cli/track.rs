@@ -1,4 +1,4 @@
-//! `truss track`: the square path in simulation (SPEC §3, §5).
+//! `truss track`: the square path in simulation (docs/conventions.md §3, §5).
 
 use std::io::Write;
 

@@ -1,6 +1,6 @@
 //! `truss workspace`: the workspace of the target vertex by radial sweeps and by the
 //! reachability program, per roller failure, and the DTCBF against the fixed threshold
-//! (SPEC §4–5; [`crate::analysis`]).
+//! (docs/conventions.md §4–5; [`crate::analysis`]).
 
 use std::collections::BTreeMap;
 use std::io::Write;

@@ -1,4 +1,4 @@
-//! The pieces of SPEC §2, each one [`crate::ConstraintSet`].
+//! The pieces of docs/conventions.md §2, each one [`crate::ConstraintSet`].
 
 mod barrier;
 mod broken;
