@@ -1,92 +1,167 @@
-//! [`Table`]: aligned plain-text tables for the human-readable output of every subcommand.
+//! `truss table`: the paper's Table I scenarios in simulation.
 
-/// A text table: a header row and data rows, columns padded to their widest cell. Columns
-/// marked numeric are right-aligned, the others left-aligned.
-#[derive(Debug, Clone, Default)]
-pub struct Table {
-    header: Vec<String>,
-    numeric: Vec<bool>,
-    rows: Vec<Vec<String>>,
+use std::io::Write;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use super::track::DisturbanceArgs;
+use super::{CommonArgs, ControlArgs, Table};
+use crate::detector::DetectorConfig;
+use crate::table_one::{run_table, ScenarioSummary, TableConfig};
+use crate::tracking::TrackConfig;
+use crate::CliError;
+
+/// Arguments of `truss table`.
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Truss selection and output options.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Backend and problem options (`--broken` is ignored: the scenarios set the failures).
+    #[command(flatten)]
+    pub control: ControlArgs,
+    /// The robot's deviations from the model.
+    #[command(flatten)]
+    pub disturbance: DisturbanceArgs,
+    /// Repetitions (seeds) per scenario
+    #[arg(long, default_value_t = 5)]
+    pub seeds: u64,
+    /// Hide the progress bar
+    #[arg(long)]
+    pub quiet: bool,
+    /// Add the online-detection rows: R1 failing mid-run under failure-unaware, failure-aware
+    /// and detecting control, and detection with speed-factor compensation (not in the paper)
+    #[arg(long)]
+    pub detection: bool,
+    /// Time (s) at which R1 fails in the detection rows
+    #[arg(long = "failure-time", default_value_t = TableConfig::default().failure_time)]
+    pub failure_time: f64,
+    /// Detection interval T (s) of the detection rows
+    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval)]
+    pub detect_interval: f64,
 }
 
-impl Table {
-    /// A table with these column headers; `numeric[k]` right-aligns column k.
-    pub fn new(header: &[&str], numeric: &[bool]) -> Self {
-        Self {
-            header: header.iter().map(|s| s.to_string()).collect(),
-            numeric: numeric.to_vec(),
-            rows: Vec::new(),
-        }
-    }
-
-    /// A table without a header row (e.g. a list of key–value pairs).
-    pub fn headless(numeric: &[bool]) -> Self {
-        Self {
-            header: Vec::new(),
-            numeric: numeric.to_vec(),
-            rows: Vec::new(),
-        }
-    }
-
-    /// Append a row (cells beyond the header's width are kept, missing ones left blank).
-    pub fn row(&mut self, cells: Vec<String>) -> &mut Self {
-        self.rows.push(cells);
-        self
-    }
-
-    /// Render with `indent` leading spaces and two spaces between columns; every line ends
-    /// with a newline and has no trailing blanks.
-    pub fn render(&self, indent: usize) -> String {
-        let ncols = self
-            .rows
-            .iter()
-            .map(Vec::len)
-            .chain([self.header.len()])
-            .max()
-            .unwrap_or(0);
-        let mut width = vec![0usize; ncols];
-        for row in self.rows.iter().chain([&self.header]) {
-            for (k, cell) in row.iter().enumerate() {
-                width[k] = width[k].max(cell.chars().count());
-            }
-        }
-        let mut out = String::new();
-        let header = (!self.header.is_empty()).then_some(&self.header);
-        for row in header.into_iter().chain(self.rows.iter()) {
-            let mut line = " ".repeat(indent);
-            for (k, w) in width.iter().enumerate() {
-                let cell = row.get(k).map_or("", String::as_str);
-                let pad = " ".repeat(w - cell.chars().count());
-                if k > 0 {
-                    line.push_str("  ");
-                }
-                if self.numeric.get(k).copied().unwrap_or(false) {
-                    line.push_str(&pad);
-                    line.push_str(cell);
-                } else {
-                    line.push_str(cell);
-                    line.push_str(&pad);
-                }
-            }
-            out.push_str(line.trim_end());
-            out.push('\n');
-        }
-        out
-    }
+/// The `--json` report of `truss table`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TableReport {
+    /// Truss.
+    pub truss: String,
+    /// Backend.
+    pub solver: String,
+    /// Seeds per scenario.
+    pub seeds: u64,
+    /// One entry per scenario, in the paper's column order.
+    pub scenarios: Vec<ScenarioSummary>,
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn columns_align() {
-        let mut t = Table::new(&["name", "value"], &[false, true]);
-        t.row(vec!["a".into(), "1.5".into()]);
-        t.row(vec!["longer".into(), "-10.25".into()]);
-        assert_eq!(
-            t.render(2),
-            "  name     value\n  a          1.5\n  longer  -10.25\n"
+/// Run `truss table`.
+pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let truss = args.common.truss.load()?;
+    if truss.num_rollers() < 6 {
+        return Err(CliError::Input {
+            message: format!(
+                "the Table I scenarios use rollers R1, R4 and R6; {} has {}",
+                truss.name(),
+                truss.num_rollers()
+            ),
+        });
+    }
+    if args.seeds == 0 {
+        return Err(CliError::Input {
+            message: "--seeds must be at least 1".into(),
+        });
+    }
+    solvers::backend(&args.control.solver)?;
+    for (name, v) in [
+        ("--failure-time", args.failure_time),
+        ("--detect-interval", args.detect_interval),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(CliError::Input {
+                message: format!("{name} {v} must be positive"),
+            });
+        }
+    }
+    let config = TableConfig {
+        seeds: args.seeds,
+        disturbance: args.disturbance.profile(),
+        base: TrackConfig {
+            controller: args.control.config(),
+            ..TrackConfig::default()
+        },
+        solver: args.control.solver.clone(),
+        detection: args.detection.then(|| DetectorConfig {
+            interval: args.detect_interval,
+            ..DetectorConfig::default()
+        }),
+        failure_time: args.failure_time,
+        ..TableConfig::default()
+    };
+    let total = config.scenarios().len() as u64 * args.seeds;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs ({elapsed})")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message("Table I scenarios");
+    let rows = run_table(&truss, &config, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let mut written = Vec::new();
+    if let Some(dir) = &args.common.out {
+        written = super::figures_out::table_figures(dir, &truss, &config, &rows)?;
+    }
+    let report = TableReport {
+        truss: truss.name().into(),
+        solver: config.solver.clone(),
+        seeds: args.seeds,
+        scenarios: rows,
+    };
+    args.common.print(out, &report, || {
+        let mut header = vec!["condition", "variant", "RMSE mean (mm)", "RMSE std (mm)", "endpoint std (mm)", "global (%)", "local (%)", "completed", "halts", "min σ_crit"];
+        if args.detection {
+            header.extend(["detected", "delay mean (s)", "delay max (s)", "false alarms"]);
+        }
+        let right: Vec<bool> = header.iter().enumerate().map(|(k, _)| k >= 2).collect();
+        let mut t = Table::new(&header, &right);
+        let pct = |v: Option<f64>| v.map_or("--".to_string(), |v| format!("{v:.1}"));
+        let secs = |v: Option<f64>| v.map_or("--".to_string(), |v| format!("{v:.1}"));
+        for r in &report.scenarios {
+            let mut cells = vec![
+                r.condition.clone(),
+                r.variant.clone(),
+                format!("{:.1}", r.rmse_mean_mm),
+                format!("{:.1}", r.rmse_std_mm),
+                format!("{:.1}", r.endpoint_std_mm),
+                pct(r.improvement_global_pct),
+                pct(r.improvement_local_pct),
+                format!("{}/{}", r.completed, report.seeds),
+                r.halted_steps.to_string(),
+                format!("{:.4}", r.barrier_min),
+            ];
+            if args.detection {
+                cells.extend([
+                    r.detected.map_or("--".to_string(), |d| format!("{d}/{}", report.seeds)),
+                    secs(r.detection_delay_mean_s),
+                    secs(r.detection_delay_max_s),
+                    r.false_alarms.map_or("--".to_string(), |n| n.to_string()),
+                ]);
+            }
+            t.row(cells);
+        }
+        let mut s = format!(
+            "Table I in simulation: {} on {}, {} seeds per scenario (paper: hardware, 5 repetitions)\n",
+            report.solver, report.truss, report.seeds
         );
-    }
+        s += &t.render(2);
+        for p in &written {
+            s += &format!("wrote {}\n", p.display());
+        }
+        s
+    })
 }
