@@ -23,7 +23,7 @@ use std::alloc::System;
 
 use nalgebra::DVector;
 use truss_ctl::bench::{bench_cases, BenchOptions, StepCase};
-use truss_ctl::controller::{Controller, ControllerConfig};
+use truss_ctl::control::controller::{Controller, ControllerConfig};
 use truss_model::Truss;
 
 #[global_allocator]

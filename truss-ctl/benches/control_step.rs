@@ -26,7 +26,7 @@ use criterion::measurement::WallTime;
 use criterion::{criterion_main, BenchmarkGroup, Criterion, SamplingMode};
 use nalgebra::DVector;
 use truss_ctl::bench::{bench_cases, nominal_case, BenchOptions, StepCase};
-use truss_ctl::controller::ControllerConfig;
+use truss_ctl::control::controller::ControllerConfig;
 use truss_model::Truss;
 
 fn bench_case(

@@ -1,32 +1,60 @@
-//! Closed-loop control of isoperimetric truss robots (docs/conventions.md §3–5): the `truss` command line,
-//! and (as they land) the controller, simulated plant, estimators and analyses it drives.
+//! Closed-loop control of isoperimetric truss robots (docs/conventions.md §3–5).
 //!
-//! The binary is a thin shell over [`cli`]: [`cli::parse`] reads the arguments,
-//! [`cli::run`] executes a subcommand, and every failure is a [`CliError`] whose message is
-//! one line.
+//! The crate is split by concern, each part behind a cargo feature so that a controller
+//! embedded in another program compiles none of the command-line, plotting or parallel
+//! crates:
+//!
+//! | module | feature | holds |
+//! |---|---|---|
+//! | [`control`] | always | controller, settings, plants, estimators, detector, path, tracking |
+//! | `analysis` | `analysis` (rayon) | workspace sweeps and reachability, manipulability, Table I |
+//! | `figures` | `figures` (plotters) | SVG/PNG figures and CSV data |
+//! | `bench` | `bench` | per-step timing and the scaling study |
+//! | `cli` | `cli` (clap, indicatif, serde_json) | the `truss` command |
+//!
+//! Default features enable everything. With `default-features = false` only [`control`]
+//! is built.
+//!
+//! # A closed loop in ten lines
+//!
+//! The testbed's target follows a goal 5 cm to the right, the controller seeing the robot
+//! through forward kinematics of its (noisy, quantised) encoders:
+//!
+//! ```
+//! use truss_ctl::{Controller, ControllerConfig, Estimator, ForwardKinematicsEstimator, Plant,
+//!                 SimulatedPlant, SimulatedPlantConfig};
+//! # fn main() -> Result<(), truss_ctl::Error> {
+//! let truss = truss_model::preset("testbed-2d")?;
+//! let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig::default())?;
+//! let mut estimator = ForwardKinematicsEstimator::new(&truss, Default::default())?;
+//! estimator.reset(plant.pose(), plant.encoders())?;
+//! let solver = solvers::backend(solvers::DEFAULT_BACKEND)?;
+//! let mut controller = Controller::new(&truss, ControllerConfig::default(), solver, vec![])?;
+//! let goal = truss.target_position(plant.pose()) + nalgebra::DVector::from_vec(vec![0.05, 0.0]);
+//! for _ in 0..4 {
+//!     let step = controller.step(estimator.estimate(), &goal);
+//!     plant.apply(&step.command, controller.config().dt)?;
+//!     estimator.update(&step.xdot, plant.encoders(), controller.config().dt)?;
+//! }
+//! let reached = truss.target_position(plant.pose())[0] - truss.target_position(truss.nominal_pose())[0];
+//! assert!(reached > 0.04, "the target moved {reached} m towards the goal");
+//! # Ok(()) }
+//! ```
 
+pub mod control;
+
+#[cfg(feature = "analysis")]
 pub mod analysis;
+#[cfg(feature = "bench")]
 pub mod bench;
+#[cfg(feature = "cli")]
 pub mod cli;
-pub mod controller;
-pub mod detector;
-mod error;
-pub mod estimator;
+#[cfg(feature = "figures")]
 pub mod figures;
-pub mod path;
-pub mod plant;
-pub mod table_one;
-pub mod tracking;
 
-pub use detector::{
-    DetectorConfig, DetectorError, FailureDetection, FailureDetector, SpeedFactorEstimate,
-    WindowTest,
-};
-pub use error::CliError;
-pub use estimator::{
-    Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator, Integrator,
-    OpenLoopEstimator,
-};
-pub use plant::{
-    EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor, TimedFailure,
+pub use control::{
+    Controller, ControllerConfig, DetectorConfig, DetectorError, Error, Estimator,
+    EstimatorError, FailureDetection, FailureDetector, ForwardKinematicsConfig,
+    ForwardKinematicsEstimator, Integrator, OpenLoopEstimator, Plant, PlantError, SimulatedPlant,
+    SimulatedPlantConfig, SpeedFactorEstimate, WindowTest, EdgeBowing, SpeedFactor, TimedFailure,
 };

@@ -10,7 +10,7 @@ use truss_ctl::bench::{
     PathTiming, PoseKind, ScalingOptions, TimeSummary, ACTIVE_SLACK,
 };
 use truss_ctl::cli::{execute, parse_from};
-use truss_ctl::controller::ControllerConfig;
+use truss_ctl::control::controller::ControllerConfig;
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 

@@ -2,8 +2,8 @@
 //! the simulated plant (issue "Closed loop", docs/conventions.md §3).
 
 use nalgebra::DVector;
-use truss_ctl::table_one::{run_table, Condition, ScenarioSummary, TableConfig};
-use truss_ctl::tracking::{run_radial, run_track, TrackConfig};
+use truss_ctl::analysis::table_one::{run_table, Condition, ScenarioSummary, TableConfig};
+use truss_ctl::control::tracking::{run_radial, run_track, TrackConfig};
 use truss_ctl::Integrator;
 use truss_model::testbed_2d;
 
@@ -82,7 +82,7 @@ fn kinematic_prediction_keeps_the_true_barrier_in_every_table_scenario() {
         seeds: 2,
         ..TableConfig::default()
     };
-    config.base.controller.kinematic_prediction = true;
+    config.base.controller.prediction = solvers::truss_opt::Prediction::Kinematic;
     let rows = match run_table(&truss, &config, &|| {}) {
         Ok(r) => r,
         Err(e) => panic!("{e}"),
@@ -106,7 +106,7 @@ fn kinematic_prediction_keeps_the_true_barrier_in_every_table_scenario() {
 fn kinematic_prediction_keeps_the_true_barrier_at_the_rigidity_boundary() {
     let truss = testbed_2d();
     let mut config = TrackConfig::default();
-    config.controller.kinematic_prediction = true;
+    config.controller.prediction = solvers::truss_opt::Prediction::Kinematic;
     config.estimator.integrator = Integrator::Realise;
     let mut reached_boundary = 0;
     for k in 0..12 {
@@ -143,7 +143,8 @@ fn kinematic_prediction_keeps_the_true_barrier_at_the_rigidity_boundary() {
 #[test]
 fn euler_prediction_does_not_hold_on_the_exact_plant() {
     let truss = testbed_2d();
-    let config = TrackConfig::default();
+    let mut config = TrackConfig::default();
+    config.controller.prediction = solvers::truss_opt::Prediction::Euler;
     let mut broken = 0;
     for k in 0..12 {
         let a = k as f64 * std::f64::consts::PI / 6.0;

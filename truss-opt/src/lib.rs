@@ -20,7 +20,7 @@ pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
-    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
+    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody, UnknownPrediction,
     RollerSpeedLimit, SoftMotion,
 };
 pub use problem::{PieceRows, Problem};

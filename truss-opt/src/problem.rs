@@ -79,7 +79,9 @@ impl<'a> Problem<'a> {
     }
 
     /// The paper's problem (Eq. 11): motion, rigid body, loop closure, broken rollers `failed`
-    /// (0-based) and the DTCBF with default parameters.
+    /// (0-based) and the DTCBF with default parameters, which include the kinematic
+    /// prediction; the paper's own Euler prediction is
+    /// `Barrier::default().with_prediction(Prediction::Euler)`.
     pub fn paper(truss: &'a Truss, failed: Vec<usize>) -> Self {
         Self::new(truss)
             .with(crate::Motion::all_axes())

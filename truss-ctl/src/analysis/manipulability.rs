@@ -42,8 +42,8 @@ use solvers::UnknownSolver;
 use thiserror::Error;
 use truss_model::{condition_number, manipulability, ModelError, Truss};
 
-use crate::controller::{Controller, ControllerConfig, HaltRecord};
-use crate::path::SquarePath;
+use crate::control::controller::{Controller, ControllerConfig, HaltRecord};
+use crate::control::path::SquarePath;
 
 /// Settings of [`run_manipulability`]; defaults are docs/conventions.md §2–3.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

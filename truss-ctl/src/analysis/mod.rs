@@ -12,6 +12,7 @@
 //! result is identical whatever the number of threads.
 
 pub mod manipulability;
+#[cfg(feature = "figures")]
 pub mod plots;
 pub mod polygon;
 pub mod reach;
@@ -19,6 +20,7 @@ mod reach_certify;
 mod reach_program;
 mod reach_search;
 pub mod sweep;
+pub mod table_one;
 pub mod workspace;
 
 pub use polygon::{area, signed_area};
@@ -28,7 +30,7 @@ pub use reach::{
 };
 pub use sweep::{
     default_fallbacks, displacement_bound, fallbacks_for, sweep_direction, BarrierMode,
-    DirectionSweep, PredictionMode, StopReason, SweepConfig, VerticalMotion,
+    DirectionSweep, StopReason, SweepConfig, VerticalMotion,
 };
 pub use workspace::{
     analyse, compare_barriers, impact_ranking, job_count, BarrierChoice, BarrierComparison,

@@ -11,7 +11,7 @@
 //!
 //! i.e. the target moves at speed s along the ray and the drift off it (second-order in Δt)
 //! is corrected in the next period. The step problem is the controller's
-//! ([`crate::controller::build_problem`]: motion, rigid body, loop closure, broken rollers,
+//! ([`crate::control::controller::build_problem`]: motion, rigid body, loop closure, broken rollers,
 //! the DTCBF unless [`BarrierMode::Threshold`]) plus the length bounds
 //! L_min ≤ L + Δt R ẋ when [`SweepConfig::length_bounds`] is on.
 //!
@@ -37,14 +37,15 @@
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use solvers::truss_opt::defaults::VERIFY_TOL;
-use solvers::truss_opt::{EdgeLengthBounds, Motion, Problem, StepInput};
+use solvers::truss_opt::{EdgeLengthBounds, Motion, Prediction, Problem, StepInput};
 use truss_model::Truss;
 
 use super::AnalysisError;
-use crate::controller::{build_problem, ControllerConfig};
+use crate::control::controller::{build_problem, ControllerConfig};
 
 /// How the sweep keeps the truss rigid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum BarrierMode {
     /// The DTCBF piece h(x⁺) ≥ (1 − α) h(x_k) in every step; stop when a step fails.
@@ -64,19 +65,9 @@ impl BarrierMode {
     }
 }
 
-/// How the DTCBF predicts the next pose (see [`solvers::truss_opt::Prediction`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum PredictionMode {
-    /// x⁺ = realise(L + Δt R ẋ): the barrier then holds on the exact kinematics (default).
-    #[default]
-    Kinematic,
-    /// x⁺ = x + Δt ẋ, the paper's model; σ_crit can end below σ_min on the exact kinematics.
-    Euler,
-}
-
 /// In 3D, what happens to the target's vertical coordinate (2D trusses ignore it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum VerticalMotion {
     /// z held at its nominal value: the workspace is the slice of the reachable set by the
@@ -99,7 +90,7 @@ pub struct SweepConfig {
     /// DTCBF or fixed threshold. Default DTCBF.
     pub barrier: BarrierMode,
     /// DTCBF prediction. Default kinematic.
-    pub prediction: PredictionMode,
+    pub prediction: Prediction,
     /// Vertical motion of the target in 3D. Default free.
     pub vertical: VerticalMotion,
     /// Control period Δt (s). Default 0.5.
@@ -169,7 +160,7 @@ impl Default for SweepConfig {
         Self {
             directions: 72,
             barrier: BarrierMode::Dtcbf,
-            prediction: PredictionMode::Kinematic,
+            prediction: Prediction::default(),
             vertical: VerticalMotion::Free,
             dt: c.dt,
             target_speed: c.target_speed,
@@ -249,7 +240,7 @@ impl SweepConfig {
             barrier: self.barrier == BarrierMode::Dtcbf,
             sigma_min: self.sigma_min,
             alpha: self.alpha,
-            kinematic_prediction: self.prediction == PredictionMode::Kinematic,
+            prediction: self.prediction,
             speed_limit: self.speed_limit,
             ..ControllerConfig::default()
         }

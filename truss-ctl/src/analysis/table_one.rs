@@ -20,9 +20,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
-use crate::detector::DetectorConfig;
-use crate::plant::{SimulatedPlantConfig, SpeedFactor, TimedFailure};
-use crate::tracking::{plant_failures, run_track, LoopMode, TrackConfig, TrackError, TrackResult};
+use crate::control::detector::DetectorConfig;
+use crate::control::plant::{SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use crate::control::tracking::{plant_failures, run_track, LoopMode, TrackConfig, TrackResult};
 
 /// The disturbance profile of the simulated robot.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -352,12 +352,12 @@ pub fn run_table(
     truss: &Truss,
     table: &TableConfig,
     progress: &(dyn Fn() + Sync),
-) -> Result<Vec<ScenarioSummary>, TrackError> {
+) -> Result<Vec<ScenarioSummary>, crate::Error> {
     let scenarios = table.scenarios();
     let jobs: Vec<(usize, u64)> = (0..scenarios.len())
         .flat_map(|s| (0..table.seeds).map(move |k| (s, table.first_seed + k)))
         .collect();
-    let results: Vec<Result<TrackResult, TrackError>> = jobs
+    let results: Vec<Result<TrackResult, crate::Error>> = jobs
         .par_iter()
         .map(|&(s, seed)| {
             let (condition, variant) = scenarios[s];

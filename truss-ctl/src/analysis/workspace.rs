@@ -45,7 +45,8 @@ use super::sweep::{sweep_direction, BarrierMode, DirectionSweep, SweepConfig};
 use super::AnalysisError;
 
 /// Which failure sets to analyse besides the nominal robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum FailureScope {
     /// The nominal robot only.
@@ -69,7 +70,8 @@ impl FailureScope {
 }
 
 /// Which workspace method(s) to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// The paper's radial sweep.
@@ -82,7 +84,8 @@ pub enum Method {
 }
 
 /// Which rigidity guard(s) the sweep uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum BarrierChoice {
     /// DTCBF for every region.

@@ -19,13 +19,13 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use solvers::truss_opt::{
-    defaults, Barrier, KktOracle, NlpSolver, OptError, Prediction, Problem, StepInput,
+    defaults, Barrier, KktOracle, NlpSolver, OptError, Problem, StepInput,
 };
 use truss_model::Truss;
 
 use super::BenchError;
-use crate::controller::{build_problem, ControllerConfig};
-use crate::path::SquarePath;
+use crate::control::controller::{build_problem, ControllerConfig};
+use crate::control::path::SquarePath;
 
 /// σ_crit of a near-boundary pose, as a multiple of σ_min.
 pub const NEAR_BOUNDARY_MARGIN: f64 = 1.2;
@@ -117,12 +117,7 @@ pub fn roller_labels(failures: &[usize]) -> String {
 
 /// The barrier the controller configuration describes (Euler or kinematic prediction).
 pub fn barrier_of(config: &ControllerConfig) -> Result<Barrier, OptError> {
-    let prediction = if config.kinematic_prediction {
-        Prediction::Kinematic
-    } else {
-        Prediction::Euler
-    };
-    Ok(Barrier::new(config.sigma_min, config.alpha)?.with_prediction(prediction))
+    Ok(Barrier::new(config.sigma_min, config.alpha)?.with_prediction(config.prediction))
 }
 
 /// Barrier slack h(x⁺) − (1 − α)h(x_k) of the step `xdot` of an assembled problem (1;

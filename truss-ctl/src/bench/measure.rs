@@ -20,11 +20,11 @@ use truss_model::Truss;
 use super::cases::{barrier_of, barrier_slack, StepCase, ACTIVE_SLACK};
 use super::stats::{IterationSummary, TimeSummary};
 use super::BenchError;
-use crate::controller::{Controller, ControllerConfig};
-use crate::estimator::{Estimator, ForwardKinematicsEstimator, OpenLoopEstimator};
-use crate::path::SquarePath;
-use crate::plant::{Plant, SimulatedPlant};
-use crate::tracking::{plant_failures, LoopMode, TrackConfig};
+use crate::control::controller::{Controller, ControllerConfig};
+use crate::control::estimator::{Estimator, ForwardKinematicsEstimator, OpenLoopEstimator};
+use crate::control::path::SquarePath;
+use crate::control::plant::{Plant, SimulatedPlant};
+use crate::control::tracking::{plant_failures, LoopMode, TrackConfig};
 
 /// Timings of one fixed step problem, solved `count` times from zero.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -284,7 +284,7 @@ fn build_check<'a>(
     } else {
         Vec::new()
     };
-    Ok(Some(crate::controller::build_problem(
+    Ok(Some(crate::control::controller::build_problem(
         truss,
         &config.controller,
         &known,

@@ -53,7 +53,7 @@ pub enum BenchError {
     Solver(#[from] solvers::UnknownSolver),
     /// The closed-loop run failed (plant, estimator, controller).
     #[error(transparent)]
-    Track(#[from] crate::tracking::TrackError),
+    Track(#[from] crate::Error),
     /// No direction gave a near-boundary pose with the barrier active.
     #[error(
         "no near-boundary pose with an active barrier found for {truss} (failures: {failures:?})"
@@ -66,14 +66,14 @@ pub enum BenchError {
     },
 }
 
-impl From<crate::plant::PlantError> for BenchError {
-    fn from(e: crate::plant::PlantError) -> Self {
+impl From<crate::control::plant::PlantError> for BenchError {
+    fn from(e: crate::control::plant::PlantError) -> Self {
         BenchError::Track(e.into())
     }
 }
 
-impl From<crate::estimator::EstimatorError> for BenchError {
-    fn from(e: crate::estimator::EstimatorError) -> Self {
+impl From<crate::control::estimator::EstimatorError> for BenchError {
+    fn from(e: crate::control::estimator::EstimatorError) -> Self {
         BenchError::Track(e.into())
     }
 }

@@ -8,8 +8,8 @@ use truss_model::Truss;
 use super::cases::{near_boundary_case, nominal_case, StepCase};
 use super::measure::{time_case, time_square_path, CaseTiming, PathTiming};
 use super::BenchError;
-use crate::table_one::{scenario_plant, Condition, Disturbance};
-use crate::tracking::TrackConfig;
+use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
+use crate::control::tracking::TrackConfig;
 
 /// The paper's solve times (SciPy SLSQP, 100-iteration cap), µs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -25,7 +25,7 @@ use super::measure::CaseTiming;
 use super::report::uses_sparse_factorisation;
 use super::stats::{IterationSummary, TimeSummary};
 use super::BenchError;
-use crate::controller::ControllerConfig;
+use crate::control::controller::ControllerConfig;
 use crate::figures::{loglog_fit, Axes, FigureError, LegendPosition, Series};
 
 /// A truss family of the study.

@@ -13,7 +13,7 @@ use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
     ScalingOptions, ScalingReport, TimeSummary, PAPER,
 };
-use crate::CliError;
+use crate::cli::CliError;
 
 /// Arguments of `truss bench`.
 #[derive(Debug, Clone, Args)]

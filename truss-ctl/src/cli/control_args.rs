@@ -3,9 +3,9 @@
 
 use clap::Args;
 
-use crate::controller::ControllerConfig;
-use crate::CliError;
-use solvers::truss_opt::defaults;
+use crate::control::controller::ControllerConfig;
+use crate::cli::CliError;
+use solvers::truss_opt::{defaults, Prediction};
 use truss_model::Truss;
 
 /// Backend and problem options.
@@ -29,9 +29,9 @@ pub struct ControlArgs {
     /// Leave the DTCBF piece out
     #[arg(long = "no-barrier")]
     pub no_barrier: bool,
-    /// Predict x⁺ by realising the predicted lengths instead of the paper's Euler step
-    #[arg(long = "kinematic-prediction")]
-    pub kinematic_prediction: bool,
+    /// DTCBF pose prediction: kinematic (x⁺ = realise(L + Δt R ẋ), under which the barrier holds on the exact kinematics) or euler (x⁺ = x + Δt ẋ, the paper's)
+    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = prediction_parser())]
+    pub prediction: Prediction,
     /// Add the roller speed limit |ḋ| ≤ ḋ_max (0.1 m/s)
     #[arg(long = "speed-limit")]
     pub speed_limit: bool,
@@ -52,7 +52,7 @@ impl ControlArgs {
             barrier: !self.no_barrier,
             sigma_min: self.sigma_min,
             alpha: self.alpha,
-            kinematic_prediction: self.kinematic_prediction,
+            prediction: self.prediction,
             speed_limit: self.speed_limit,
             soft_motion: self.soft_motion,
             ..ControllerConfig::default()
@@ -84,4 +84,11 @@ pub fn parse_degrade(entries: &[String], truss: &Truss) -> Result<Vec<(usize, f6
             Ok((truss.roller_indices(&[r])?[0], f))
         })
         .collect()
+}
+
+/// The parser of `--prediction`: the names of [`Prediction::ALL`], shown as possible values.
+pub fn prediction_parser() -> impl clap::builder::TypedValueParser<Value = Prediction> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Prediction::ALL.map(Prediction::name))
+        .try_map(|s| s.parse::<Prediction>())
 }

@@ -28,7 +28,7 @@ pub enum CliError {
     },
     /// A closed-loop run failed (plant, estimator or controller setup).
     #[error(transparent)]
-    Track(#[from] crate::tracking::TrackError),
+    Track(#[from] crate::Error),
     /// The command line itself is malformed (unknown option, missing value, conflicting
     /// options); the message is clap's, flattened to one line.
     #[error("{message}")]

@@ -8,10 +8,10 @@ use crate::figures::{
     paths_with_band, time_series, write_csv, Axes, FigureError, FigureFiles, LegendPosition,
     PathSeries, Series,
 };
-use crate::path::SquarePath;
-use crate::table_one::{Condition, ScenarioSummary, TableConfig, Variant};
-use crate::tracking::{plant_failures, TrackConfig, TrackResult};
-use crate::CliError;
+use crate::control::path::SquarePath;
+use crate::analysis::table_one::{Condition, ScenarioSummary, TableConfig, Variant};
+use crate::control::tracking::{plant_failures, TrackConfig, TrackResult};
+use crate::cli::CliError;
 
 /// Points per resampled path (by arc length).
 const RESAMPLE: usize = 200;
@@ -336,7 +336,7 @@ pub fn table_figures(
         .and_then(|k| rows.get(k))
         .and_then(|row| row.runs.first());
     if let Some(first) = first_run {
-        let track = crate::table_one::scenario_config(
+        let track = crate::analysis::table_one::scenario_config(
             truss,
             config,
             detecting.0,

@@ -9,7 +9,7 @@ use serde::Serialize;
 use truss_model::{condition_number, manipulability, RigiditySpectrum, Truss, CLUSTER_TOL};
 
 use super::{CommonArgs, Table};
-use crate::CliError;
+use crate::cli::CliError;
 
 const AXES: [&str; 3] = ["x", "y", "z"];
 

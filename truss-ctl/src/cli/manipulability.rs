@@ -18,7 +18,7 @@ use crate::figures::{
     ellipses, time_series, write_csv, Axes, Ellipse, EllipsePanel, FigureFiles, LegendPosition,
     Series,
 };
-use crate::CliError;
+use crate::cli::CliError;
 
 /// Arguments of `truss manipulability`.
 #[derive(Debug, Clone, Args)]

@@ -9,12 +9,13 @@
 
 mod bench;
 mod control_args;
+mod error;
 mod figures_out;
 mod inspect;
 mod manipulability;
 mod step;
 mod table;
-mod table_cmd;
+mod text_table;
 mod track;
 mod workspace;
 
@@ -25,8 +26,9 @@ pub use inspect::{
 };
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
 pub use step::{StepArgs, StepReport};
-pub use table::Table;
-pub use table_cmd::{TableArgs, TableReport};
+pub use error::CliError;
+pub use table::{TableArgs, TableReport};
+pub use text_table::Table;
 pub use track::{DisturbanceArgs, TrackArgs, TrackReport};
 pub use workspace::{WorkspaceArgs, WorkspaceReport};
 
@@ -37,7 +39,6 @@ use clap::{Args, Parser, Subcommand};
 use serde::Serialize;
 use truss_model::{Truss, TrussDescription};
 
-use crate::CliError;
 
 /// Preset used when neither `--preset` nor `--truss` is given.
 pub const DEFAULT_PRESET: &str = "testbed-2d";
@@ -178,7 +179,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Inspect(args) => inspect::run(args, out),
         Command::Step(args) => step::run(args, out),
         Command::Track(args) => track::run(args, out),
-        Command::Table(args) => table_cmd::run(args, out),
+        Command::Table(args) => table::run(args, out),
         Command::Manipulability(args) => manipulability::run(args, out),
         Command::Bench(args) => bench::run(args, out),
         Command::Workspace(args) => workspace::run(args, out),

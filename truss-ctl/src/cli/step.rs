@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use clap::Args;
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use solvers::truss_opt::{Barrier, Prediction, StepInput};
+use solvers::truss_opt::{Barrier, StepInput};
 use truss_model::Truss;
 
 use super::{CommonArgs, ControlArgs};
-use crate::controller::build_problem;
-use crate::CliError;
+use crate::control::controller::build_problem;
+use crate::cli::CliError;
 
 /// Arguments of `truss step`.
 #[derive(Debug, Clone, Args)]
@@ -152,12 +152,7 @@ pub fn run(args: &StepArgs, out: &mut dyn Write) -> Result<(), CliError> {
     problem.set_state(&input)?;
     let sol = solver.solve(&problem, None)?;
     let barrier = if config.barrier {
-        let prediction = if config.kinematic_prediction {
-            Prediction::Kinematic
-        } else {
-            Prediction::Euler
-        };
-        let b = Barrier::new(config.sigma_min, config.alpha)?.with_prediction(prediction);
+        let b = Barrier::new(config.sigma_min, config.alpha)?.with_prediction(config.prediction);
         let ctx = problem.context()?;
         let h_before = b.h_now(ctx)?;
         Some(BarrierReport {

@@ -8,10 +8,10 @@ use serde::Serialize;
 
 use super::track::DisturbanceArgs;
 use super::{CommonArgs, ControlArgs, Table};
-use crate::detector::DetectorConfig;
-use crate::table_one::{run_table, ScenarioSummary, TableConfig};
-use crate::tracking::TrackConfig;
-use crate::CliError;
+use crate::control::detector::DetectorConfig;
+use crate::analysis::table_one::{run_table, ScenarioSummary, TableConfig};
+use crate::control::tracking::TrackConfig;
+use crate::cli::CliError;
 
 /// Arguments of `truss table`.
 #[derive(Debug, Clone, Args)]

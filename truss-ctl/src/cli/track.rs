@@ -6,11 +6,11 @@ use clap::Args;
 use serde::Serialize;
 
 use super::{parse_degrade, CommonArgs, ControlArgs};
-use crate::detector::DetectorConfig;
-use crate::plant::{SpeedFactor, TimedFailure};
-use crate::table_one::{scenario_plant, Condition, Disturbance};
-use crate::tracking::{run_track, LoopMode, TrackConfig, TrackResult};
-use crate::CliError;
+use crate::control::detector::DetectorConfig;
+use crate::control::plant::{SpeedFactor, TimedFailure};
+use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
+use crate::control::tracking::{run_track, LoopMode, TrackConfig, TrackResult};
+use crate::cli::CliError;
 
 /// Options describing the simulated robot's deviations from the model.
 #[derive(Debug, Clone, Args)]

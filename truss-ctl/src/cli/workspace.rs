@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::Instant;
 
+use solvers::truss_opt::Prediction;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -16,10 +17,10 @@ use super::CommonArgs;
 use crate::analysis::plots::{set_label, write_figures};
 use crate::analysis::{
     analyse, default_reach_solver, fallbacks_for, job_count, AnalysisError, BarrierChoice,
-    DirectionSweep, FailureScope, Method, MethodResult, PredictionMode, ReachConfig, RegionLike,
+    DirectionSweep, FailureScope, Method, MethodResult, ReachConfig, RegionLike,
     SweepConfig, VerticalMotion, WorkspaceAnalysis, WorkspaceConfig,
 };
-use crate::CliError;
+use crate::cli::CliError;
 
 /// Arguments of `truss workspace`.
 #[derive(Debug, Clone, Args)]
@@ -54,9 +55,9 @@ pub struct WorkspaceArgs {
     /// Backend of the reachability program
     #[arg(long = "reach-solver", value_name = "NAME", default_value = default_reach_solver())]
     pub reach_solver: String,
-    /// DTCBF pose prediction: kinematic (holds on the exact kinematics) or euler (the paper's)
-    #[arg(long, value_enum, default_value = "kinematic")]
-    pub prediction: PredictionMode,
+    /// DTCBF pose prediction: kinematic (x⁺ = realise(L + Δt R ẋ), under which the barrier holds on the exact kinematics) or euler (x⁺ = x + Δt ẋ, the paper's)
+    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = super::control_args::prediction_parser())]
+    pub prediction: Prediction,
     /// 3D only: the target's z free (projection onto the horizontal plane) or held (slice)
     #[arg(long, value_enum, default_value = "free")]
     pub vertical: VerticalMotion,

@@ -12,54 +12,15 @@
 //! which bounds the command: |u_i| ≤ ḋ_max becomes |ḋ_i| ≤ f_i ḋ_max.
 
 use nalgebra::DVector;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use solvers::truss_opt::{
-    defaults, Barrier, BrokenRollers, ConstraintSet, LengthRateObjective, LinearRowsMut,
-    LoopClosure, Motion, NlpSolver, OptError, Prediction, Problem, RigidBody, RollerSpeedLimit,
+    Barrier, BrokenRollers, ConstraintSet, LengthRateObjective, LinearRowsMut,
+    LoopClosure, Motion, NlpSolver, OptError, Problem, RigidBody, RollerSpeedLimit,
     RowCounts, SoftMotion, Solution, StepContext, StepInput, VarLayout,
 };
 use truss_model::Truss;
 
-/// Controller settings; defaults are docs/conventions.md §2.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ControllerConfig {
-    /// Control period Δt, s. Default 0.5.
-    pub dt: f64,
-    /// Largest commanded target speed, m/s. Default 0.05.
-    pub target_speed: f64,
-    /// Formation gain k_f. Default 1.
-    pub k_f: f64,
-    /// Include the DTCBF piece. Default true.
-    pub barrier: bool,
-    /// σ_min of the barrier. Default 0.05.
-    pub sigma_min: f64,
-    /// α of the barrier. Default 0.2.
-    pub alpha: f64,
-    /// Predict x⁺ through the kinematics (realised lengths) instead of the paper's Euler step,
-    /// so the barrier holds on the exact plant. Default false (the paper's model).
-    pub kinematic_prediction: bool,
-    /// Add the roller speed limit piece. Default false.
-    pub speed_limit: bool,
-    /// Use soft motion (penalised slack) instead of the hard motion constraint. Default false.
-    pub soft_motion: bool,
-}
-
-impl Default for ControllerConfig {
-    fn default() -> Self {
-        Self {
-            dt: defaults::DT,
-            target_speed: defaults::TARGET_SPEED_MAX,
-            k_f: defaults::K_F,
-            barrier: true,
-            sigma_min: defaults::SIGMA_MIN,
-            alpha: defaults::ALPHA,
-            kinematic_prediction: false,
-            speed_limit: false,
-            soft_motion: false,
-        }
-    }
-}
+pub use crate::control::config::ControllerConfig;
 
 /// What one control period produced.
 #[derive(Debug, Clone)]
@@ -185,12 +146,7 @@ fn problem_with_factors<'a>(
         .with(LoopClosure)
         .with(BrokenRollers::new(failures.to_vec()));
     if c.barrier {
-        let prediction = if c.kinematic_prediction {
-            Prediction::Kinematic
-        } else {
-            Prediction::Euler
-        };
-        p = p.with(Barrier::new(c.sigma_min, c.alpha)?.with_prediction(prediction));
+        p = p.with(Barrier::new(c.sigma_min, c.alpha)?.with_prediction(c.prediction));
     }
     if c.speed_limit {
         p = match factors {

@@ -52,7 +52,7 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::plant::SimulatedPlantConfig;
+use crate::control::plant::SimulatedPlantConfig;
 
 /// Why a detector could not be built or updated. On error its state is unchanged.
 #[derive(Debug, Clone, PartialEq, Error)]

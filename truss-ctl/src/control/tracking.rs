@@ -6,23 +6,23 @@
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 use truss_model::Truss;
 
-use crate::controller::{Controller, ControllerConfig, HaltRecord};
-use crate::detector::{
-    DetectorConfig, DetectorError, FailureDetection, FailureDetector, SpeedFactorEstimate,
+use crate::control::controller::{Controller, ControllerConfig, HaltRecord};
+use crate::control::detector::{
+    DetectorConfig, FailureDetection, FailureDetector, SpeedFactorEstimate,
 };
-use crate::estimator::{
-    Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator,
+use crate::control::estimator::{
+    Estimator, ForwardKinematicsConfig, ForwardKinematicsEstimator,
     OpenLoopEstimator,
 };
-use crate::path::SquarePath;
-use crate::plant::{Plant, PlantError, SimulatedPlant, SimulatedPlantConfig};
+use crate::control::path::SquarePath;
+use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};
 
 /// Open loop (the estimate integrates the commanded ẋ*) or closed loop (forward kinematics
 /// from the encoders).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum LoopMode {
     /// Open loop (OL).
@@ -75,30 +75,6 @@ impl Default for TrackConfig {
             max_consecutive_halts: 20,
         }
     }
-}
-
-/// Why a tracking run could not be carried out (not a tracking outcome).
-#[derive(Debug, Error)]
-#[non_exhaustive]
-pub enum TrackError {
-    /// The plant rejected a command or its configuration.
-    #[error("plant: {0}")]
-    Plant(#[from] PlantError),
-    /// The estimator failed.
-    #[error("estimator: {0}")]
-    Estimator(#[from] EstimatorError),
-    /// The controller could not be built.
-    #[error(transparent)]
-    Opt(#[from] solvers::truss_opt::OptError),
-    /// A kinematic quantity failed on the plant's true pose.
-    #[error(transparent)]
-    Model(#[from] truss_model::ModelError),
-    /// Unknown backend.
-    #[error(transparent)]
-    Solver(#[from] solvers::UnknownSolver),
-    /// The failure detector was misconfigured or fed bad data.
-    #[error("detector: {0}")]
-    Detector(#[from] DetectorError),
 }
 
 /// The outcome of one run.
@@ -170,7 +146,7 @@ fn build_loop<'a>(
     truss: &'a Truss,
     config: &TrackConfig,
     solver: &str,
-) -> Result<(Controller<'a>, SimulatedPlant, Box<dyn Estimator>), TrackError> {
+) -> Result<(Controller<'a>, SimulatedPlant, Box<dyn Estimator>), crate::Error> {
     let backend = solvers::backend(solver)?;
     let known = if config.failure_aware {
         plant_failures(&config.plant)
@@ -191,7 +167,7 @@ pub fn run_track(
     truss: &Truss,
     config: &TrackConfig,
     solver: &str,
-) -> Result<TrackResult, TrackError> {
+) -> Result<TrackResult, crate::Error> {
     let (mut controller, mut plant, mut estimator) = build_loop(truss, config, solver)?;
     let mut detector = match &config.detector {
         Some(c) => Some(FailureDetector::new(truss.num_rollers(), c.clone())?),
@@ -311,7 +287,7 @@ pub fn run_radial(
     direction: &DVector<f64>,
     distance: f64,
     steps: usize,
-) -> Result<RadialResult, TrackError> {
+) -> Result<RadialResult, crate::Error> {
     let (mut controller, mut plant, mut estimator) = build_loop(truss, config, solver)?;
     let x0 = truss.nominal_pose().clone();
     estimator.reset(&x0, plant.encoders())?;

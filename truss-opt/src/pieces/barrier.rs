@@ -20,13 +20,52 @@ use truss_model::RigiditySpectrum;
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
 /// How the barrier predicts the next pose x⁺ from ẋ.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+///
+/// One setting for every caller (controller, analyses, command line), named `kinematic` and
+/// `euler` in files and on the command line ([`Prediction::name`], [`std::str::FromStr`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Prediction {
-    /// x⁺ = x_k + Δt ẋ (the paper's model).
+    /// x⁺ = realise(L(x_k) + Δt R(x_k) ẋ): the perimeter-preserving kinematics. The default:
+    /// under it the barrier holds on the exact kinematics, not only in the model.
     #[default]
-    Euler,
-    /// x⁺ = realise(L(x_k) + Δt R(x_k) ẋ): the perimeter-preserving kinematics.
     Kinematic,
+    /// x⁺ = x_k + Δt ẋ (the paper's model).
+    Euler,
+}
+
+impl Prediction {
+    /// Every prediction, the default first.
+    pub const ALL: [Prediction; 2] = [Prediction::Kinematic, Prediction::Euler];
+
+    /// The name used in files and on the command line: `kinematic` or `euler`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Prediction::Kinematic => "kinematic",
+            Prediction::Euler => "euler",
+        }
+    }
+}
+
+impl std::fmt::Display for Prediction {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An unknown prediction name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown prediction {0:?}; valid predictions: kinematic, euler")]
+pub struct UnknownPrediction(pub String);
+
+impl std::str::FromStr for Prediction {
+    type Err = UnknownPrediction;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Prediction::ALL
+            .into_iter()
+            .find(|p| p.name() == s.trim())
+            .ok_or_else(|| UnknownPrediction(s.to_string()))
+    }
 }
 
 /// DTCBF rigidity barrier with margin σ_min > 0 and decay rate α ∈ (0, 1].
@@ -43,7 +82,7 @@ impl Default for Barrier {
         Self {
             sigma_min: crate::defaults::SIGMA_MIN,
             alpha: crate::defaults::ALPHA,
-            prediction: Prediction::Euler,
+            prediction: Prediction::default(),
             cluster_tol: 1e-3,
         }
     }

@@ -9,7 +9,7 @@ mod rigid_body;
 mod soft_motion;
 mod speed_limit;
 
-pub use barrier::{Barrier, Prediction};
+pub use barrier::{Barrier, Prediction, UnknownPrediction};
 pub use broken::BrokenRollers;
 pub use length_bounds::EdgeLengthBounds;
 pub use loop_closure::LoopClosure;
