@@ -32,9 +32,13 @@ use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 use truss_model::{ModelError, RealiseOptions, Truss};
+
+mod config;
+
+pub use config::{EdgeBowing, SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use config::RollerTables;
 
 /// Why a plant could not be built or could not execute a command.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -108,83 +112,6 @@ pub trait Plant {
     fn time(&self) -> f64;
 }
 
-/// A roller running slower (or faster) than commanded.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SpeedFactor {
-    /// 0-based roller index (R6 is 5).
-    pub roller: usize,
-    /// Ratio of actual to commanded steady-state speed (e.g. 0.66); finite and ≥ 0.
-    pub factor: f64,
-}
-
-/// A roller that works until `time` and is failed from then on (mid-run failure injection).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TimedFailure {
-    /// 0-based roller index (R1 is 0).
-    pub roller: usize,
-    /// Simulated time t_f (s) at which the roller stops; finite and ≥ 0 (0 is the same as
-    /// listing it in [`SimulatedPlantConfig::failed`]).
-    pub time: f64,
-}
-
-/// An edge whose tube bows, so its joints are closer than the tube is long.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EdgeBowing {
-    /// 0-based edge index (docs/conventions.md §1 edge order).
-    pub edge: usize,
-    /// Fraction of the tube length lost: joint distance = (1 − fraction)·tube length;
-    /// in [0, 1).
-    pub fraction: f64,
-}
-
-/// Configuration of a [`SimulatedPlant`]. Every field has a default (`#[serde(default)]`),
-/// so `{}` is an ideal robot: no failure, no lag, exact noiseless encoders, straight tubes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SimulatedPlantConfig {
-    /// 0-based indices of failed rollers: they never move. Default none.
-    pub failed: Vec<usize>,
-    /// Rollers that fail mid-run, at a given time (at most one entry per roller). Default
-    /// none.
-    pub failures_at: Vec<TimedFailure>,
-    /// Per-roller speed factors (at most one per roller). Default none (factor 1).
-    pub speed_factors: Vec<SpeedFactor>,
-    /// First-order motor lag time constant τ (s), ≥ 0. Default 0 (no lag).
-    pub motor_time_constant: f64,
-    /// Encoder quantisation step q (m), ≥ 0. Default 0 (no quantisation).
-    pub encoder_step: f64,
-    /// Standard deviation σ of Gaussian encoder noise (m), ≥ 0. Default 0 (no noise).
-    pub encoder_noise: f64,
-    /// Seed of the ChaCha8 RNG drawing the encoder noise. Default 0.
-    pub seed: u64,
-    /// Bowed edges (at most one entry per edge). Default none.
-    pub bowing: Vec<EdgeBowing>,
-    /// Integration and realisation substeps per control period, ≥ 1. Default 10.
-    pub substeps: usize,
-    /// Realisation tolerance: max |L(x) − L*| (m) of each realised pose, > 0. Default 1e-12.
-    pub realise_tolerance: f64,
-}
-
-impl Default for SimulatedPlantConfig {
-    fn default() -> Self {
-        Self {
-            failed: Vec::new(),
-            failures_at: Vec::new(),
-            speed_factors: Vec::new(),
-            motor_time_constant: 0.0,
-            encoder_step: 0.0,
-            encoder_noise: 0.0,
-            seed: 0,
-            bowing: Vec::new(),
-            substeps: 10,
-            realise_tolerance: 1e-12,
-        }
-    }
-}
-
 /// The simulated robot of docs/conventions.md §3 (see the module documentation for its equations).
 #[derive(Debug, Clone)]
 pub struct SimulatedPlant {
@@ -206,121 +133,19 @@ pub struct SimulatedPlant {
     rng: ChaCha8Rng,
 }
 
-fn invalid(field: &'static str, reason: String) -> PlantError {
-    PlantError::InvalidConfig { field, reason }
-}
-
-fn check_non_negative(field: &'static str, value: f64) -> Result<(), PlantError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("{value} must be finite and ≥ 0")))
-    }
-}
-
 impl SimulatedPlant {
     /// A plant of `truss` at rest with d = 0. Without bowing it starts at the nominal pose;
     /// with bowing at the realisation of the bowed nominal lengths from the nominal pose.
     /// The first encoder sample (noise and quantisation applied) is taken here.
     pub fn new(truss: &Truss, config: SimulatedPlantConfig) -> Result<Self, PlantError> {
+        config.validate(truss.num_rollers(), truss.num_edges())?;
         let m = truss.num_rollers();
-        let mut failed = vec![false; m];
-        for &i in &config.failed {
-            if i >= m {
-                return Err(invalid(
-                    "failed",
-                    format!("roller index {i} out of range (the truss has {m} rollers)"),
-                ));
-            }
-            failed[i] = true;
-        }
-        let mut fail_time = vec![f64::INFINITY; m];
-        for tf in &config.failures_at {
-            if tf.roller >= m {
-                return Err(invalid(
-                    "failures_at",
-                    format!(
-                        "roller index {} out of range (the truss has {m} rollers)",
-                        tf.roller
-                    ),
-                ));
-            }
-            if fail_time[tf.roller].is_finite() {
-                return Err(invalid(
-                    "failures_at",
-                    format!("roller index {} is listed twice", tf.roller),
-                ));
-            }
-            check_non_negative("failures_at", tf.time)?;
-            fail_time[tf.roller] = tf.time;
-        }
-        let mut gain = vec![1.0; m];
-        let mut factor_set = vec![false; m];
-        for sf in &config.speed_factors {
-            if sf.roller >= m {
-                return Err(invalid(
-                    "speed_factors",
-                    format!(
-                        "roller index {} out of range (the truss has {m} rollers)",
-                        sf.roller
-                    ),
-                ));
-            }
-            if factor_set[sf.roller] {
-                return Err(invalid(
-                    "speed_factors",
-                    format!("roller index {} is listed twice", sf.roller),
-                ));
-            }
-            check_non_negative("speed_factors", sf.factor)?;
-            factor_set[sf.roller] = true;
-            gain[sf.roller] = sf.factor;
-        }
-        for (g, &f) in gain.iter_mut().zip(&failed) {
-            if f {
-                *g = 0.0;
-            }
-        }
-        check_non_negative("motor_time_constant", config.motor_time_constant)?;
-        check_non_negative("encoder_step", config.encoder_step)?;
-        check_non_negative("encoder_noise", config.encoder_noise)?;
-        if config.substeps == 0 {
-            return Err(invalid("substeps", "must be at least 1".into()));
-        }
-        if !(config.realise_tolerance.is_finite() && config.realise_tolerance > 0.0) {
-            return Err(invalid(
-                "realise_tolerance",
-                format!("{} must be finite and > 0", config.realise_tolerance),
-            ));
-        }
-        let n_edges = truss.num_edges();
-        let mut bow = DVector::from_element(n_edges, 1.0);
-        let mut bow_set = vec![false; n_edges];
-        for b in &config.bowing {
-            if b.edge >= n_edges {
-                return Err(invalid(
-                    "bowing",
-                    format!(
-                        "edge index {} out of range (the truss has {n_edges} edges)",
-                        b.edge
-                    ),
-                ));
-            }
-            if bow_set[b.edge] {
-                return Err(invalid(
-                    "bowing",
-                    format!("edge index {} is listed twice", b.edge),
-                ));
-            }
-            if !(b.fraction.is_finite() && (0.0..1.0).contains(&b.fraction)) {
-                return Err(invalid(
-                    "bowing",
-                    format!("edge {}: fraction {} must be in [0, 1)", b.edge, b.fraction),
-                ));
-            }
-            bow_set[b.edge] = true;
-            bow[b.edge] = 1.0 - b.fraction;
-        }
+        let RollerTables {
+            failed,
+            fail_time,
+            gain,
+        } = config.roller_tables(m);
+        let bow = config.bow_factors(truss.num_edges());
         let realise = RealiseOptions {
             tol: config.realise_tolerance,
             ..RealiseOptions::default()
