@@ -96,7 +96,27 @@ impl TrussBuilder {
     }
 
     /// Validate and build.
+    ///
+    /// The checks run in a fixed order, and the first failure is returned: dimension and
+    /// emptiness, vertices, triangles (corners, passive corners, shared edges, flat
+    /// triangles), isolated vertices, active rollers, fixed coordinates, target, limits, then
+    /// the nominal geometry (edge lengths within the limits, infinitesimal rigidity, fixed
+    /// coordinates that pin every rigid-body motion).
     pub fn build(self) -> Result<Truss> {
+        self.check_dimension_and_emptiness()?;
+        let (index, nominal) = self.vertex_index_and_pose()?;
+        let (triangles, edges) = self.triangles_and_edges(&index, &nominal)?;
+        self.check_no_isolated_vertex(&triangles)?;
+        let rollers = active_rollers(&triangles)?;
+        let fixed = self.fixed_coordinates(&index)?;
+        let target = self.target_vertex(&index)?;
+        check_limits(&self.limits)?;
+        let truss = self.assemble(nominal, triangles, edges, rollers, fixed, target);
+        finish(truss)
+    }
+
+    /// D is 2 or 3, and there is at least one vertex and one triangle.
+    fn check_dimension_and_emptiness(&self) -> Result<()> {
         let dim = self.dim;
         if dim != 2 && dim != 3 {
             return Err(ModelError::UnsupportedDimension { dim });
@@ -111,6 +131,13 @@ impl TrussBuilder {
                 what: "no triangles".into(),
             });
         }
+        Ok(())
+    }
+
+    /// Label → 0-based index (labels unique) and the nominal pose x₀ (D finite coordinates
+    /// per vertex).
+    fn vertex_index_and_pose(&self) -> Result<(HashMap<&str, usize>, DVector<f64>)> {
+        let dim = self.dim;
         let mut index: HashMap<&str, usize> = HashMap::new();
         let mut nominal = DVector::zeros(dim * self.vertices.len());
         for (i, (label, p)) in self.vertices.iter().enumerate() {
@@ -135,16 +162,16 @@ impl TrussBuilder {
                 nominal[dim * i + k] = c;
             }
         }
-        let lookup = |context: &str, label: &str| -> Result<usize> {
-            index
-                .get(label)
-                .copied()
-                .ok_or_else(|| ModelError::UnknownVertex {
-                    context: context.to_string(),
-                    vertex: label.to_string(),
-                })
-        };
+        Ok((index, nominal))
+    }
 
+    /// The triangles (corners known and distinct, passive corners among them, not flat at
+    /// x₀) and their edges in the documented order, no edge shared between two tubes.
+    fn triangles_and_edges(
+        &self,
+        index: &HashMap<&str, usize>,
+        nominal: &DVector<f64>,
+    ) -> Result<(Vec<Triangle>, Vec<Edge>)> {
         let mut triangles = Vec::with_capacity(self.triangles.len());
         let mut edges = Vec::with_capacity(3 * self.triangles.len());
         let mut edge_owner: HashMap<(usize, usize), usize> = HashMap::new();
@@ -152,7 +179,7 @@ impl TrussBuilder {
             let context = format!("triangle T{}", t + 1);
             let mut v = [0usize; 3];
             for k in 0..3 {
-                v[k] = lookup(&context, &spec.corners[k])?;
+                v[k] = lookup(index, &context, &spec.corners[k])?;
             }
             if v[0] == v[1] || v[1] == v[2] || v[0] == v[2] {
                 return Err(ModelError::DegenerateTriangle {
@@ -160,18 +187,7 @@ impl TrussBuilder {
                     reason: "a vertex is repeated".into(),
                 });
             }
-            let mut active = [true; 3];
-            for p in &spec.passive {
-                match spec.corners.iter().position(|c| c == p) {
-                    Some(k) => active[k] = false,
-                    None => {
-                        return Err(ModelError::PassiveNotInTriangle {
-                            triangle: t + 1,
-                            vertex: p.clone(),
-                        })
-                    }
-                }
-            }
+            let active = active_corners(t, spec)?;
             for k in 0..3 {
                 let (a, b) = (v[k], v[(k + 1) % 3]);
                 let key = (a.min(b), a.max(b));
@@ -186,7 +202,7 @@ impl TrussBuilder {
                 edge_owner.insert(key, t);
                 edges.push(Edge { a, b, triangle: t });
             }
-            if triangle_is_flat(&nominal, dim, v) {
+            if triangle_is_flat(nominal, self.dim, v) {
                 return Err(ModelError::DegenerateTriangle {
                     triangle: t + 1,
                     reason: "its corners are collinear".into(),
@@ -197,32 +213,24 @@ impl TrussBuilder {
                 active,
             });
         }
+        Ok((triangles, edges))
+    }
 
+    /// Every vertex belongs to some triangle.
+    fn check_no_isolated_vertex(&self, triangles: &[Triangle]) -> Result<()> {
         let used: HashSet<usize> = triangles.iter().flat_map(|t| t.vertices).collect();
-        if let Some(i) = (0..self.vertices.len()).find(|i| !used.contains(i)) {
-            return Err(ModelError::IsolatedVertex {
+        match (0..self.vertices.len()).find(|i| !used.contains(i)) {
+            Some(i) => Err(ModelError::IsolatedVertex {
                 vertex: self.vertices[i].0.clone(),
-            });
+            }),
+            None => Ok(()),
         }
+    }
 
-        let mut rollers = Vec::new();
-        for (t, tri) in triangles.iter().enumerate() {
-            for corner in 0..3 {
-                if tri.active[corner] {
-                    rollers.push(Roller {
-                        triangle: t,
-                        corner,
-                        vertex: tri.vertices[corner],
-                        edge_out: 3 * t + corner,
-                        edge_in: 3 * t + (corner + 2) % 3,
-                    });
-                }
-            }
-        }
-        if rollers.is_empty() {
-            return Err(ModelError::NoActiveRoller);
-        }
-
+    /// Exactly D(D+1)/2 fixed coordinates, each of a known vertex, on an existing axis, and
+    /// none listed twice.
+    fn fixed_coordinates(&self, index: &HashMap<&str, usize>) -> Result<Vec<FixedCoord>> {
+        let dim = self.dim;
         let modes = dim * (dim + 1) / 2;
         if self.fixed.len() != modes {
             return Err(ModelError::WrongFixedCount {
@@ -233,7 +241,7 @@ impl TrussBuilder {
         }
         let mut fixed = Vec::with_capacity(modes);
         for (label, axis) in &self.fixed {
-            let vertex = lookup("fixed coordinate", label)?;
+            let vertex = lookup(index, "fixed coordinate", label)?;
             let axis_name = AXES
                 .get(*axis)
                 .map_or_else(|| axis.to_string(), |s| s.to_string());
@@ -257,45 +265,37 @@ impl TrussBuilder {
             }
             fixed.push(f);
         }
-        let target = match &self.target {
-            Some(label) => lookup("target", label)?,
-            None => {
-                return Err(ModelError::Empty {
-                    what: "no target vertex".into(),
-                })
-            }
-        };
+        Ok(fixed)
+    }
 
-        let lim = self.limits;
-        for (name, value) in [
-            ("length_min", lim.length_min),
-            ("roller_speed_max", lim.roller_speed_max),
-        ] {
-            if !value.is_finite() || value < 0.0 {
-                return Err(ModelError::BadLimit {
-                    name: name.into(),
-                    value,
-                    reason: "must be finite and non-negative".into(),
-                });
-            }
+    /// The target vertex: given, and a known vertex.
+    fn target_vertex(&self, index: &HashMap<&str, usize>) -> Result<usize> {
+        match &self.target {
+            Some(label) => lookup(index, "target", label),
+            None => Err(ModelError::Empty {
+                what: "no target vertex".into(),
+            }),
         }
-        if lim.roller_speed_max == 0.0 {
-            return Err(ModelError::BadLimit {
-                name: "roller_speed_max".into(),
-                value: 0.0,
-                reason: "must be positive".into(),
-            });
-        }
-        if lim.length_max.is_nan() || lim.length_max <= lim.length_min {
-            return Err(ModelError::BadLimit {
-                name: "length_max".into(),
-                value: lim.length_max,
-                reason: "must exceed length_min".into(),
-            });
-        }
+    }
 
+    /// The truss with its validated parts; the nominal lengths and the roller matrices are
+    /// filled in by [`finish`].
+    fn assemble(
+        self,
+        nominal: DVector<f64>,
+        triangles: Vec<Triangle>,
+        edges: Vec<Edge>,
+        rollers: Vec<Roller>,
+        fixed: Vec<FixedCoord>,
+        target: usize,
+    ) -> Truss {
+        let dim = self.dim;
         let n = self.vertices.len();
-        let mut truss = Truss {
+        let mut fixed_matrix = DMatrix::zeros(fixed.len(), dim * n);
+        for (r, f) in fixed.iter().enumerate() {
+            fixed_matrix[(r, dim * f.vertex + f.axis)] = 1.0;
+        }
+        Truss {
             name: self.name,
             dim,
             labels: self.vertices.into_iter().map(|(l, _)| l).collect(),
@@ -308,50 +308,137 @@ impl TrussBuilder {
             nominal_lengths: DVector::zeros(0),
             roller_matrix: DMatrix::zeros(0, 0),
             roller_pinv: DMatrix::zeros(0, 0),
-            fixed_matrix: DMatrix::zeros(modes, dim * n),
-            limits: lim,
-        };
-        for (r, f) in truss.fixed.iter().enumerate() {
-            truss.fixed_matrix[(r, dim * f.vertex + f.axis)] = 1.0;
+            fixed_matrix,
+            limits: self.limits,
         }
-        let lengths = truss.edge_lengths(&truss.nominal)?;
-        for (e, edge) in truss.edges.iter().enumerate() {
-            let l = lengths[e];
-            if l < lim.length_min || l > lim.length_max {
-                return Err(ModelError::EdgeOutsideLimits {
-                    a: truss.labels[edge.a].clone(),
-                    b: truss.labels[edge.b].clone(),
-                    length: l,
-                    min: lim.length_min,
-                    max: lim.length_max,
+    }
+}
+
+/// Resolve a vertex label, naming `context` when it is unknown.
+fn lookup(index: &HashMap<&str, usize>, context: &str, label: &str) -> Result<usize> {
+    index
+        .get(label)
+        .copied()
+        .ok_or_else(|| ModelError::UnknownVertex {
+            context: context.to_string(),
+            vertex: label.to_string(),
+        })
+}
+
+/// Which corners of triangle `t` (0-based) carry an active roller: all but the passive ones,
+/// each of which must be a corner.
+fn active_corners(t: usize, spec: &TriangleSpec) -> Result<[bool; 3]> {
+    let mut active = [true; 3];
+    for p in &spec.passive {
+        match spec.corners.iter().position(|c| c == p) {
+            Some(k) => active[k] = false,
+            None => {
+                return Err(ModelError::PassiveNotInTriangle {
+                    triangle: t + 1,
+                    vertex: p.clone(),
+                })
+            }
+        }
+    }
+    Ok(active)
+}
+
+/// The active rollers in triangle order, corner order (docs/conventions.md §1), at least one.
+fn active_rollers(triangles: &[Triangle]) -> Result<Vec<Roller>> {
+    let mut rollers = Vec::new();
+    for (t, tri) in triangles.iter().enumerate() {
+        for corner in 0..3 {
+            if tri.active[corner] {
+                rollers.push(Roller {
+                    triangle: t,
+                    corner,
+                    vertex: tri.vertices[corner],
+                    edge_out: 3 * t + corner,
+                    edge_in: 3 * t + (corner + 2) % 3,
                 });
             }
         }
-        truss.nominal_lengths = lengths;
-        let mut bt = DMatrix::zeros(truss.edges.len(), truss.rollers.len());
-        for (i, r) in truss.rollers.iter().enumerate() {
-            bt[(r.edge_out, i)] += 1.0;
-            bt[(r.edge_in, i)] -= 1.0;
-        }
-        truss.roller_pinv = pseudo_inverse(&bt);
-        truss.roller_matrix = bt;
+    }
+    if rollers.is_empty() {
+        return Err(ModelError::NoActiveRoller);
+    }
+    Ok(rollers)
+}
 
-        let r = truss.rigidity_matrix(&truss.nominal)?;
-        let needed = truss.num_coords() - modes;
-        let rank = numerical_rank(&r);
-        if rank < needed {
-            return Err(ModelError::NotRigid { rank, needed });
-        }
-        let stacked = truss.constraint_matrix(&r);
-        let rank = numerical_rank(&stacked);
-        if rank < truss.num_coords() {
-            return Err(ModelError::FixedDoNotPin {
-                rank,
-                needed: truss.num_coords(),
+/// L_min and ḋ_max finite and non-negative, ḋ_max positive, L_max above L_min.
+fn check_limits(lim: &PhysicalLimits) -> Result<()> {
+    for (name, value) in [
+        ("length_min", lim.length_min),
+        ("roller_speed_max", lim.roller_speed_max),
+    ] {
+        if !value.is_finite() || value < 0.0 {
+            return Err(ModelError::BadLimit {
+                name: name.into(),
+                value,
+                reason: "must be finite and non-negative".into(),
             });
         }
-        Ok(truss)
     }
+    if lim.roller_speed_max == 0.0 {
+        return Err(ModelError::BadLimit {
+            name: "roller_speed_max".into(),
+            value: 0.0,
+            reason: "must be positive".into(),
+        });
+    }
+    if lim.length_max.is_nan() || lim.length_max <= lim.length_min {
+        return Err(ModelError::BadLimit {
+            name: "length_max".into(),
+            value: lim.length_max,
+            reason: "must exceed length_min".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Check the nominal geometry of an assembled truss and fill in its nominal lengths, Bᵀ and
+/// (Bᵀ)⁺: every edge length within the limits, R of full rank D·N − D(D+1)/2 (infinitesimal
+/// rigidity) and [R; A_fixed] of full column rank (the fixed coordinates pin the rigid-body
+/// motions).
+fn finish(mut truss: Truss) -> Result<Truss> {
+    let lim = truss.limits;
+    let lengths = truss.edge_lengths(&truss.nominal)?;
+    for (e, edge) in truss.edges.iter().enumerate() {
+        let l = lengths[e];
+        if l < lim.length_min || l > lim.length_max {
+            return Err(ModelError::EdgeOutsideLimits {
+                a: truss.labels[edge.a].clone(),
+                b: truss.labels[edge.b].clone(),
+                length: l,
+                min: lim.length_min,
+                max: lim.length_max,
+            });
+        }
+    }
+    truss.nominal_lengths = lengths;
+    let mut bt = DMatrix::zeros(truss.edges.len(), truss.rollers.len());
+    for (i, r) in truss.rollers.iter().enumerate() {
+        bt[(r.edge_out, i)] += 1.0;
+        bt[(r.edge_in, i)] -= 1.0;
+    }
+    truss.roller_pinv = pseudo_inverse(&bt);
+    truss.roller_matrix = bt;
+
+    let r = truss.rigidity_matrix(&truss.nominal)?;
+    let needed = truss.num_coords() - truss.num_rigid_modes();
+    let rank = numerical_rank(&r);
+    if rank < needed {
+        return Err(ModelError::NotRigid { rank, needed });
+    }
+    let stacked = truss.constraint_matrix(&r);
+    let rank = numerical_rank(&stacked);
+    if rank < truss.num_coords() {
+        return Err(ModelError::FixedDoNotPin {
+            rank,
+            needed: truss.num_coords(),
+        });
+    }
+    Ok(truss)
 }
 
 /// True when the three corners are collinear to within a relative tolerance.

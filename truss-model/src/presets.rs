@@ -78,7 +78,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn presets_have_the_spec_counts() {
+    fn presets_have_the_documented_counts() {
         let t = testbed_2d();
         assert_eq!(
             (t.num_vertices(), t.num_edges(), t.num_rollers()),
