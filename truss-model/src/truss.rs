@@ -193,6 +193,21 @@ impl Truss {
     pub fn roller_label(i: usize) -> String {
         format!("R{}", i + 1)
     }
+    /// Label of a set of failed rollers given by 0-based indices: `"nominal"` for the empty
+    /// set, otherwise the roller labels ([`Truss::roller_label`]) in the order given, joined
+    /// by `+` with no spaces: `[0, 3]` gives `"R1+R4"`, `[5]` gives `"R6"`. The indices are
+    /// neither sorted nor deduplicated. This is the label the workspace analyses, figures and
+    /// reports use for a failure set.
+    pub fn failure_set_label(indices: &[usize]) -> String {
+        if indices.is_empty() {
+            return "nominal".to_string();
+        }
+        indices
+            .iter()
+            .map(|&i| Self::roller_label(i))
+            .collect::<Vec<_>>()
+            .join("+")
+    }
     /// Convert 1-based roller labels (as on the command line) into 0-based indices.
     pub fn roller_indices(&self, labels: &[usize]) -> crate::Result<Vec<usize>> {
         labels
@@ -222,5 +237,19 @@ impl Truss {
             Some(index) => Err(crate::ModelError::NonFinitePose { index }),
             None => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Truss;
+
+    #[test]
+    fn failure_set_labels() {
+        assert_eq!(Truss::failure_set_label(&[]), "nominal");
+        assert_eq!(Truss::failure_set_label(&[0]), "R1");
+        assert_eq!(Truss::failure_set_label(&[0, 3]), "R1+R4");
+        assert_eq!(Truss::failure_set_label(&[3, 0]), "R4+R1");
+        assert_eq!(Truss::failure_set_label(&[1, 2, 3, 5]), "R2+R3+R4+R6");
     }
 }
