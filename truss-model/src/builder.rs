@@ -178,8 +178,8 @@ impl TrussBuilder {
         for (t, spec) in self.triangles.iter().enumerate() {
             let context = format!("triangle T{}", t + 1);
             let mut v = [0usize; 3];
-            for k in 0..3 {
-                v[k] = lookup(index, &context, &spec.corners[k])?;
+            for (slot, corner) in v.iter_mut().zip(&spec.corners) {
+                *slot = lookup(index, &context, corner)?;
             }
             if v[0] == v[1] || v[1] == v[2] || v[0] == v[2] {
                 return Err(ModelError::DegenerateTriangle {
