@@ -415,7 +415,7 @@ pub fn check_backends_agree(a: MakeSolver, b: MakeSolver, rel: f64) -> usize {
         let ctx = p
             .context()
             .map_err(|e| TestCaseError::fail(e.to_string()))?;
-        let barrier = truss_opt::Barrier::default();
+        let barrier = truss_opt::Barrier::default().with_prediction(truss_opt::Prediction::Euler);
         let bound = barrier
             .bound(ctx)
             .map_err(|e| TestCaseError::fail(e.to_string()))?

@@ -1,4 +1,4 @@
-//! Heap allocations per control step after warm-up, per backend (issue 7, item 4).
+//! Heap allocations per control step after warm-up, per backend (the steady-state allocation count of docs/performance.md).
 //!
 //! This binary (and only this one) installs a counting global allocator
 //! (`stats_alloc::StatsAlloc` around the system allocator: the workspace forbids unsafe code,

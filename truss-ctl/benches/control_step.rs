@@ -1,4 +1,4 @@
-//! Criterion benchmarks of one control step per backend (issue 7).
+//! Criterion benchmarks of one control step per backend.
 //!
 //! Groups are named after the truss and its size, `<truss> (DN = <D·N>)`; inside a group each
 //! benchmark is `<backend>/<case>/<what>`:

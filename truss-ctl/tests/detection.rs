@@ -1,4 +1,4 @@
-//! Online failure detection and speed-factor estimation (issue 8): detection delay after a
+//! Online failure detection and speed-factor estimation (docs/closed-loop.md): detection delay after a
 //! mid-run failure, no false alarm on long noisy fault-free runs (rollers commanded zero
 //! included), convergence of the speed-factor estimate, and the tracking error with
 //! detection between failure-aware and failure-unaware control.

@@ -78,17 +78,17 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The paper's problem (Eq. 11): motion, rigid body, loop closure, broken rollers `failed`
-    /// (0-based) and the DTCBF with default parameters, which include the kinematic
-    /// prediction; the paper's own Euler prediction is
-    /// `Barrier::default().with_prediction(Prediction::Euler)`.
+    /// The paper's problem as it states it (Eq. 11): motion, rigid body, loop closure, broken
+    /// rollers `failed` (0-based) and the DTCBF with default σ_min and α and the paper's Euler
+    /// prediction x⁺ = x_k + Δt ẋ. The controller and the command line default to the
+    /// kinematic prediction instead ([`crate::Prediction`]).
     pub fn paper(truss: &'a Truss, failed: Vec<usize>) -> Self {
         Self::new(truss)
             .with(crate::Motion::all_axes())
             .with(crate::RigidBody)
             .with(crate::LoopClosure)
             .with(crate::BrokenRollers::new(failed))
-            .with(crate::Barrier::default())
+            .with(crate::Barrier::default().with_prediction(crate::Prediction::Euler))
     }
 
     /// Replace the objective.

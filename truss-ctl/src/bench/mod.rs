@@ -1,4 +1,4 @@
-//! Performance measurement (issue 7): per-step solve times per backend, used by
+//! Performance measurement: per-step solve times per backend, used by
 //! `truss bench`, the criterion benches (`cargo bench -p truss-ctl`) and docs/performance.md.
 //!
 //! - [`stats`]: median, mean, nearest-rank p99, max of timing samples; iteration summaries.
