@@ -80,7 +80,7 @@ impl StepCase {
             format!(
                 "{} {} broken",
                 self.pose.as_str(),
-                roller_labels(&self.failures)
+                Truss::failure_set_label(&self.failures)
             )
         }
     }
@@ -104,15 +104,6 @@ impl StepCase {
         p.set_state(&self.input(config.dt))?;
         Ok(p)
     }
-}
-
-/// Roller labels "R1+R4" of 0-based indices.
-pub fn roller_labels(failures: &[usize]) -> String {
-    failures
-        .iter()
-        .map(|&i| Truss::roller_label(i))
-        .collect::<Vec<_>>()
-        .join("+")
 }
 
 /// The barrier the controller configuration describes (Euler or kinematic prediction).
@@ -236,6 +227,6 @@ pub fn near_boundary_case(
     }
     Err(BenchError::NoNearBoundaryPose {
         truss: truss.name().to_string(),
-        failures: roller_labels(failures),
+        failures: Truss::failure_set_label(failures),
     })
 }
