@@ -52,7 +52,7 @@ fn generic_pose(t: &Truss) -> DVector<f64> {
 fn barrier_value_matches_a_fresh_svd() {
     let t = testbed_2d();
     let x = generic_pose(&t);
-    let b = Barrier::new(0.05, 0.2).unwrap();
+    let b = Barrier::new(0.05, 0.2).unwrap().with_prediction(Prediction::Euler);
     let p = problem_at(&t, x.clone(), b);
     let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 0.7).sin());
     let (g, _) = eval(&p, &z);
@@ -64,7 +64,7 @@ fn barrier_value_matches_a_fresh_svd() {
 #[test]
 fn euler_barrier_jacobian_matches_finite_differences_at_a_generic_pose() {
     let t = testbed_2d();
-    let p = problem_at(&t, generic_pose(&t), Barrier::default());
+    let p = problem_at(&t, generic_pose(&t), euler());
     let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 1.3).cos());
     let (_, j) = eval(&p, &z);
     let fd = fd_row0(&p, &z);
@@ -112,7 +112,7 @@ fn near_the_repeated_nominal_sigma_every_cluster_row_is_present_and_correct() {
         "testbed nominal σ_crit is repeated (docs/conventions.md §1)"
     );
     // At the repeated pose the barrier constrains the whole cluster.
-    let p = problem_at(&t, x0.clone(), Barrier::default());
+    let p = problem_at(&t, x0.clone(), euler());
     assert_eq!(NlpProblem::num_nonlinear(&p), spectrum.cluster(1e-3));
     // Candidate ẋ that separates the pair at x⁺ by ~1e-3: each row is then smooth and its
     // Jacobian must match FD of the sorted singular value it represents.
@@ -147,7 +147,7 @@ fn at_the_repeated_pose_linearisation_never_overestimates_the_cluster_drop() {
     // and rows together are at least as strict as σ_crit's own linearisation along ±δ.
     let t = testbed_2d();
     let x0 = t.nominal_pose().clone();
-    let p = problem_at(&t, x0.clone(), Barrier::default());
+    let p = problem_at(&t, x0.clone(), euler());
     let z = DVector::zeros(12);
     let (_, j) = eval(&p, &z);
     let spectrum = truss_model::RigiditySpectrum::new(&t, &x0).unwrap();
@@ -171,4 +171,25 @@ fn invalid_parameters_are_typed_errors() {
     assert!(Barrier::new(0.05, 0.0).is_err());
     assert!(Barrier::new(0.05, 1.5).is_err());
     assert!(Barrier::new(f64::NAN, 0.2).is_err());
+}
+
+/// The barrier with default σ_min and α and the paper's Euler prediction x⁺ = x_k + Δt ẋ, which
+/// the closed-form expectations of these tests assume.
+fn euler() -> Barrier {
+    Barrier::default().with_prediction(Prediction::Euler)
+}
+
+#[test]
+fn prediction_names_round_trip_and_the_default_is_kinematic() {
+    assert_eq!(Prediction::default(), Prediction::Kinematic);
+    assert_eq!(Barrier::default().prediction(), Prediction::Kinematic);
+    for p in Prediction::ALL {
+        assert_eq!(p.name().parse::<Prediction>(), Ok(p));
+        assert_eq!(p.to_string(), p.name());
+    }
+    let e = "rk4".parse::<Prediction>().err().map(|e| e.to_string());
+    assert_eq!(
+        e.as_deref(),
+        Some("unknown prediction \"rk4\"; valid predictions: kinematic, euler")
+    );
 }
