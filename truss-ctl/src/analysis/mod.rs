@@ -1,83 +1,45 @@
 //! Analyses of docs/conventions.md §4: the workspace of the target vertex by radial sweeps and by a
-//! reachability program, per roller failure, and the DTCBF against a fixed threshold.
+//! reachability program, per roller failure, and the DTCBF against a fixed threshold; the
+//! manipulability study along the square path; Table I.
 //!
 //! - [`sweep`]: the paper's radial sweep along one direction (greedy control steps on the
 //!   exact kinematics);
 //! - [`reach`]: beyond the paper, the farthest target displacement along a direction over
 //!   every configuration the (failed) robot can hold, a nonlinear program;
+//! - [`regions`]: failure sets (scope, labels, ranking) and the regions of both methods;
 //! - [`workspace`]: regions over all directions, failure sets, impact ranking, comparisons;
 //! - [`polygon`]: the shoelace area.
+//!
+//! Imports run one way: `error`, `polygon` and `regions` at the bottom, then `sweep`, then
+//! `reach` (which seeds from the sweep), then `workspace` on top; the flat re-exports below
+//! are the public API.
 //!
 //! Directions run in parallel (rayon) and are independent and deterministic, so every
 //! result is identical whatever the number of threads.
 
+mod error;
 pub mod manipulability;
 #[cfg(feature = "figures")]
 pub mod plots;
 pub mod polygon;
 pub mod reach;
-mod reach_certify;
-mod reach_program;
-mod reach_search;
+pub mod regions;
 pub mod sweep;
 pub mod table_one;
 pub mod workspace;
 
+pub use error::AnalysisError;
 pub use polygon::{area, signed_area};
 pub use reach::{
-    default_reach_solver, reach_direction, Certified, DirectionReach, ReachConfig, ReachRun,
-    ReachSource, ReachStart,
+    default_reach_solver, reach_direction, Certified, DirectionReach, ReachConfig, ReachRegion,
+    ReachRun, ReachSource, ReachStart,
 };
+pub use regions::{failure_set, impact_ranking, set_label, FailureScope, MethodResult, RegionLike};
 pub use sweep::{
     default_fallbacks, displacement_bound, fallbacks_for, sweep_direction, BarrierMode,
-    DirectionSweep, StopReason, SweepConfig, VerticalMotion,
+    DirectionSweep, StopReason, SweepConfig, SweepRegion, VerticalMotion,
 };
 pub use workspace::{
-    analyse, compare_barriers, impact_ranking, job_count, BarrierChoice, BarrierComparison,
-    FailureScope, Method, MethodResult, ReachRegion, RegionLike, SoonerDirection, SweepRegion,
-    WorkspaceAnalysis, WorkspaceConfig,
+    analyse, compare_barriers, job_count, BarrierChoice, BarrierComparison, Method,
+    SoonerDirection, WorkspaceAnalysis, WorkspaceConfig,
 };
-
-use thiserror::Error;
-
-/// Why an analysis could not be carried out (a per-direction outcome such as an infeasible
-/// step is data, never an error).
-#[derive(Debug, Error)]
-#[non_exhaustive]
-pub enum AnalysisError {
-    /// A setting is out of range.
-    #[error("workspace setting {field}: {reason}")]
-    Config {
-        /// Field name.
-        field: &'static str,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The truss model rejected a quantity.
-    #[error(transparent)]
-    Model(#[from] truss_model::ModelError),
-    /// The step problem or a program could not be built.
-    #[error(transparent)]
-    Opt(solvers::truss_opt::OptError),
-    /// Unknown backend.
-    #[error(transparent)]
-    Solver(#[from] solvers::UnknownSolver),
-}
-
-impl AnalysisError {
-    pub(crate) fn config(field: &'static str, reason: impl Into<String>) -> Self {
-        Self::Config {
-            field,
-            reason: reason.into(),
-        }
-    }
-}
-
-impl From<solvers::truss_opt::OptError> for AnalysisError {
-    fn from(e: solvers::truss_opt::OptError) -> Self {
-        match e {
-            solvers::truss_opt::OptError::Model(m) => AnalysisError::Model(m),
-            other => AnalysisError::Opt(other),
-        }
-    }
-}

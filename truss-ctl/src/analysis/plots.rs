@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 
 use truss_model::Truss;
 
-use super::sweep::DirectionSweep;
-use super::workspace::{MethodResult, RegionLike, WorkspaceAnalysis};
+pub use super::regions::set_label;
+use super::regions::{MethodResult, RegionLike};
+use super::sweep::{DirectionSweep, SweepRegion};
+use super::workspace::WorkspaceAnalysis;
 use crate::figures::{
     regions, time_series, write_csv, Axes, FigureError, FigureFiles, LegendPosition, Region,
     Segment, Series,
@@ -25,19 +27,6 @@ pub fn truss_segments(truss: &Truss) -> Vec<Segment> {
             ((a[0], a[1]), (b[0], b[1]))
         })
         .collect()
-}
-
-/// "R1+R4" for labels 1 and 4, "nominal" for none.
-pub fn set_label(rollers: &[usize]) -> String {
-    if rollers.is_empty() {
-        "nominal".into()
-    } else {
-        rollers
-            .iter()
-            .map(|r| format!("R{r}"))
-            .collect::<Vec<_>>()
-            .join("+")
-    }
 }
 
 fn files(f: FigureFiles) -> [PathBuf; 3] {
@@ -64,7 +53,8 @@ fn region_of<R: RegionLike>(method: &MethodResult<R>, r: &R) -> Region {
     Region::new(label, r.boundary())
 }
 
-/// The single-failure and cumulative figures of one method; `name` is "sweep" or "reach".
+/// The single-failure, cumulative and named-set figures of one method; `name` is "sweep" or
+/// "reach".
 fn method_figures<R: RegionLike>(
     dir: &Path,
     truss: &Truss,
@@ -110,6 +100,26 @@ fn method_figures<R: RegionLike>(
             &format!(
                 "{title}: cumulative failures in impact order {} ({})",
                 order.join(", "),
+                truss.name()
+            ),
+            &list,
+            &segments,
+            &[marker],
+            &axes(),
+        )?;
+        out.extend(files(f));
+    }
+    if let Some(broken) = &method.broken {
+        let list = [
+            region_of(method, &method.nominal),
+            region_of(method, broken),
+        ];
+        let f = regions(
+            dir,
+            &format!("workspace-{name}-broken"),
+            &format!(
+                "{title}: {} failed ({})",
+                set_label(broken.rollers()),
                 truss.name()
             ),
             &list,
@@ -270,7 +280,7 @@ fn directions_csv(dir: &Path, analysis: &WorkspaceAnalysis) -> Result<PathBuf, F
         "sigma_crit",
     ];
     let mut rows = Vec::new();
-    let mut sweep_rows = |barrier: &str, r: &super::workspace::SweepRegion| {
+    let mut sweep_rows = |barrier: &str, r: &SweepRegion| {
         for (k, d) in r.directions.iter().enumerate() {
             rows.push(vec![
                 "sweep".into(),
@@ -288,10 +298,7 @@ fn directions_csv(dir: &Path, analysis: &WorkspaceAnalysis) -> Result<PathBuf, F
     };
     if let Some(s) = &analysis.sweep {
         let b = analysis.barrier.as_str();
-        for r in std::iter::once(&s.nominal)
-            .chain(&s.single)
-            .chain(&s.cumulative)
-        {
+        for r in s.regions() {
             sweep_rows(b, r);
         }
     }
@@ -299,10 +306,7 @@ fn directions_csv(dir: &Path, analysis: &WorkspaceAnalysis) -> Result<PathBuf, F
         sweep_rows("threshold", &c.threshold);
     }
     if let Some(m) = &analysis.reach {
-        for r in std::iter::once(&m.nominal)
-            .chain(&m.single)
-            .chain(&m.cumulative)
-        {
+        for r in m.regions() {
             for (k, d) in r.directions.iter().enumerate() {
                 rows.push(vec![
                     "reach".into(),

@@ -12,6 +12,14 @@
 //! order. Cumulative sets fail the rollers in that order, one more each time, up to m − D
 //! failed (fewer than D working rollers cannot move the target along a direction).
 //!
+//! **One named failure set.** With [`WorkspaceConfig::broken`] (`truss workspace --broken
+//! 1,4`) the analysed sets are the nominal robot and exactly that set, whatever
+//! [`WorkspaceConfig::failures`] says: no single failures, ranking or cumulative sets. Its
+//! sweep region is the same as in any other run (every (set, direction) sweep is
+//! independent); its reach region is searched from the nominal robot's configurations
+//! (stage 2 below, as for a single failure) and exchanges with the nominal robot only, so
+//! it can differ from the same set's region in a run that also computes its subsets.
+//!
 //! **Reach: starts, exchange, and a structurally monotone maximum.** The program
 //! ([`super::reach`]) is local, so it is run from many certified starting configurations:
 //!
@@ -35,39 +43,15 @@
 //! deterministic; jobs run in parallel with rayon and are collected in order, so the results
 //! are bitwise identical whatever the thread count.
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
-use super::polygon::area;
-use super::reach::{DirectionReach, ReachConfig};
-use super::sweep::{sweep_direction, BarrierMode, DirectionSweep, SweepConfig};
-use super::AnalysisError;
-
-/// Which failure sets to analyse besides the nominal robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-#[serde(rename_all = "lowercase")]
-pub enum FailureScope {
-    /// The nominal robot only.
-    None,
-    /// Every single roller failure (default).
-    #[default]
-    Single,
-    /// Single failures (they give the ranking) and the cumulative sets in impact order.
-    Cumulative,
-    /// Every set the analysis defines: the same as cumulative.
-    All,
-}
-
-impl FailureScope {
-    pub(super) fn singles(self) -> bool {
-        self != FailureScope::None
-    }
-    pub(super) fn cumulative(self) -> bool {
-        matches!(self, FailureScope::Cumulative | FailureScope::All)
-    }
-}
+use super::error::AnalysisError;
+use super::reach::{reach_method, ReachConfig, ReachRegion};
+use super::regions::{
+    cumulative_sets, failure_set, impact_ranking, labels, FailureScope, MethodResult,
+};
+use super::sweep::{sweep_sets, BarrierMode, SweepConfig, SweepRegion};
 
 /// Which workspace method(s) to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -111,8 +95,13 @@ pub struct WorkspaceConfig {
     pub barriers: BarrierChoice,
     /// Method(s). Default both.
     pub method: Method,
-    /// Failure sets. Default single.
+    /// Failure sets. Default single. Ignored when `broken` is given.
     pub failures: FailureScope,
+    /// One failure set to analyse, by 1-based roller labels (e.g. `[1, 4]` for R1+R4):
+    /// when given, the analysed sets are the nominal robot and exactly this one (no single
+    /// failures, no ranking, no cumulative sets; results in [`MethodResult::broken`]).
+    /// Default none.
+    pub broken: Option<Vec<usize>>,
     /// Direction index of the example σ_crit trajectory; `None`: the direction where the
     /// DTCBF sweep reaches farthest beyond the threshold sweep (or 0).
     pub example_direction: Option<usize>,
@@ -126,6 +115,7 @@ impl Default for WorkspaceConfig {
             barriers: BarrierChoice::Both,
             method: Method::Both,
             failures: FailureScope::Single,
+            broken: None,
             example_direction: None,
         }
     }
@@ -137,6 +127,15 @@ impl WorkspaceConfig {
         match self.barriers {
             BarrierChoice::Threshold => BarrierMode::Threshold,
             _ => BarrierMode::Dtcbf,
+        }
+    }
+
+    /// The scope in force: `failures`, or none besides the named set when `broken` is given.
+    pub fn scope(&self) -> FailureScope {
+        if self.broken.is_some() {
+            FailureScope::None
+        } else {
+            self.failures
         }
     }
 
@@ -156,90 +155,6 @@ impl WorkspaceConfig {
             length_bounds: self.sweep.length_bounds,
             max_distance: self.sweep.max_distance,
             ..self.reach.clone()
-        }
-    }
-}
-
-/// A sweep region: one failure set, one barrier, every direction.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SweepRegion {
-    /// Failed rollers, 1-based labels.
-    pub rollers: Vec<usize>,
-    /// The rigidity guard.
-    pub barrier: BarrierMode,
-    /// Area (m²).
-    pub area_m2: f64,
-    /// Per direction, in direction order.
-    pub directions: Vec<DirectionSweep>,
-}
-
-/// A reach region: one failure set, every direction.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ReachRegion {
-    /// Failed rollers, 1-based labels.
-    pub rollers: Vec<usize>,
-    /// Area (m²).
-    pub area_m2: f64,
-    /// Per direction, in direction order (after the monotone maximum).
-    pub directions: Vec<DirectionReach>,
-}
-
-/// Something with end points per direction.
-pub trait RegionLike {
-    /// Failed rollers, 1-based.
-    fn rollers(&self) -> &[usize];
-    /// Area (m²).
-    fn area_m2(&self) -> f64;
-    /// End points (x, y) in direction order (m).
-    fn boundary(&self) -> Vec<(f64, f64)>;
-    /// Distances along the rays (m), in direction order.
-    fn reaches(&self) -> Vec<f64>;
-}
-
-/// Both region types hold `rollers`, `area_m2` and `directions` with `end` and `reach`.
-macro_rules! region_like {
-    ($($region:ty),*) => {$(
-        impl RegionLike for $region {
-            fn rollers(&self) -> &[usize] {
-                &self.rollers
-            }
-            fn area_m2(&self) -> f64 {
-                self.area_m2
-            }
-            fn boundary(&self) -> Vec<(f64, f64)> {
-                self.directions.iter().map(|d| d.end).collect()
-            }
-            fn reaches(&self) -> Vec<f64> {
-                self.directions.iter().map(|d| d.reach).collect()
-            }
-        }
-    )*};
-}
-region_like!(SweepRegion, ReachRegion);
-
-/// The regions of one method: nominal, single failures, ranking, cumulative sets.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct MethodResult<R> {
-    /// The nominal robot.
-    pub nominal: R,
-    /// One region per roller failing alone, R1 first (empty without single failures).
-    pub single: Vec<R>,
-    /// Roller labels (1-based), least to most severe single failure.
-    pub ranking: Vec<usize>,
-    /// Cumulative sets in the order of `cumulative_order`: sizes 2 … m − D.
-    pub cumulative: Vec<R>,
-    /// The impact order used to build the cumulative sets (1-based).
-    pub cumulative_order: Vec<usize>,
-}
-
-impl<R: RegionLike> MethodResult<R> {
-    /// 100 · area / nominal area.
-    pub fn preserved_pct(&self, region: &R) -> f64 {
-        let a0 = self.nominal.area_m2();
-        if a0 > 0.0 {
-            100.0 * region.area_m2() / a0
-        } else {
-            f64::NAN
         }
     }
 }
@@ -295,68 +210,13 @@ pub struct WorkspaceAnalysis {
     pub comparison: Option<BarrierComparison>,
 }
 
-pub(super) fn labels(failed: &[usize]) -> Vec<usize> {
-    failed.iter().map(|i| i + 1).collect()
-}
-
-/// Sweep every (set, direction) job in parallel, in order.
-pub(super) fn sweep_sets(
-    truss: &Truss,
-    config: &SweepConfig,
-    sets: &[Vec<usize>],
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<SweepRegion>, AnalysisError> {
-    let n = config.directions;
-    let jobs: Vec<(usize, usize)> = (0..sets.len())
-        .flat_map(|s| (0..n).map(move |k| (s, k)))
-        .collect();
-    let results: Vec<Result<DirectionSweep, AnalysisError>> = jobs
-        .par_iter()
-        .map(|&(s, k)| {
-            let r = sweep_direction(truss, config, &sets[s], k);
-            progress();
-            r
-        })
-        .collect();
-    let mut results = results.into_iter();
-    let mut regions = Vec::with_capacity(sets.len());
-    for set in sets {
-        let directions = results.by_ref().take(n).collect::<Result<Vec<_>, _>>()?;
-        let boundary: Vec<(f64, f64)> = directions.iter().map(|d| d.end).collect();
-        regions.push(SweepRegion {
-            rollers: labels(set),
-            barrier: config.barrier,
-            area_m2: area(&boundary),
-            directions,
-        });
-    }
-    Ok(regions)
-}
-
-/// Roller indices (0-based) ordered least to most severe by the areas of their single
-/// failure regions (`areas[i]` for roller i): largest area first, ties in index order.
-pub fn impact_ranking(areas: &[f64]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..areas.len()).collect();
-    order.sort_by(|&a, &b| areas[b].total_cmp(&areas[a]).then(a.cmp(&b)));
-    order
-}
-
-/// Cumulative sets from an impact order (0-based): the first two, three, … up to `max_size`.
-pub(super) fn cumulative_sets(order: &[usize], max_size: usize) -> Vec<Vec<usize>> {
-    (2..=max_size.min(order.len()))
-        .map(|k| {
-            let mut s = order[..k].to_vec();
-            s.sort_unstable();
-            s
-        })
-        .collect()
-}
-
-/// The radial-sweep method for every failure set the scope asks for.
+/// The radial-sweep method for every failure set the scope asks for, and for the named set
+/// `broken` (0-based) when there is one.
 fn sweep_method(
     truss: &Truss,
     config: &SweepConfig,
     scope: FailureScope,
+    broken: Option<&[usize]>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<MethodResult<SweepRegion>, AnalysisError> {
     let m = truss.num_rollers();
@@ -364,7 +224,10 @@ fn sweep_method(
     if scope.singles() {
         sets.extend((0..m).map(|i| vec![i]));
     }
-    let mut regions = sweep_sets(truss, config, &sets, progress)?.into_iter();
+    sets.extend(broken.map(<[usize]>::to_vec));
+    let mut regions = sweep_sets(truss, config, &sets, progress)?;
+    let broken = broken.and_then(|_| regions.pop());
+    let mut regions = regions.into_iter();
     let nominal = regions
         .next()
         .ok_or(AnalysisError::config("directions", "no region"))?;
@@ -387,6 +250,7 @@ fn sweep_method(
         },
         ranking,
         cumulative,
+        broken,
     })
 }
 
@@ -445,20 +309,20 @@ pub fn compare_barriers(
 pub fn job_count(truss: &Truss, config: &WorkspaceConfig) -> u64 {
     let n = config.sweep.directions as u64;
     let m = truss.num_rollers() as u64;
-    let singles = if config.failures.singles() { m } else { 0 };
-    let cumulative = if config.failures.cumulative() {
+    let scope = config.scope();
+    let singles = if scope.singles() { m } else { 0 };
+    let cumulative = if scope.cumulative() {
         (m.saturating_sub(truss.dim() as u64)).saturating_sub(1)
     } else {
         0
     };
-    let sets = 1 + singles + cumulative;
+    let named = u64::from(config.broken.is_some());
+    let sets = 1 + singles + cumulative + named;
     let comparison = u64::from(config.barriers == BarrierChoice::Both);
     let laps = config.reach.laps as u64;
     let reach = match config.method {
         Method::Sweep => 0,
-        _ => {
-            (1 + laps) * (1 + config.reach.rounds as u64) * (1 + singles + cumulative) + cumulative
-        }
+        _ => (1 + laps) * (1 + config.reach.rounds as u64) * sets + cumulative,
     };
     n * (sets + comparison + reach)
 }
@@ -474,11 +338,17 @@ pub fn analyse(
     if config.method != Method::Sweep {
         reach_config.validate()?;
     }
+    let broken = match &config.broken {
+        Some(labels) => Some(failure_set(labels, truss.num_rollers())?),
+        None => None,
+    };
     let primary = config.primary_barrier();
+    let sweep_config = config.sweep_with(primary);
     let sweeps = sweep_method(
         truss,
-        &config.sweep_with(primary),
-        config.failures,
+        &sweep_config,
+        config.scope(),
+        broken.as_deref(),
         progress,
     )?;
     let comparison = if config.barriers == BarrierChoice::Both {
@@ -501,8 +371,13 @@ pub fn analyse(
     };
     let reach = match config.method {
         Method::Sweep => None,
-        _ => Some(super::reach_search::reach_method(
-            truss, config, &sweeps, progress,
+        _ => Some(reach_method(
+            truss,
+            &reach_config,
+            &sweep_config,
+            config.scope(),
+            &sweeps,
+            progress,
         )?),
     };
     Ok(WorkspaceAnalysis {

@@ -14,11 +14,11 @@ use crate::analysis::manipulability::{
     run_manipulability, ManipulabilityConfig, ManipulabilityError, ManipulabilityResult,
     MeasureSeries,
 };
+use crate::cli::CliError;
 use crate::figures::{
     ellipses, time_series, write_csv, Axes, Ellipse, EllipsePanel, FigureFiles, LegendPosition,
     Series,
 };
-use crate::cli::CliError;
 
 /// Arguments of `truss manipulability`.
 #[derive(Debug, Clone, Args)]
@@ -31,10 +31,14 @@ pub struct ManipulabilityArgs {
     #[command(flatten)]
     pub control: ControlArgs,
     /// Side of the square (m)
-    #[arg(long, default_value_t = 0.45)]
+    #[arg(long, default_value_t = 0.45, allow_negative_numbers = true)]
     pub side: f64,
     /// Give up after this many periods
-    #[arg(long = "max-steps", default_value_t = 600)]
+    #[arg(
+        long = "max-steps",
+        default_value_t = 600,
+        allow_negative_numbers = true
+    )]
     pub max_steps: usize,
 }
 

@@ -1,23 +1,29 @@
 //! `truss workspace`: the workspace of the target vertex by radial sweeps and by the
 //! reachability program, per roller failure, and the DTCBF against the fixed threshold
 //! (docs/conventions.md §4–5; [`crate::analysis`]).
+//!
+//! The failure sets are the `--failures` scope (single failures by default), or, with
+//! `--broken R,..`, the nominal robot and exactly that set (1-based labels; bad, repeated
+//! or missing labels are one-line errors; `--broken` with an explicit `--failures` is a
+//! usage error). The set is reported under `broken` of each method, labelled like every
+//! failure set ("R1+R4").
 
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::Instant;
 
-use solvers::truss_opt::Prediction;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use solvers::truss_opt::defaults;
+use solvers::truss_opt::Prediction;
 use truss_model::Truss;
 
 use super::CommonArgs;
-use crate::analysis::plots::{set_label, write_figures};
+use crate::analysis::plots::write_figures;
 use crate::analysis::{
-    analyse, default_reach_solver, fallbacks_for, job_count, AnalysisError, BarrierChoice,
-    DirectionSweep, FailureScope, Method, MethodResult, ReachConfig, RegionLike,
+    analyse, default_reach_solver, fallbacks_for, job_count, set_label, AnalysisError,
+    BarrierChoice, DirectionSweep, FailureScope, Method, MethodResult, ReachConfig, RegionLike,
     SweepConfig, VerticalMotion, WorkspaceAnalysis, WorkspaceConfig,
 };
 use crate::cli::CliError;
@@ -36,11 +42,22 @@ pub struct WorkspaceArgs {
     #[arg(long, value_enum, default_value = "both")]
     pub method: Method,
     /// Number of directions, uniformly spread
-    #[arg(long, default_value_t = 72)]
+    #[arg(long, default_value_t = 72, allow_negative_numbers = true)]
     pub directions: usize,
-    /// Failure sets besides the nominal robot
+    /// Failure sets besides the nominal robot (not with --broken)
     #[arg(long, value_enum, default_value = "single")]
     pub failures: FailureScope,
+    /// Analyse exactly this failure set besides the nominal robot, 1-based roller labels as
+    /// in the paper (e.g. 1,4 for R1+R4), instead of the --failures scope: no single
+    /// failures, ranking or cumulative sets; the set is reported as `broken`
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "R,..",
+        conflicts_with = "failures",
+        allow_hyphen_values = true
+    )]
+    pub broken: Vec<usize>,
     /// Backend of the sweep's control steps: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
     #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
     pub solver: String,
@@ -62,10 +79,10 @@ pub struct WorkspaceArgs {
     #[arg(long, value_enum, default_value = "free")]
     pub vertical: VerticalMotion,
     /// Rigidity margin σ_min (barrier, threshold and reach)
-    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN)]
+    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true)]
     pub sigma_min: f64,
     /// DTCBF decay rate α ∈ (0, 1]
-    #[arg(long, default_value_t = defaults::ALPHA)]
+    #[arg(long, default_value_t = defaults::ALPHA, allow_negative_numbers = true)]
     pub alpha: f64,
     /// Leave out the edge-length bounds L ≥ L_min (the paper's problem has none)
     #[arg(long = "no-length-bounds")]
@@ -76,21 +93,34 @@ pub struct WorkspaceArgs {
     /// Stop a direction at this distance (m) [default: a bound no configuration exceeds:
     /// the half-perimeter path length from a fully fixed vertex to the target, plus their
     /// nominal distance]
-    #[arg(long = "max-distance", value_name = "M")]
+    #[arg(long = "max-distance", value_name = "M", allow_negative_numbers = true)]
     pub max_distance: Option<f64>,
     /// End a sweep direction when the realised target displacement of a step differs from
     /// the commanded one by more than this fraction of the step length
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.5)]
+    #[arg(
+        long,
+        value_name = "FRACTION",
+        default_value_t = 0.5,
+        allow_negative_numbers = true
+    )]
     pub deviation: f64,
     /// Direction index (0 … N−1) of the example σ_crit trajectory [default: the direction
     /// where the DTCBF gains most over the threshold]
-    #[arg(long = "example-direction", value_name = "K")]
+    #[arg(
+        long = "example-direction",
+        value_name = "K",
+        allow_negative_numbers = true
+    )]
     pub example_direction: Option<usize>,
     /// Largest number of continuation laps of the reachability program
-    #[arg(long, default_value_t = ReachConfig::default().laps)]
+    #[arg(long, default_value_t = ReachConfig::default().laps, allow_negative_numbers = true)]
     pub laps: usize,
     /// Random starts per direction of the reachability program
-    #[arg(long = "random-starts", default_value_t = ReachConfig::default().random_starts)]
+    #[arg(
+        long = "random-starts",
+        default_value_t = ReachConfig::default().random_starts,
+        allow_negative_numbers = true
+    )]
     pub random_starts: usize,
     /// No progress bar
     #[arg(long)]
@@ -138,6 +168,7 @@ impl WorkspaceArgs {
             barriers: self.barrier,
             method: self.method,
             failures: self.failures,
+            broken: (!self.broken.is_empty()).then(|| self.broken.clone()),
             example_direction: self.example_direction,
         }
     }
@@ -177,6 +208,9 @@ pub struct MethodReport {
     pub cumulative_order: Vec<usize>,
     /// Smallest preserved percentage over the single failures (null without them).
     pub worst_single_preserved_pct: Option<f64>,
+    /// The failure set of `--broken` (only with it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub broken: Option<RegionReport>,
 }
 
 /// One direction where the DTCBF stops sooner.
@@ -297,6 +331,10 @@ fn method_report<R: RegionLike>(
             .map(|r| region_report(method, r, outcomes(r)))
             .collect(),
         cumulative_order: method.cumulative_order.clone(),
+        broken: method
+            .broken
+            .as_ref()
+            .map(|r| region_report(method, r, outcomes(r))),
     }
 }
 
@@ -436,15 +474,20 @@ pub fn run(args: &WorkspaceArgs, out: &mut dyn Write) -> Result<(), CliError> {
     args.common.print(out, &report, || text(&report))
 }
 
+/// "  R1+R4 failed     1.234 m²   56.7 % preserved".
+fn region_line(r: &RegionReport) -> String {
+    format!(
+        "  {:<14} {:>8.3} m²  {:>5.1} % preserved\n",
+        format!("{} failed", r.label),
+        r.area_m2,
+        r.preserved_pct
+    )
+}
+
 fn method_text(truss: &str, name: &str, m: &MethodReport) -> String {
     let mut s = format!("{name}: nominal {:.3} m²\n", m.nominal.area_m2);
     for r in &m.single {
-        s += &format!(
-            "  {:<14} {:>8.3} m²  {:>5.1} % preserved\n",
-            format!("{} failed", r.label),
-            r.area_m2,
-            r.preserved_pct
-        );
+        s += &region_line(r);
     }
     let testbed = truss == "testbed-2d";
     if !m.ranking.is_empty() {
@@ -467,13 +510,11 @@ fn method_text(truss: &str, name: &str, m: &MethodReport) -> String {
         let order: Vec<String> = m.cumulative_order.iter().map(|l| l.to_string()).collect();
         s += &format!("  cumulative failures in the order {}:\n", order.join(", "));
         for r in &m.cumulative {
-            s += &format!(
-                "  {:<14} {:>8.3} m²  {:>5.1} % preserved\n",
-                format!("{} failed", r.label),
-                r.area_m2,
-                r.preserved_pct
-            );
+            s += &region_line(r);
         }
+    }
+    if let Some(r) = &m.broken {
+        s += &region_line(r);
     }
     let outcomes: Vec<String> = m
         .nominal

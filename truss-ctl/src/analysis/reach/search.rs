@@ -1,5 +1,5 @@
 //! The search of the reachability program over failure sets and directions (see
-//! [`super::workspace`] for the stages): starting configurations, continuation laps in the
+//! [`crate::analysis::workspace`] for the stages): starting configurations, continuation laps in the
 //! direction angle, exchange rounds between failure sets, and the monotone maximum.
 
 use nalgebra::DVector;
@@ -8,14 +8,14 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use truss_model::Truss;
 
-use super::polygon::area;
-use super::reach::{reach_direction, DirectionReach, ReachConfig, ReachSource, ReachStart};
-use super::sweep::{DirectionSweep, SweepConfig};
-use super::workspace::{
-    cumulative_sets, impact_ranking, labels, sweep_sets, MethodResult, ReachRegion, SweepRegion,
-    WorkspaceConfig,
+use super::direction::reach_direction;
+use super::types::{DirectionReach, ReachConfig, ReachRegion, ReachSource, ReachStart};
+use crate::analysis::error::AnalysisError;
+use crate::analysis::polygon::area;
+use crate::analysis::regions::{
+    cumulative_sets, impact_ranking, labels, FailureScope, MethodResult,
 };
-use super::AnalysisError;
+use crate::analysis::sweep::{sweep_sets, DirectionSweep, SweepConfig, SweepRegion};
 
 /// The program's starting points for failure set `failed` along direction `k`: the nominal
 /// pose, the set's sweep end pose, and [`ReachConfig::random_starts`] random configurations
@@ -342,59 +342,56 @@ fn reach_region(set: &[usize], directions: Vec<DirectionReach>) -> ReachRegion {
     }
 }
 
-/// The reach method for every failure set of the scope; `sweeps` are the primary-barrier
-/// sweep regions of the same sets (nominal, singles, cumulative), used as starts.
-pub(super) fn reach_method(
+/// The reach method for every failure set of `scope`, and for the named set of
+/// `sweeps.broken` when there is one; `sweeps` are the sweep regions of the same sets (the
+/// primary barrier, `sweep`), used as starts.
+pub(crate) fn reach_method(
     truss: &Truss,
-    config: &WorkspaceConfig,
+    reach: &ReachConfig,
+    sweep: &SweepConfig,
+    scope: FailureScope,
     sweeps: &MethodResult<SweepRegion>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<MethodResult<ReachRegion>, AnalysisError> {
-    let reach = config.reach_config();
-    let sweep = config.sweep_with(config.primary_barrier());
     let m = truss.num_rollers();
     let mut sets = vec![Vec::new()];
     let mut seeds = vec![sweeps.nominal.clone()];
-    if config.failures.singles() {
+    if scope.singles() {
         sets.extend((0..m).map(|i| vec![i]));
         seeds.extend(sweeps.single.iter().cloned());
     }
+    let singles_end = sets.len();
+    // The named set is seeded like a single failure: from its sweep and the nominal robot.
+    if let Some(broken) = &sweeps.broken {
+        sets.push(broken.rollers.iter().map(|l| l - 1).collect());
+        seeds.push(broken.clone());
+    }
     // Stage A: the nominal robot, then the singles seeded with its configurations projected
     // onto d_i = 0.
-    let mut merged = reach_sets(
-        truss,
-        &reach,
-        &sweep,
-        &sets[..1],
-        &seeds[..1],
-        &[],
-        progress,
-    )?;
+    let mut merged = reach_sets(truss, reach, sweep, &sets[..1], &seeds[..1], &[], progress)?;
     let prior = vec![(Vec::new(), merged[0].clone())];
     merged.extend(reach_sets(
         truss,
-        &reach,
-        &sweep,
+        reach,
+        sweep,
         &sets[1..],
         &seeds[1..],
         &prior,
         progress,
     )?);
-    let single_areas: Vec<f64> = monotone_max(&sets, &merged)
+    let single_areas: Vec<f64> = monotone_max(&sets, &merged)[1..singles_end]
         .iter()
-        .skip(1)
         .map(|d| region_area(d))
         .collect();
     let mut order = impact_ranking(&single_areas);
     // Stages B and C, repeated while the exchange rounds reorder the single failures (at
     // most CUMULATIVE_PASSES times): the cumulative sets in the current order, then
     // exchange between every set computed so far (earlier orders' sets stay as sources).
-    let singles_end = sets.len();
     let mut cumulative_sets_used: Vec<Vec<usize>> = Vec::new();
     let mut pass = 0;
     let (finals, final_order) = loop {
         pass += 1;
-        if config.failures.cumulative() {
+        if scope.cumulative() {
             let wanted = cumulative_sets(&order, m.saturating_sub(truss.dim()));
             let new: Vec<Vec<usize>> = wanted
                 .iter()
@@ -402,24 +399,24 @@ pub(super) fn reach_method(
                 .cloned()
                 .collect();
             if !new.is_empty() {
-                let cum_seeds = sweep_sets(truss, &sweep, &new, progress)?;
+                let cum_seeds = sweep_sets(truss, sweep, &new, progress)?;
                 let prior: Vec<(Vec<usize>, Vec<DirectionReach>)> =
                     sets.iter().cloned().zip(merged.iter().cloned()).collect();
                 merged.extend(reach_sets(
-                    truss, &reach, &sweep, &new, &cum_seeds, &prior, progress,
+                    truss, reach, sweep, &new, &cum_seeds, &prior, progress,
                 )?);
                 sets.extend(new);
             }
             cumulative_sets_used = wanted;
         }
-        let finals = refine(truss, &reach, &sweep, &sets, merged, progress)?;
+        let finals = refine(truss, reach, sweep, &sets, merged, progress)?;
         let final_order = impact_ranking(
             &finals[1..singles_end]
                 .iter()
                 .map(|d| region_area(d))
                 .collect::<Vec<_>>(),
         );
-        if !config.failures.cumulative() || final_order == order || pass >= CUMULATIVE_PASSES {
+        if !scope.cumulative() || final_order == order || pass >= CUMULATIVE_PASSES {
             break (finals, final_order);
         }
         order = final_order;
@@ -448,11 +445,15 @@ pub(super) fn reach_method(
         nominal,
         single,
         ranking: labels(&final_order),
-        cumulative_order: if config.failures.cumulative() {
+        cumulative_order: if scope.cumulative() {
             labels(&order)
         } else {
             Vec::new()
         },
         cumulative,
+        broken: sweeps
+            .broken
+            .as_ref()
+            .map(|_| reach_region(&sets[singles_end], finals[singles_end].clone())),
     })
 }

@@ -1,14 +1,14 @@
 //! The reachability program's data for one truss, direction and failure set: the rows of
-//! the NLP of [`super::reach`] (ray, tube lengths, failed rollers, σ block, length bounds,
+//! the NLP of [`crate::analysis::reach`] (ray, tube lengths, failed rollers, σ block, length bounds,
 //! triangle margins, branch row) and the measurements its certification reuses.
 
 use nalgebra::{DMatrix, DVector};
 use solvers::truss_opt::{GenericNlp, VectorFn};
 use truss_model::{RigiditySpectrum, Truss};
 
-use super::reach::ReachConfig;
-use super::sweep::VerticalMotion;
-use super::AnalysisError;
+use super::types::ReachConfig;
+use crate::analysis::error::AnalysisError;
+use crate::analysis::sweep::VerticalMotion;
 
 /// Margin added to σ_min (and to the length and triangle bounds, in m) by the polish
 /// program, so that its point certifies at the tolerance with room to spare.

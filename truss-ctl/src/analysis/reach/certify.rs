@@ -1,12 +1,12 @@
-//! Certification of a candidate of the reachability program (see [`super::reach`]): a
+//! Certification of a candidate of the reachability program (see [`crate::analysis::reach`]): a
 //! configuration of the tubes with the failed rollers at exactly zero, within every limit,
 //! on the ray, and on the nominal branch.
 
 use nalgebra::DVector;
 use truss_model::Truss;
 
-use super::reach::{Certified, ReachStart};
-use super::reach_program::{branch_reference, Setup};
+use super::program::{branch_reference, Setup};
+use super::types::{Certified, ReachStart};
 
 /// Certify the candidate pose `x` reached from `start` (see the module docs).
 pub(super) fn certify(

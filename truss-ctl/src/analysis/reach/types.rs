@@ -1,47 +1,12 @@
-//! Beyond the paper: the farthest target displacement along a direction over every
-//! configuration the (failed) robot can hold, as a nonlinear program.
-//!
-//! **Program.** For a unit direction u of the horizontal plane and failure set F, over poses
-//! x (D·N, m) and the distance t (m):
-//!
-//! max t   s.t.   p_target(x) = p₀ + t u          (planar; in 3D with z held also z = z₀)
-//!                A_fixed (x − x₀) = 0
-//!                N (L(x) − L₀) = 0              (lengths are tube lengths L₀ + Bᵀd: N spans
-//!                                                 the complement of range Bᵀ, the perimeters)
-//!                [(Bᵀ)⁺]_i (L(x) − L₀) = 0, i ∈ F   (failed rollers at d_i = 0)
-//!                σ_j(R(x)) ≥ σ_min, j < K        (the K smallest non-structural values)
-//!                L_e(x) ≥ L_min                  (when length bounds are on)
-//!                L_a + L_b − L_c ≥ margin        (triangle inequality, every corner)
-//!                det K(x) / det K(x₀) ≥ 0         (K = [R; A_fixed] square: the nominal branch)
-//!
-//! Every feasible x is a configuration of the tubes with d = (Bᵀ)⁺(L(x) − L₀), d_F = 0, that
-//! holds rigid with margin σ_min: a failure adds equality rows, so the feasible set can only
-//! shrink. Rows j ≥ 1 of the σ block are implied by row 0 but carry the gradients of the other
-//! singular pairs, which matters where σ_crit is repeated (docs/conventions.md §1).
-//!
-//! **Solution.** A local solver (any backend of the registry, on a [`GenericNlp`] in
-//! variables z = [x − x_s; t − t_s], so z = 0 is the start) is run from each start given
-//! ([`crate::analysis::workspace`] chooses them), in three stages: the feasible point nearest
-//! the start (min ½‖z‖² with every bound raised by a small margin), max t from the start, and
-//! the feasible point nearest that result. The solver's word is not taken: each returned point
-//! is *certified* by `certify`: d is recomputed from the lengths, d_F set to exactly 0, the
-//! pose realised from those tube lengths, and σ_crit (a fresh SVD), lengths, triangle margins
-//! and the distance to the ray are measured; the pose must be on the nominal branch — the sign
-//! of det [R; A_fixed] and, in 2D, every triangle's orientation as at the nominal pose, and the
-//! realisation reached by continuation along a path from the start (the straight line in x,
-//! or the straight roller segment) must be this pose. The direction's reach is the largest
-//! certified t. It is a lower bound on the true maximum (the solver is local), never an
-//! overestimate: every reported point is a verified configuration.
+//! The reachability program's settings, starts and results.
 
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use solvers::truss_opt::{SolverSettings, Status};
 use truss_model::Truss;
 
-use super::reach_certify::certify;
-use super::reach_program::Setup;
-use super::sweep::VerticalMotion;
-use super::AnalysisError;
+use crate::analysis::error::AnalysisError;
+use crate::analysis::regions::region_like;
+use crate::analysis::sweep::{displacement_bound, VerticalMotion};
 
 /// Settings of the reachability program. Defaults: σ_min 0.05, length bounds on, margin
 /// 1 mm, 6 singular values, 300 iterations, the default backend.
@@ -58,7 +23,7 @@ pub struct ReachConfig {
     pub singular_values: usize,
     /// Vertical motion of the target in 3D. Default free, as the sweep.
     pub vertical: VerticalMotion,
-    /// Upper bound on t (m); `None`: [`super::sweep::displacement_bound`].
+    /// Upper bound on t (m); `None`: [`displacement_bound`].
     pub max_distance: Option<f64>,
     /// Backend. Default [`default_reach_solver`]: nlopt-slsqp when compiled in.
     pub solver: String,
@@ -150,9 +115,9 @@ impl ReachConfig {
         Ok(())
     }
 
-    pub(super) fn max_distance_for(&self, truss: &Truss) -> f64 {
+    pub(crate) fn max_distance_for(&self, truss: &Truss) -> f64 {
         self.max_distance
-            .unwrap_or_else(|| super::sweep::displacement_bound(truss))
+            .unwrap_or_else(|| displacement_bound(truss))
     }
 }
 
@@ -279,87 +244,15 @@ pub struct DirectionReach {
     pub best: Option<Certified>,
 }
 
-/// The program along direction `u` (unit, planar) with angle `angle_deg`, for failure set
-/// `failed` (0-based), from each start. Deterministic. `Err` only for a setup failure.
-pub fn reach_direction(
-    truss: &Truss,
-    config: &ReachConfig,
-    failed: &[usize],
-    angle_deg: f64,
-    u: (f64, f64),
-    starts: &[ReachStart],
-) -> Result<DirectionReach, AnalysisError> {
-    let setup = Setup::new(truss, config, failed, u);
-    let settings = SolverSettings {
-        max_iter: config.max_iter,
-        ..SolverSettings::default()
-    };
-    let mut solver = solvers::backend_with(&config.solver, settings)?;
-    let mut runs = Vec::with_capacity(starts.len());
-    let mut best: Option<(Certified, ReachSource)> = None;
-    let n = truss.num_coords();
-    for start in starts {
-        // Stage 0: the feasible point nearest the start; stage 1: maximise t from the start;
-        // stage 2: the feasible point nearest the stage-1 result.
-        let mut from = start.pose.clone();
-        for (stage, polish) in [(0, true), (1, false), (2, true)] {
-            if stage == 1 {
-                from = start.pose.clone();
-            }
-            let program = setup.program(&from, polish)?;
-            let z0 = DVector::zeros(n + 1);
-            let (status, iterations, x) = match solver.solve_generic(&program, &z0) {
-                Ok((raw, _)) => (raw.status, raw.iterations, &from + raw.z.rows(0, n)),
-                Err(e) => {
-                    runs.push(ReachRun {
-                        source: start.source.clone(),
-                        polish,
-                        status: Status::NumericalFailure.to_string(),
-                        iterations: 0,
-                        reach: None,
-                        rejected: Some(e.to_string()),
-                    });
-                    break;
-                }
-            };
-            let certified = certify(&setup, start, &x);
-            runs.push(ReachRun {
-                source: start.source.clone(),
-                polish,
-                status: status.to_string(),
-                iterations,
-                reach: certified.as_ref().ok().map(|c| c.reach),
-                rejected: certified.as_ref().err().cloned(),
-            });
-            if let Ok(c) = certified {
-                if !best.as_ref().is_some_and(|(b, _)| c.reach <= b.reach) {
-                    best = Some((c, start.source.clone()));
-                }
-            }
-            from = x;
-        }
-    }
-    let p0 = truss.target_position(truss.nominal_pose());
-    Ok(match best {
-        Some((c, source)) if c.reach > 0.0 => DirectionReach {
-            angle_deg,
-            reach: c.reach,
-            end: c.end,
-            source,
-            sigma: c.sigma,
-            segment_feasible: c.segment_feasible,
-            runs,
-            best: Some(c),
-        },
-        _ => DirectionReach {
-            angle_deg,
-            reach: 0.0,
-            end: (p0[0], p0[1]),
-            source: ReachSource::None,
-            sigma: truss.sigma_crit(truss.nominal_pose())?,
-            segment_feasible: true,
-            runs,
-            best: None,
-        },
-    })
+/// A reach region: one failure set, every direction.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReachRegion {
+    /// Failed rollers, 1-based labels.
+    pub rollers: Vec<usize>,
+    /// Area (m²).
+    pub area_m2: f64,
+    /// Per direction, in direction order (after the monotone maximum).
+    pub directions: Vec<DirectionReach>,
 }
+
+region_like!(ReachRegion);
