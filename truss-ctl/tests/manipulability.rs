@@ -294,3 +294,15 @@ fn the_text_report_is_a_table_and_broken_is_refused() {
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     assert!(stderr.contains("--broken"), "{stderr}");
 }
+
+#[test]
+fn a_negative_side_reaches_the_validation() {
+    let out = truss_cmd(&["manipulability", "--side", "-1"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("side") && !stderr.contains("unexpected argument"),
+        "{stderr}"
+    );
+}

@@ -1,6 +1,7 @@
-//! The workspace analysis (issue 6, docs/conventions.md §4): the area routine, the sweep on a toy region,
+//! The workspace analysis (docs/conventions.md §4): the area routine, the sweep on a toy region,
 //! monotonicity of the reachability program under failures, the DTCBF against the fixed
-//! threshold on both presets, and determinism across thread counts.
+//! threshold on both presets, determinism across thread counts, and `truss workspace`
+//! (one named failure set with `--broken`, one-line errors).
 
 use std::f64::consts::TAU;
 
@@ -491,6 +492,109 @@ fn the_programs_cumulative_sets_follow_its_final_ranking() {
     for pair in chain.windows(2) {
         for (big, small) in pair[0].directions.iter().zip(&pair[1].directions) {
             assert!(small.reach <= big.reach + 1e-12, "{}°", big.angle_deg);
+        }
+    }
+}
+
+/// Parse and run `truss workspace ARGS… --json --quiet`: the report, or the error's text.
+fn workspace_command(args: &[&str]) -> Result<serde_json::Value, String> {
+    let mut argv = vec!["truss", "workspace"];
+    argv.extend_from_slice(args);
+    argv.extend(["--json", "--quiet"]);
+    let mut out = Vec::new();
+    truss_ctl::cli::parse_from(argv)
+        .and_then(|cli| truss_ctl::cli::execute(&cli, &mut out))
+        .map_err(|e| e.to_string())?;
+    serde_json::from_slice(&out).map_err(|e| format!("not JSON: {e}"))
+}
+
+#[test]
+fn broken_analyses_exactly_the_named_failure_set() {
+    let args = [
+        "--preset",
+        "testbed-2d",
+        "--directions",
+        "8",
+        "--method",
+        "sweep",
+        "--barrier",
+        "dtcbf",
+        "--broken",
+        "4,1",
+    ];
+    let json = workspace_command(&args).unwrap_or_else(|e| panic!("{e}"));
+    let sweep = &json["sweep"];
+    let broken = &sweep["broken"];
+    assert_eq!(broken["label"], "R1+R4", "{broken}");
+    assert_eq!(broken["rollers"], serde_json::json!([1, 4]));
+    assert_eq!(sweep["single"], serde_json::json!([]));
+    assert_eq!(sweep["cumulative"], serde_json::json!([]));
+    assert_eq!(sweep["ranking"], serde_json::json!([]));
+
+    // Independently: the same settings (the command's own), every direction swept by the
+    // library with R1 and R4 failed.
+    let mut argv = vec!["truss", "workspace"];
+    argv.extend_from_slice(&args);
+    let cli = truss_ctl::cli::parse_from(argv).unwrap_or_else(|e| panic!("{e}"));
+    let truss_ctl::cli::Command::Workspace(ws) = &cli.command else {
+        panic!("not the workspace command")
+    };
+    let config = ws.config().sweep;
+    let t = truss("testbed-2d");
+    let ends: Vec<(f64, f64)> = (0..config.directions)
+        .map(|k| {
+            sweep_direction(&t, &config, &[0, 3], k)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .end
+        })
+        .collect();
+    let boundary = broken["boundary"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no boundary: {broken}"));
+    assert_eq!(boundary.len(), ends.len());
+    for (b, e) in boundary.iter().zip(&ends) {
+        let (x, y) = (
+            b[0].as_f64().unwrap_or(f64::NAN),
+            b[1].as_f64().unwrap_or(f64::NAN),
+        );
+        assert!(
+            (x - e.0).abs() <= 1e-12 && (y - e.1).abs() <= 1e-12,
+            "{b} vs {e:?}"
+        );
+    }
+    let a = broken["area_m2"].as_f64().unwrap_or(f64::NAN);
+    assert!((a - area(&ends)).abs() <= 1e-12, "{a} vs {}", area(&ends));
+    assert!(a < sweep["nominal"]["area_m2"].as_f64().unwrap_or(f64::NAN));
+}
+
+#[test]
+fn bad_broken_labels_and_negative_numbers_are_one_line_errors() {
+    for (value, named) in [("0", "roller 0"), ("7", "roller 7"), ("1,4,1", "roller 1")] {
+        match workspace_command(&["--directions", "8", "--broken", value]) {
+            Ok(_) => panic!("--broken {value} accepted"),
+            Err(e) => assert!(
+                !e.contains('\n') && e.contains("broken") && e.contains(named),
+                "--broken {value}: {e}"
+            ),
+        }
+    }
+    match workspace_command(&["--broken", "1,4", "--failures", "all"]) {
+        Ok(_) => panic!("--broken with --failures accepted"),
+        Err(e) => assert!(e.contains("--failures"), "{e}"),
+    }
+    // A leading minus reaches the validation of the setting, not the parser.
+    for (flag, named) in [
+        ("--sigma-min", "sigma_min"),
+        ("--alpha", "alpha"),
+        ("--deviation", "deviation"),
+        ("--max-distance", "max_distance"),
+    ] {
+        match workspace_command(&[flag, "-1", "--directions", "8"]) {
+            Ok(_) => panic!("{flag} -1 accepted"),
+            Err(e) => assert!(
+                !e.contains('\n') && e.contains(named) && !e.contains("unexpected argument"),
+                "{flag} -1: {e}"
+            ),
         }
     }
 }

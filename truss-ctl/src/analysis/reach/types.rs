@@ -68,8 +68,8 @@ impl Default for ReachConfig {
     }
 }
 
-/// The default backend of the program: `nlopt-slsqp` when compiled in (on this general NLP,
-/// several times faster than the others at the same certified results), else
+/// The default backend of the program: `nlopt-slsqp` when compiled in (on this general NLP
+/// the fastest of the backends at the same certified results, docs/analysis-notes.md), else
 /// [`solvers::DEFAULT_BACKEND`] (the fastest on control steps).
 pub fn default_reach_solver() -> &'static str {
     if solvers::available().contains(&"nlopt-slsqp") {
