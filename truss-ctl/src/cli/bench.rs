@@ -1,4 +1,4 @@
-//! `truss bench`: per-step solve time per backend (docs/conventions.md §5, issue 7), or with `--scaling` the
+//! `truss bench`: per-step solve time per backend (docs/conventions.md §5), or with `--scaling` the
 //! scaling study over truss sizes. The measurements are [`crate::bench`]'s.
 
 use std::io::Write;
@@ -8,12 +8,24 @@ use std::time::Duration;
 use clap::Args;
 use serde::Serialize;
 
+use super::control_args::{
+    prediction_parser, solver_help, BROKEN_HELP, PREDICTION_HELP, SIGMA_MIN_HELP,
+};
 use super::{write_output_file, CommonArgs, Table};
 use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
     ScalingOptions, ScalingReport, TimeSummary, PAPER,
 };
 use crate::cli::CliError;
+use solvers::truss_opt::{defaults, Prediction};
+
+/// Help text of `truss bench --solver`: the shared one, plus the lists bench accepts.
+fn bench_solver_help() -> String {
+    format!(
+        "{}; or a comma-separated list of them, or all",
+        solver_help()
+    )
+}
 
 /// Arguments of `truss bench`.
 #[derive(Debug, Clone, Args)]
@@ -21,24 +33,37 @@ pub struct BenchArgs {
     /// Truss selection and output options.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Backend to time, a comma-separated list, or "all"
-    #[arg(long, value_name = "NAME|all", default_value = "all")]
+    /// Backends to time: one, a comma-separated list, or all.
+    #[arg(long, value_name = "NAME", default_value = "all", help = bench_solver_help())]
     pub solver: String,
     /// Cap on the control steps of each square-path run [default: the full run]
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub steps: Option<usize>,
     /// Square-path runs timed (after one untimed warm-up run)
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
     pub runs: usize,
     /// Timed solves of each fixed step problem (nominal, near-boundary)
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true)]
     pub repeats: usize,
     /// Untimed solves before them
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, allow_negative_numbers = true)]
     pub warmup: usize,
-    /// Failure set of the fixed problems "with failures", 1-based labels (e.g. 1,4)
-    #[arg(long, value_delimiter = ',', value_name = "R,..", default_value = "1")]
+    /// Failure set of the fixed problems "with failures", 1-based labels.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "R,..",
+        default_value = "1",
+        allow_hyphen_values = true,
+        help = format!("{BROKEN_HELP}; here the failure set of the fixed problems \"with failures\"")
+    )]
     pub broken: Vec<usize>,
+    /// DTCBF pose prediction ([`PREDICTION_HELP`]).
+    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = prediction_parser(), help = PREDICTION_HELP)]
+    pub prediction: Prediction,
+    /// Rigidity margin σ_min of the barrier ([`SIGMA_MIN_HELP`]).
+    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true, help = SIGMA_MIN_HELP)]
+    pub sigma_min: f64,
     /// Only the failure-free fixed problems
     #[arg(long = "no-failures")]
     pub no_failures: bool,
@@ -50,13 +75,25 @@ pub struct BenchArgs {
     #[arg(long)]
     pub scaling: bool,
     /// Scaling: largest truss, in triangles
-    #[arg(long = "max-triangles", default_value_t = 250)]
+    #[arg(
+        long = "max-triangles",
+        default_value_t = 250,
+        allow_negative_numbers = true
+    )]
     pub max_triangles: usize,
     /// Scaling: timed solves per point
-    #[arg(long = "point-repeats", default_value_t = 21)]
+    #[arg(
+        long = "point-repeats",
+        default_value_t = 21,
+        allow_negative_numbers = true
+    )]
     pub point_repeats: usize,
     /// Scaling: budget on a point's median step time (ms); larger sizes are skipped above it
-    #[arg(long = "budget-ms", default_value_t = 200.0)]
+    #[arg(
+        long = "budget-ms",
+        default_value_t = 200.0,
+        allow_negative_numbers = true
+    )]
     pub budget_ms: f64,
 }
 
@@ -112,6 +149,8 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
     options.repeats = args.repeats;
     options.warmup = args.warmup;
     options.track.controller.barrier = !args.no_barrier;
+    options.track.controller.prediction = args.prediction;
+    options.track.controller.sigma_min = args.sigma_min;
     options.failures = if args.no_failures {
         Vec::new()
     } else {
@@ -360,6 +399,8 @@ fn run_scaling_study(
         ..ScalingOptions::default()
     };
     options.controller.barrier = !args.no_barrier;
+    options.controller.prediction = args.prediction;
+    options.controller.sigma_min = args.sigma_min;
     let max = args.max_triangles;
     for (family, sizes) in &mut options.sizes {
         sizes.retain(|&k| triangles(*family, k) <= max);

@@ -3,34 +3,49 @@
 
 use clap::Args;
 
-use crate::control::controller::ControllerConfig;
 use crate::cli::CliError;
+use crate::control::controller::ControllerConfig;
 use solvers::truss_opt::{defaults, Prediction};
 use truss_model::Truss;
+
+/// Help text of `--solver` wherever it appears: the backends compiled into this build.
+pub fn solver_help() -> String {
+    format!("Backend: {}", solvers::available().join(", "))
+}
+
+/// Help text of `--broken` wherever it appears.
+pub const BROKEN_HELP: &str = "Broken rollers, 1-based labels as in the paper (e.g. 1,4)";
+
+/// Help text of `--prediction` wherever it appears.
+pub const PREDICTION_HELP: &str = "DTCBF pose prediction: kinematic (x⁺ = realise(L + Δt R ẋ), \
+     under which the barrier holds on the exact kinematics) or euler (x⁺ = x + Δt ẋ, the paper's)";
+
+/// Help text of `--sigma-min` wherever it appears (a subcommand may add what it guards).
+pub const SIGMA_MIN_HELP: &str = "Rigidity margin σ_min";
 
 /// Backend and problem options.
 #[derive(Debug, Clone, Args)]
 pub struct ControlArgs {
-    /// Backend: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
-    #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
+    /// Backend ([`solver_help`]).
+    #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND, help = solver_help())]
     pub solver: String,
     /// Control period Δt (s)
-    #[arg(long, default_value_t = defaults::DT)]
+    #[arg(long, default_value_t = defaults::DT, allow_negative_numbers = true)]
     pub dt: f64,
     /// Formation gain k_f
-    #[arg(long = "k-f", default_value_t = defaults::K_F)]
+    #[arg(long = "k-f", default_value_t = defaults::K_F, allow_negative_numbers = true)]
     pub k_f: f64,
-    /// Barrier margin σ_min
-    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN)]
+    /// Rigidity margin σ_min of the barrier ([`SIGMA_MIN_HELP`]).
+    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true, help = SIGMA_MIN_HELP)]
     pub sigma_min: f64,
     /// Barrier decay rate α ∈ (0, 1]
-    #[arg(long, default_value_t = defaults::ALPHA)]
+    #[arg(long, default_value_t = defaults::ALPHA, allow_negative_numbers = true)]
     pub alpha: f64,
     /// Leave the DTCBF piece out
     #[arg(long = "no-barrier")]
     pub no_barrier: bool,
-    /// DTCBF pose prediction: kinematic (x⁺ = realise(L + Δt R ẋ), under which the barrier holds on the exact kinematics) or euler (x⁺ = x + Δt ẋ, the paper's)
-    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = prediction_parser())]
+    /// DTCBF pose prediction ([`PREDICTION_HELP`]).
+    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = prediction_parser(), help = PREDICTION_HELP)]
     pub prediction: Prediction,
     /// Add the roller speed limit |ḋ| ≤ ḋ_max (0.1 m/s)
     #[arg(long = "speed-limit")]
@@ -38,8 +53,8 @@ pub struct ControlArgs {
     /// Use soft motion (penalised slack) instead of the hard motion constraint
     #[arg(long = "soft-motion")]
     pub soft_motion: bool,
-    /// Broken rollers, 1-based labels as in the paper (e.g. 1,4)
-    #[arg(long, value_delimiter = ',', value_name = "R,..")]
+    /// Broken rollers, 1-based ([`BROKEN_HELP`]).
+    #[arg(long, value_delimiter = ',', value_name = "R,..", allow_hyphen_values = true, help = BROKEN_HELP)]
     pub broken: Vec<usize>,
 }
 

@@ -4,14 +4,14 @@ use std::path::{Path, PathBuf};
 
 use truss_model::Truss;
 
+use crate::analysis::table_one::{Condition, ScenarioSummary, TableConfig, Variant};
+use crate::cli::CliError;
+use crate::control::path::SquarePath;
+use crate::control::tracking::{plant_failures, TrackConfig, TrackResult};
 use crate::figures::{
     paths_with_band, time_series, write_csv, Axes, FigureError, FigureFiles, LegendPosition,
     PathSeries, Series,
 };
-use crate::control::path::SquarePath;
-use crate::analysis::table_one::{Condition, ScenarioSummary, TableConfig, Variant};
-use crate::control::tracking::{plant_failures, TrackConfig, TrackResult};
-use crate::cli::CliError;
 
 /// Points per resampled path (by arc length).
 const RESAMPLE: usize = 200;

@@ -20,13 +20,16 @@ mod track;
 mod workspace;
 
 pub use bench::{BenchArgs, ScalingJson};
-pub use control_args::{parse_degrade, ControlArgs};
+pub use control_args::{
+    parse_degrade, prediction_parser, solver_help, ControlArgs, BROKEN_HELP, PREDICTION_HELP,
+    SIGMA_MIN_HELP,
+};
+pub use error::CliError;
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
 pub use step::{StepArgs, StepReport};
-pub use error::CliError;
 pub use table::{TableArgs, TableReport};
 pub use text_table::Table;
 pub use track::{DisturbanceArgs, TrackArgs, TrackReport};
@@ -38,7 +41,6 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Parser, Subcommand};
 use serde::Serialize;
 use truss_model::{Truss, TrussDescription};
-
 
 /// Preset used when neither `--preset` nor `--truss` is given.
 pub const DEFAULT_PRESET: &str = "testbed-2d";

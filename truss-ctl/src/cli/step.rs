@@ -10,8 +10,8 @@ use solvers::truss_opt::{Barrier, StepInput};
 use truss_model::Truss;
 
 use super::{CommonArgs, ControlArgs};
-use crate::control::controller::build_problem;
 use crate::cli::CliError;
+use crate::control::controller::build_problem;
 
 /// Arguments of `truss step`.
 #[derive(Debug, Clone, Args)]
@@ -29,7 +29,7 @@ pub struct StepArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        allow_negative_numbers = true,
+        allow_hyphen_values = true,
         required = true,
         value_name = "VX,VY[,VZ]"
     )]

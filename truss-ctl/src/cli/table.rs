@@ -8,10 +8,10 @@ use serde::Serialize;
 
 use super::track::DisturbanceArgs;
 use super::{CommonArgs, ControlArgs, Table};
-use crate::control::detector::DetectorConfig;
 use crate::analysis::table_one::{run_table, ScenarioSummary, TableConfig};
-use crate::control::tracking::TrackConfig;
 use crate::cli::CliError;
+use crate::control::detector::DetectorConfig;
+use crate::control::tracking::TrackConfig;
 
 /// Arguments of `truss table`.
 #[derive(Debug, Clone, Args)]
@@ -19,14 +19,14 @@ pub struct TableArgs {
     /// Truss selection and output options.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Backend and problem options (`--broken` is ignored: the scenarios set the failures).
+    /// Backend and problem options (`--broken` is refused: the scenarios set the failures).
     #[command(flatten)]
     pub control: ControlArgs,
     /// The robot's deviations from the model.
     #[command(flatten)]
     pub disturbance: DisturbanceArgs,
     /// Repetitions (seeds) per scenario
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, allow_negative_numbers = true)]
     pub seeds: u64,
     /// Hide the progress bar
     #[arg(long)]
@@ -36,10 +36,10 @@ pub struct TableArgs {
     #[arg(long)]
     pub detection: bool,
     /// Time (s) at which R1 fails in the detection rows
-    #[arg(long = "failure-time", default_value_t = TableConfig::default().failure_time)]
+    #[arg(long = "failure-time", default_value_t = TableConfig::default().failure_time, allow_negative_numbers = true)]
     pub failure_time: f64,
     /// Detection interval T (s) of the detection rows
-    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval)]
+    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval, allow_negative_numbers = true)]
     pub detect_interval: f64,
 }
 
@@ -68,6 +68,11 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
             ),
         });
     }
+    if !args.control.broken.is_empty() {
+        return Err(CliError::Input {
+            message: "--broken: the Table I scenarios set the failures themselves".into(),
+        });
+    }
     if args.seeds == 0 {
         return Err(CliError::Input {
             message: "--seeds must be at least 1".into(),
@@ -86,7 +91,7 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
     }
     let config = TableConfig {
         seeds: args.seeds,
-        disturbance: args.disturbance.profile(),
+        disturbance: args.disturbance.profile()?,
         base: TrackConfig {
             controller: args.control.config(),
             ..TrackConfig::default()

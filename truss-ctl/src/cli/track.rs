@@ -6,26 +6,26 @@ use clap::Args;
 use serde::Serialize;
 
 use super::{parse_degrade, CommonArgs, ControlArgs};
+use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
+use crate::cli::CliError;
 use crate::control::detector::DetectorConfig;
 use crate::control::plant::{SpeedFactor, TimedFailure};
-use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
 use crate::control::tracking::{run_track, LoopMode, TrackConfig, TrackResult};
-use crate::cli::CliError;
 
 /// Options describing the simulated robot's deviations from the model.
 #[derive(Debug, Clone, Args)]
 pub struct DisturbanceArgs {
     /// Std of each roller's speed factor around 1 (velocity-tracking error)
-    #[arg(long = "speed-error", default_value_t = Disturbance::default().speed_error)]
+    #[arg(long = "speed-error", default_value_t = Disturbance::default().speed_error, allow_negative_numbers = true)]
     pub speed_error: f64,
     /// Motor time constant τ (s)
-    #[arg(long = "motor-lag", default_value_t = Disturbance::default().motor_time_constant)]
+    #[arg(long = "motor-lag", default_value_t = Disturbance::default().motor_time_constant, allow_negative_numbers = true)]
     pub motor_lag: f64,
     /// Encoder quantisation step (m)
-    #[arg(long = "encoder-step", default_value_t = Disturbance::default().encoder_step)]
+    #[arg(long = "encoder-step", default_value_t = Disturbance::default().encoder_step, allow_negative_numbers = true)]
     pub encoder_step: f64,
     /// Encoder noise standard deviation (m)
-    #[arg(long = "encoder-noise", default_value_t = Disturbance::default().encoder_noise)]
+    #[arg(long = "encoder-noise", default_value_t = Disturbance::default().encoder_noise, allow_negative_numbers = true)]
     pub encoder_noise: f64,
     /// An ideal robot: no speed error, lag, quantisation or noise
     #[arg(long)]
@@ -33,9 +33,18 @@ pub struct DisturbanceArgs {
 }
 
 impl DisturbanceArgs {
-    /// The disturbance profile.
-    pub fn profile(&self) -> Disturbance {
-        if self.ideal {
+    /// The disturbance profile. `--speed-error` must be finite and ≥ 0 (the plant checks the
+    /// other three).
+    pub fn profile(&self) -> Result<Disturbance, CliError> {
+        if !(self.speed_error.is_finite() && self.speed_error >= 0.0) {
+            return Err(CliError::Input {
+                message: format!(
+                    "--speed-error {} must be finite and ≥ 0 (a standard deviation)",
+                    self.speed_error
+                ),
+            });
+        }
+        Ok(if self.ideal {
             Disturbance {
                 speed_error: 0.0,
                 motor_time_constant: 0.0,
@@ -49,7 +58,7 @@ impl DisturbanceArgs {
                 encoder_step: self.encoder_step,
                 encoder_noise: self.encoder_noise,
             }
-        }
+        })
     }
 }
 
@@ -83,16 +92,20 @@ pub struct TrackArgs {
     #[arg(long)]
     pub detect: bool,
     /// Detection interval T (s): a roller commanded but not responding for T is flagged
-    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval)]
+    #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval, allow_negative_numbers = true)]
     pub detect_interval: f64,
     /// Seed of the simulated robot's disturbances
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Side of the square (m)
-    #[arg(long, default_value_t = 0.45)]
+    #[arg(long, default_value_t = 0.45, allow_negative_numbers = true)]
     pub side: f64,
     /// Give up after this many periods
-    #[arg(long = "max-steps", default_value_t = 600)]
+    #[arg(
+        long = "max-steps",
+        default_value_t = 600,
+        allow_negative_numbers = true
+    )]
     pub max_steps: usize,
 }
 
@@ -184,7 +197,7 @@ pub fn track_config(args: &TrackArgs, truss: &truss_model::Truss) -> Result<Trac
     let mut plant = scenario_plant(
         truss,
         Condition::AllOn,
-        &args.disturbance.profile(),
+        &args.disturbance.profile()?,
         args.seed,
     );
     plant.failed = broken;
