@@ -64,7 +64,7 @@ fn f(v: &Value) -> f64 {
 }
 
 #[test]
-fn json_has_the_spec_keys_and_matches_the_library() {
+fn json_has_the_documented_keys_and_matches_the_library() {
     let v = json(&["inspect", "--preset", "testbed-2d"]);
     for key in [
         "vertices",
