@@ -47,19 +47,19 @@ pub struct WorkspaceArgs {
     /// Failure sets besides the nominal robot (not with --broken)
     #[arg(long, value_enum, default_value = "single")]
     pub failures: FailureScope,
-    /// Analyse exactly this failure set besides the nominal robot, 1-based roller labels as
-    /// in the paper (e.g. 1,4 for R1+R4), instead of the --failures scope: no single
-    /// failures, ranking or cumulative sets; the set is reported as `broken`
+    /// Broken rollers ([`super::BROKEN_HELP`]): exactly this failure set is analysed besides
+    /// the nominal robot, instead of the --failures scope.
     #[arg(
         long,
         value_delimiter = ',',
         value_name = "R,..",
         conflicts_with = "failures",
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        help = format!("{}: the one failure set analysed besides the nominal robot, instead of the --failures scope (no single failures, ranking or cumulative sets); reported as `broken`", super::BROKEN_HELP)
     )]
     pub broken: Vec<usize>,
-    /// Backend of the sweep's control steps: sqp-clarabel, osqp-linearised, argmin, nlopt-slsqp
-    #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND)]
+    /// Backend of the sweep's control steps ([`super::solver_help`]).
+    #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND, help = format!("{}; it solves the sweep's control steps", super::solver_help()))]
     pub solver: String,
     /// Backends tried, cold-started, on a sweep step the main backend does not solve:
     /// comma-separated names, `others` (nlopt-slsqp, sqp-clarabel, osqp-linearised but the main one) or `none`
@@ -72,14 +72,15 @@ pub struct WorkspaceArgs {
     /// Backend of the reachability program
     #[arg(long = "reach-solver", value_name = "NAME", default_value = default_reach_solver())]
     pub reach_solver: String,
-    /// DTCBF pose prediction: kinematic (x⁺ = realise(L + Δt R ẋ), under which the barrier holds on the exact kinematics) or euler (x⁺ = x + Δt ẋ, the paper's)
-    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = super::control_args::prediction_parser())]
+    /// DTCBF pose prediction ([`super::PREDICTION_HELP`]).
+    #[arg(long, value_name = "PREDICTION", default_value_t = Prediction::default(), value_parser = super::control_args::prediction_parser(), help = super::PREDICTION_HELP)]
     pub prediction: Prediction,
     /// 3D only: the target's z free (projection onto the horizontal plane) or held (slice)
     #[arg(long, value_enum, default_value = "free")]
     pub vertical: VerticalMotion,
-    /// Rigidity margin σ_min (barrier, threshold and reach)
-    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true)]
+    /// Rigidity margin σ_min ([`super::SIGMA_MIN_HELP`]) of the barrier, the threshold and the
+    /// reachability program.
+    #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true, help = format!("{} (barrier, threshold and reach)", super::SIGMA_MIN_HELP))]
     pub sigma_min: f64,
     /// DTCBF decay rate α ∈ (0, 1]
     #[arg(long, default_value_t = defaults::ALPHA, allow_negative_numbers = true)]
