@@ -5,7 +5,7 @@
 //!
 //! The target vertex follows the docs/conventions.md §3 square (side 0.45 m, centred on its nominal
 //! position, corners in turn, each reached within 5 mm) in the controller's model with all
-//! rollers on: at every period Δt the [`Controller`] solves for ẋ* at the current pose x, and
+//! rollers on: at every period Δt the [`Controller`](crate::control::controller::Controller) solves for ẋ* at the current pose x, and
 //! the pose advances by realising the lengths the step predicts,
 //!
 //! ```text

@@ -19,7 +19,7 @@
 //! shrink. Rows j ≥ 1 of the σ block are implied by row 0 but carry the gradients of the other
 //! singular pairs, which matters where σ_crit is repeated (docs/conventions.md §1).
 //!
-//! **Solution.** A local solver (any backend of the registry, on a [`GenericNlp`] in
+//! **Solution.** A local solver (any backend of the registry, on a [`GenericNlp`](solvers::truss_opt::GenericNlp) in
 //! variables z = [x − x_s; t − t_s], so z = 0 is the start) is run from each start given
 //! ([`crate::analysis::workspace`] describes how `search` chooses them), in three stages: the feasible point nearest
 //! the start (min ½‖z‖² with every bound raised by a small margin), max t from the start, and
