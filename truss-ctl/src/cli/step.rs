@@ -25,9 +25,10 @@ pub struct StepArgs {
     /// Pose file, JSON {"positions": [[x, y], …]} (m), one entry per vertex [default: nominal]
     #[arg(long, value_name = "FILE")]
     pub state: Option<PathBuf>,
-    /// Target-vertex velocity VX,VY[,VZ] (m/s)
+    /// Target-vertex velocity (m/s): VX,VY, or VX,VY,VZ in 3D.
     #[arg(
         long,
+        help = "Target-vertex velocity VX,VY[,VZ] (m/s)",
         value_delimiter = ',',
         allow_hyphen_values = true,
         required = true,
