@@ -12,6 +12,7 @@ mod problem;
 mod solution;
 mod solver;
 mod sparse;
+mod violation;
 
 pub use context::{StepContext, StepInput};
 pub use error::{OptError, Result};
@@ -28,3 +29,4 @@ pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};
 pub use solver::{NlpSolver, SolverSettings};
 pub use sparse::CscMatrix;
 pub use truss_model;
+pub use violation::{Rows, Violation};

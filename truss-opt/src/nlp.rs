@@ -7,7 +7,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::{OptError, Result};
+use crate::{OptError, Result, Rows, Violation};
 
 /// What a backend sees. Shapes: P n×n (symmetric PSD), q n, A_eq m_eq×n, A_in m_in×n,
 /// g and its Jacobian m_g (×n), h and its Jacobian m_h (×n).
@@ -74,42 +74,49 @@ pub trait NlpProblem {
         }
         Ok(self.p() * z + self.q() + g)
     }
-    /// Worst violation over every row at z, measured from the problem data.
-    fn max_violation(&self, z: &DVector<f64>) -> Result<f64> {
-        let n = self.num_vars();
-        let mut worst: f64 = 0.0;
+    /// Violation of the linear rows at z: |A_eq z − b_eq| and (A_in z − b_in)⁺, in that
+    /// order (see [`Violation`]; a NaN residual counts as +∞).
+    fn linear_violation(&self, z: &DVector<f64>) -> Violation {
+        let mut v = Violation::new();
         if self.a_eq().nrows() > 0 {
-            worst = worst.max((self.a_eq() * z - self.b_eq()).amax());
+            v = v.equalities(&(self.a_eq() * z - self.b_eq()));
         }
         if self.a_ineq().nrows() > 0 {
-            worst = worst.max(worst_below_zero(&(self.b_ineq() - self.a_ineq() * z)));
+            v = v.at_most_zero(&(self.a_ineq() * z - self.b_ineq()));
         }
-        if self.num_nonlinear() > 0 {
+        v
+    }
+    /// Violation at z of the rows selected by `rows`, measured from the problem data: the
+    /// linear rows, then g (when `rows` is [`Rows::All`]) and h, each nonlinear row
+    /// evaluated here. A NaN residual or a non-finite nonlinear value counts as +∞; `Err`
+    /// when a callback fails.
+    fn violation(&self, z: &DVector<f64>, rows: Rows) -> Result<Violation> {
+        let n = self.num_vars();
+        let mut v = match rows {
+            Rows::All => self.linear_violation(z),
+            Rows::Equalities if self.a_eq().nrows() > 0 => {
+                Violation::new().equalities(&(self.a_eq() * z - self.b_eq()))
+            }
+            Rows::Equalities => Violation::new(),
+        };
+        if rows == Rows::All && self.num_nonlinear() > 0 {
             let mut g = DVector::zeros(self.num_nonlinear());
             let mut j = DMatrix::zeros(self.num_nonlinear(), n);
             self.nonlinear(z, &mut g, &mut j)?;
-            worst = worst.max(worst_below_zero(&g));
+            v = v.nonlinear_at_least_zero(&g);
         }
         if self.num_nonlinear_eq() > 0 {
             let mut h = DVector::zeros(self.num_nonlinear_eq());
             let mut j = DMatrix::zeros(self.num_nonlinear_eq(), n);
             self.nonlinear_eq(z, &mut h, &mut j)?;
-            worst = worst.max(if h.iter().any(|v| v.is_nan()) {
-                f64::INFINITY
-            } else {
-                h.amax()
-            });
+            v = v.nonlinear_equalities(&h);
         }
-        Ok(worst)
+        Ok(v)
     }
-}
-
-/// max(−v_i, 0) over the entries, with NaN counted as infinitely violated.
-pub(crate) fn worst_below_zero(v: &DVector<f64>) -> f64 {
-    v.iter().fold(
-        0.0,
-        |w: f64, &x| if x.is_nan() { f64::INFINITY } else { w.max(-x) },
-    )
+    /// Worst violation over every row at z ([`NlpProblem::violation`] of [`Rows::All`]).
+    fn max_violation(&self, z: &DVector<f64>) -> Result<f64> {
+        Ok(self.violation(z, Rows::All)?.max)
+    }
 }
 
 /// Callback type of a vector function with Jacobian: (z, values, jacobian).
@@ -297,5 +304,37 @@ impl NlpProblem for GenericNlp {
             }
             None => Ok(0.0),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_equality_residual_is_violated() {
+        // A = [1 1], b = 1, z = (NaN, 1): the residual is NaN, which `amax` used to skip.
+        let nlp = GenericNlp::new(2)
+            .equalities(
+                DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+                DVector::from_element(1, 1.0),
+            )
+            .expect("nlp");
+        let z = DVector::from_column_slice(&[f64::NAN, 1.0]);
+        let v = nlp.max_violation(&z).expect("measure");
+        assert!(v == f64::INFINITY, "{v}");
+        let feasible = DVector::from_column_slice(&[0.0, 1.0]);
+        assert_eq!(nlp.max_violation(&feasible).expect("measure"), 0.0);
+    }
+
+    #[test]
+    fn equalities_only_skips_the_inequalities() {
+        let nlp = GenericNlp::new(1)
+            .inequalities(DMatrix::identity(1, 1), DVector::from_element(1, -1.0))
+            .expect("nlp")
+            .nonlinear_inequalities(1, Box::new(|_, g, _| g[0] = -5.0));
+        let z = DVector::zeros(1);
+        assert_eq!(nlp.violation(&z, Rows::All).expect("all").max, 5.0);
+        assert_eq!(nlp.violation(&z, Rows::Equalities).expect("eq").max, 0.0);
     }
 }

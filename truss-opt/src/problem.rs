@@ -411,24 +411,11 @@ impl<'a> Problem<'a> {
             let worst = match measured {
                 Some(v) => v,
                 None => {
-                    let e = r.eq.clone().map(|i| eq_res[i].abs()).fold(0.0, f64::max);
-                    let i = r
-                        .ineq
-                        .clone()
-                        .map(|i| in_res[i].max(0.0))
-                        .fold(0.0, f64::max);
-                    let n = r
-                        .nonlinear
-                        .clone()
-                        .map(|i| {
-                            if g[i].is_nan() {
-                                f64::INFINITY
-                            } else {
-                                (-g[i]).max(0.0)
-                            }
-                        })
-                        .fold(0.0, f64::max);
-                    e.max(i).max(n)
+                    crate::Violation::new()
+                        .equalities(r.eq.clone().map(|i| &eq_res[i]))
+                        .at_most_zero(r.ineq.clone().map(|i| &in_res[i]))
+                        .nonlinear_at_least_zero(r.nonlinear.clone().map(|i| &g[i]))
+                        .max
                 }
             };
             out.push(crate::PieceViolation {

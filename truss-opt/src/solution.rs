@@ -123,7 +123,17 @@ impl Solution {
         tol: f64,
     ) -> Result<Self> {
         let violations = problem.verify(&raw.z)?;
-        let max_violation = violations.iter().map(|v| v.worst).fold(0.0, f64::max);
+        // NaN-safe: a NaN worst violation counts as +∞ (f64::max alone would drop it).
+        let max_violation = violations
+            .iter()
+            .map(|v| {
+                if v.worst.is_nan() {
+                    f64::INFINITY
+                } else {
+                    v.worst
+                }
+            })
+            .fold(0.0, f64::max);
         let status = if raw.status.is_solved() && !(max_violation <= tol) {
             Status::ConstraintViolation
         } else {
