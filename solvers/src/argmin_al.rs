@@ -56,6 +56,8 @@ use truss_opt::{
     Multipliers, NlpProblem, NlpSolver, OptError, RawSolution, Result, SolverSettings, Status,
 };
 
+use crate::common::{self, input::Accepts};
+use crate::registry::ARGMIN;
 use merit::{AlMultipliers, EvalFailure};
 use nullspace::NullSpace;
 use reduced::{Evaluator, Point, ReducedData};
@@ -361,38 +363,19 @@ fn full_multipliers(
     })
 }
 
-fn all_finite<'a>(mut values: impl Iterator<Item = &'a f64>) -> bool {
-    values.all(|v| v.is_finite())
-}
-
 impl NlpSolver for ArgminAugmentedLagrangian {
     fn name(&self) -> &str {
-        "argmin"
+        ARGMIN
     }
     fn settings(&self) -> &SolverSettings {
         &self.settings
     }
     fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution> {
-        let n = problem.num_vars();
-        if start.len() != n {
-            return Err(OptError::SizeMismatch {
-                what: "start".into(),
-                expected: n,
-                got: start.len(),
-            });
-        }
-        let data_finite = all_finite(start.iter())
-            && all_finite(problem.p().iter())
-            && all_finite(problem.q().iter())
-            && all_finite(problem.a_eq().iter())
-            && all_finite(problem.b_eq().iter())
-            && all_finite(problem.a_ineq().iter())
-            && all_finite(problem.b_ineq().iter());
-        if !data_finite {
-            return Err(OptError::NonFinite {
-                what: "problem data or start".into(),
-            });
-        }
+        let accepts = Accepts {
+            no_variables: true,
+            infinite_b_ineq: false,
+        };
+        common::input::check(ARGMIN, problem, start, accepts)?;
         self.last_counts = SolveCounts::default();
         let (a_eq, b_eq) = (problem.a_eq(), problem.b_eq());
         let cached = self.nullspace.take().filter(|ns| ns.matches(a_eq, b_eq));

@@ -2,17 +2,26 @@
 
 #[cfg(feature = "argmin")]
 pub mod argmin_al;
+#[cfg(any(
+    feature = "sqp-clarabel",
+    feature = "osqp-linearised",
+    feature = "argmin",
+    feature = "nlopt-slsqp"
+))]
+mod common;
 #[cfg(feature = "conformance")]
 pub mod conformance;
 #[cfg(feature = "nlopt-slsqp")]
 pub mod nlopt_slsqp;
 #[cfg(feature = "osqp-linearised")]
 pub mod osqp_linearised;
-mod registry;
+pub mod registry;
 #[cfg(feature = "sqp-clarabel")]
 pub mod sqp_clarabel;
 
 pub use registry::{
-    available, backend, backend_with, UnknownSolver, ALL_BACKENDS, DEFAULT_BACKEND,
+    available, backend, backend_info, backend_with, default_reach_backend, fallback_order,
+    BackendInfo, UnknownSolver, ALL_BACKENDS, ARGMIN, BACKENDS, DEFAULT_BACKEND, NLOPT_SLSQP,
+    OSQP_LINEARISED, PREFERRED_REACH_BACKEND, SQP_CLARABEL,
 };
 pub use truss_opt;

@@ -72,9 +72,14 @@
 mod callbacks;
 mod layout;
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use nlopt::{Algorithm, FailState, Nlopt, SuccessState, Target};
-use truss_opt::{NlpProblem, NlpSolver, OptError, RawSolution, Result, SolverSettings, Status};
+use truss_opt::{
+    NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, Status,
+};
+
+use crate::common::{self, input::Accepts};
+use crate::registry::NLOPT_SLSQP;
 
 use callbacks::{
     equality_fn, inequality_fn, objective_fn, Buffers, Eval, Halt, Mode, HALT_STOPVAL,
@@ -237,7 +242,7 @@ impl NloptSlsqp {
             (_, Err(state)) => {
                 self.bufs = bufs;
                 return Err(OptError::Backend {
-                    backend: "nlopt-slsqp".into(),
+                    backend: NLOPT_SLSQP.into(),
                     message: format!("NLopt setup failed: {state:?}"),
                 });
             }
@@ -353,58 +358,19 @@ impl NloptSlsqp {
 }
 
 /// Worst violation at z of every row (`equalities_only`: of the equality rows), measured from
-/// the problem data; +∞ when a callback fails or returns a non-finite value. (The trait's
-/// `max_violation` folds with `f64::max`, which drops NaN, so a NaN row would look feasible.)
+/// the problem data by [`NlpProblem::violation`]; +∞ when a callback fails.
 fn violation(problem: &dyn NlpProblem, z: &DVector<f64>, equalities_only: bool) -> f64 {
-    let n = z.len();
-    let mut worst: f64 = 0.0;
-    let mut fold = |values: &mut dyn Iterator<Item = f64>| {
-        for v in values {
-            worst = if v.is_nan() {
-                f64::INFINITY
-            } else {
-                worst.max(v)
-            };
-        }
+    let rows = if equalities_only {
+        Rows::Equalities
+    } else {
+        Rows::All
     };
-    if problem.a_eq().nrows() > 0 {
-        fold(
-            &mut (problem.a_eq() * z - problem.b_eq())
-                .iter()
-                .map(|r| r.abs()),
-        );
-    }
-    if !equalities_only && problem.a_ineq().nrows() > 0 {
-        fold(&mut (problem.a_ineq() * z - problem.b_ineq()).iter().copied());
-    }
-    let m_h = problem.num_nonlinear_eq();
-    if m_h > 0 {
-        let mut h = DVector::zeros(m_h);
-        let mut jac = DMatrix::zeros(m_h, n);
-        match problem.nonlinear_eq(z, &mut h, &mut jac) {
-            Ok(()) => fold(
-                &mut h
-                    .iter()
-                    .map(|v| if v.is_finite() { v.abs() } else { f64::NAN }),
-            ),
-            Err(_) => return f64::INFINITY,
-        }
-    }
-    let m_g = problem.num_nonlinear();
-    if !equalities_only && m_g > 0 {
-        let mut g = DVector::zeros(m_g);
-        let mut jac = DMatrix::zeros(m_g, n);
-        match problem.nonlinear(z, &mut g, &mut jac) {
-            Ok(()) => fold(&mut g.iter().map(|v| if v.is_finite() { -v } else { f64::NAN })),
-            Err(_) => return f64::INFINITY,
-        }
-    }
-    worst
+    problem.violation(z, rows).map_or(f64::INFINITY, |v| v.max)
 }
 
 impl NlpSolver for NloptSlsqp {
     fn name(&self) -> &str {
-        "nlopt-slsqp"
+        NLOPT_SLSQP
     }
 
     fn settings(&self) -> &SolverSettings {
@@ -412,19 +378,13 @@ impl NlpSolver for NloptSlsqp {
     }
 
     fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution> {
+        // n = 0 is answered below; b_in = ±∞ is handled by the preprocessing.
+        let accepts = Accepts {
+            no_variables: true,
+            infinite_b_ineq: true,
+        };
+        common::input::check(NLOPT_SLSQP, problem, start, accepts)?;
         let n = problem.num_vars();
-        if start.len() != n {
-            return Err(OptError::SizeMismatch {
-                what: "start".into(),
-                expected: n,
-                got: start.len(),
-            });
-        }
-        if start.iter().any(|v| !v.is_finite()) {
-            return Err(OptError::NonFinite {
-                what: "start".into(),
-            });
-        }
         let answer = |z: DVector<f64>, status, iterations| RawSolution {
             z,
             status,

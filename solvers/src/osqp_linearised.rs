@@ -97,11 +97,11 @@ mod qp;
 use nalgebra::{DMatrix, DVector};
 use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, Status};
 
+use crate::registry::OSQP_LINEARISED;
 use iteration::{raw, Relaxation};
 use model::{equalities_consistent, CurvatureMetric, NonlinearEval};
 use qp::{QpData, QpWorkspace, Shape};
 
-const BACKEND: &str = "osqp-linearised";
 /// Settings specific to this backend (the common ones are [`SolverSettings`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OsqpLinearisedOptions {
@@ -210,7 +210,7 @@ impl OsqpLinearised {
 
 impl NlpSolver for OsqpLinearised {
     fn name(&self) -> &str {
-        BACKEND
+        OSQP_LINEARISED
     }
     fn settings(&self) -> &SolverSettings {
         &self.settings

@@ -59,6 +59,8 @@ use truss_opt::{
     Multipliers, NlpProblem, NlpSolver, OptError, RawSolution, Result, SolverSettings, Status,
 };
 
+use crate::common::{self, input::Accepts};
+use crate::registry::SQP_CLARABEL;
 use qp::CachedQp;
 use step::{Relaxation, Subproblem};
 use workspace::Workspace;
@@ -175,13 +177,18 @@ impl SqpClarabel {
 
 impl NlpSolver for SqpClarabel {
     fn name(&self) -> &str {
-        "sqp-clarabel"
+        SQP_CLARABEL
     }
     fn settings(&self) -> &SolverSettings {
         &self.settings
     }
     fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution> {
-        input::check(problem, start)?;
+        // b_in may hold +∞ (a row that is dropped) or −∞ (a row that cannot hold).
+        let accepts = Accepts {
+            no_variables: false,
+            infinite_b_ineq: true,
+        };
+        common::input::check(SQP_CLARABEL, problem, start, accepts)?;
         let keep: Vec<usize> = (0..problem.b_ineq().len())
             .filter(|&i| problem.b_ineq()[i] < f64::INFINITY)
             .collect();
@@ -190,7 +197,7 @@ impl NlpSolver for SqpClarabel {
         }
         let Some(ws) = self.ws.as_mut() else {
             return Err(OptError::Backend {
-                backend: "sqp-clarabel".into(),
+                backend: SQP_CLARABEL.into(),
                 message: "workspace allocation".into(),
             });
         };

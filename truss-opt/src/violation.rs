@@ -7,6 +7,8 @@
 //! [`Violation::nonlinear_at_least_zero`]). Infinite residuals of linear rows are measured as
 //! they are: a row A z ≤ +∞ has r = −∞ and holds.
 
+use std::borrow::Borrow;
+
 /// Sum (ℓ1 norm) and maximum (ℓ∞ norm) of the violations of the rows added so far, each
 /// row's violation counted once. Rows are added in order, so sums are reproducible.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -40,22 +42,26 @@ impl Violation {
     }
 
     /// Add equality rows r = 0 by their residuals: |r| each.
-    pub fn equalities<'a>(mut self, residuals: impl IntoIterator<Item = &'a f64>) -> Self {
-        residuals.into_iter().for_each(|r| self.add(r.abs()));
+    pub fn equalities<T: Borrow<f64>>(mut self, residuals: impl IntoIterator<Item = T>) -> Self {
+        for r in residuals {
+            self.add(r.borrow().abs());
+        }
         self
     }
 
     /// Add inequality rows r ≤ 0 by their residuals (e.g. r = A z − b): r⁺ each.
-    pub fn at_most_zero<'a>(mut self, residuals: impl IntoIterator<Item = &'a f64>) -> Self {
-        for &r in residuals {
+    pub fn at_most_zero<T: Borrow<f64>>(mut self, residuals: impl IntoIterator<Item = T>) -> Self {
+        for r in residuals {
+            let r = *r.borrow();
             self.add(if r.is_nan() { r } else { r.max(0.0) });
         }
         self
     }
 
     /// Add inequality rows g ≥ 0 by their values: (−g)⁺ each.
-    pub fn at_least_zero<'a>(mut self, values: impl IntoIterator<Item = &'a f64>) -> Self {
-        for &g in values {
+    pub fn at_least_zero<T: Borrow<f64>>(mut self, values: impl IntoIterator<Item = T>) -> Self {
+        for g in values {
+            let g = *g.borrow();
             self.add(if g.is_nan() { g } else { (-g).max(0.0) });
         }
         self
@@ -63,11 +69,12 @@ impl Violation {
 
     /// Add nonlinear inequality rows g ≥ 0 by the values a callback returned: (−g)⁺ each,
     /// and +∞ for a non-finite value (a callback that returns ±∞ has failed).
-    pub fn nonlinear_at_least_zero<'a>(
+    pub fn nonlinear_at_least_zero<T: Borrow<f64>>(
         mut self,
-        values: impl IntoIterator<Item = &'a f64>,
+        values: impl IntoIterator<Item = T>,
     ) -> Self {
-        for &g in values {
+        for g in values {
+            let g = *g.borrow();
             self.add(if g.is_finite() {
                 (-g).max(0.0)
             } else {
@@ -79,8 +86,12 @@ impl Violation {
 
     /// Add nonlinear equality rows h = 0 by the values a callback returned: |h| each, and +∞
     /// for a non-finite value.
-    pub fn nonlinear_equalities<'a>(mut self, values: impl IntoIterator<Item = &'a f64>) -> Self {
-        for &h in values {
+    pub fn nonlinear_equalities<T: Borrow<f64>>(
+        mut self,
+        values: impl IntoIterator<Item = T>,
+    ) -> Self {
+        for h in values {
+            let h = *h.borrow();
             self.add(if h.is_finite() {
                 h.abs()
             } else {

@@ -14,7 +14,7 @@
 use std::cell::RefCell;
 
 use nalgebra::{DMatrix, DVector};
-use truss_opt::{NlpProblem, Result};
+use truss_opt::{NlpProblem, Result, Violation};
 
 use super::nullspace::NullSpace;
 
@@ -172,13 +172,13 @@ impl Point {
     /// Worst violation in the problem's own units: max of (a_iᵀz − b_i)⁺ (the normalised
     /// slacks scaled back), (−g)⁺, |h|.
     pub fn violation(&self, data: &ReducedData) -> f64 {
-        let lin = self
-            .c
-            .iter()
-            .zip(&data.lin_rows)
-            .fold(0.0_f64, |w, (&c, &(_, factor))| w.max(-c / factor));
-        let g = self.g.iter().fold(0.0_f64, |w, &x| w.max(-x));
-        lin.max(g).max(self.h.amax())
+        // The normalised slacks c_i scaled back to the problem's units.
+        let slacks = self.c.iter().zip(&data.lin_rows).map(|(&c, &(_, f))| c / f);
+        Violation::new()
+            .at_least_zero(slacks)
+            .at_least_zero(&self.g)
+            .equalities(&self.h)
+            .max
     }
 }
 

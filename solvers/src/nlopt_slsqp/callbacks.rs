@@ -36,7 +36,7 @@
 use std::cell::{Cell, RefCell};
 
 use nalgebra::{DMatrix, DVector, DVectorView};
-use truss_opt::NlpProblem;
+use truss_opt::{NlpProblem, Violation};
 
 use super::layout::Layout;
 
@@ -425,11 +425,16 @@ impl<'a> Eval<'a> {
         if !finite {
             return self.fail_rows(out, grad);
         }
-        let worst = out
-            .iter()
-            .map(|&c| if equality { c.abs() } else { c.max(0.0) })
-            .fold(self.point_violation.get(), f64::max);
-        self.point_violation.set(worst);
+        let so_far = Violation {
+            sum: 0.0,
+            max: self.point_violation.get(),
+        };
+        let worst = if equality {
+            so_far.equalities(out.iter())
+        } else {
+            so_far.at_most_zero(out.iter())
+        };
+        self.point_violation.set(worst.max);
     }
 }
 

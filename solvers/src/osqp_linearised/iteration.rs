@@ -4,9 +4,11 @@
 use nalgebra::DVector;
 use truss_opt::{Multipliers, NlpProblem, OptError, RawSolution, Result, Status};
 
-use super::model::{linear_violation, merit, objective};
+use super::model::{merit, objective};
 use super::qp::{QpOutcome, Shape};
-use super::{OsqpLinearised, BACKEND};
+use super::OsqpLinearised;
+use crate::common::{self, input::Accepts, line_search::sufficient_decrease};
+use crate::registry::OSQP_LINEARISED;
 
 /// A full step is accepted when its actual merit decrease is this fraction of the predicted.
 const ACCEPT_RATIO: f64 = 0.1;
@@ -22,8 +24,6 @@ const RHO_MAX_FACTOR: f64 = 1e6;
 const ELASTIC_PENALTY: f64 = 1e3;
 /// Step halvings of the line search.
 const MAX_BACKTRACKS: usize = 30;
-/// Armijo fraction of the line search.
-const ARMIJO: f64 = 1e-4;
 /// The violation has stalled (local infeasibility) when it fell by less than this fraction
 /// over the last `STALL_WINDOW` accepted steps.
 const STALL_DECREASE: f64 = 0.01;
@@ -83,7 +83,7 @@ impl OsqpLinearised {
         let violation = self
             .trial
             .max_violation()
-            .max(linear_violation(problem, &x).1);
+            .max(problem.linear_violation(&x).max);
         Ok(if violation <= self.settings.feas_tol {
             Relaxation::Optimal(if accurate {
                 Status::Solved
@@ -123,7 +123,7 @@ impl OsqpLinearised {
     pub(super) fn violation(&self, problem: &dyn NlpProblem, z: &DVector<f64>) -> f64 {
         self.current
             .max_violation()
-            .max(linear_violation(problem, z).1)
+            .max(problem.linear_violation(z).max)
     }
 
     /// The step length along d from z_k (module docs, safeguard): the full step if the merit
@@ -141,7 +141,7 @@ impl OsqpLinearised {
         let tol = self.settings.feas_tol;
         let phi0 = merit(problem, z, &self.current, mu);
         let f0 = objective(problem, z);
-        let v0 = linear_violation(problem, z).0 + self.current.sum_violation();
+        let v0 = problem.linear_violation(z).sum + self.current.sum_violation();
         let v0_max = self.violation(problem, z);
         let slope = (p * z + q).dot(d) - mu * v0;
         let pred = -slope - 0.5 * d.dot(&(p * d + &self.metric.w * d));
@@ -151,7 +151,8 @@ impl OsqpLinearised {
         for i in 0..=MAX_BACKTRACKS {
             let zt = z + d * t;
             if self.trial.evaluate(problem, &zt)? {
-                let actual = phi0 - merit(problem, &zt, &self.trial, mu);
+                let phi = merit(problem, &zt, &self.trial, mu);
+                let actual = phi0 - phi;
                 let accepted = if i == 0 {
                     full_ratio = if pred > roundoff { actual / pred } else { 1.0 };
                     // Within tolerance on every row and no worse than the merit at z_k, or
@@ -161,7 +162,7 @@ impl OsqpLinearised {
                     let (vt, ft) = (
                         self.trial
                             .max_violation()
-                            .max(linear_violation(problem, &zt).1),
+                            .max(problem.linear_violation(&zt).max),
                         objective(problem, &zt),
                     );
                     let tolerated = (vt <= tol && ft <= f0 + mu * v0 + roundoff)
@@ -172,7 +173,7 @@ impl OsqpLinearised {
                     tolerated
                         || (full_ratio >= ACCEPT_RATIO && (pred > roundoff || actual >= -roundoff))
                 } else {
-                    actual >= -ARMIJO * t * slope.min(0.0) - roundoff
+                    sufficient_decrease(phi0, phi, t, slope.min(0.0), roundoff)
                 };
                 if accepted {
                     return Ok(Some((t, full_ratio)));
@@ -242,32 +243,16 @@ impl OsqpLinearised {
     pub(super) fn validate(&self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<Shape> {
         if problem.has_nonlinear_objective() {
             return Err(OptError::Unsupported {
-                backend: BACKEND.into(),
+                backend: OSQP_LINEARISED.into(),
                 reason: "a nonlinear objective term (the QP model has Hessian P only)".into(),
             });
         }
+        let accepts = Accepts {
+            no_variables: true,
+            infinite_b_ineq: false,
+        };
+        common::input::check(OSQP_LINEARISED, problem, start, accepts)?;
         let s = Shape::of(problem);
-        if start.len() != s.n {
-            return Err(OptError::SizeMismatch {
-                what: "start".into(),
-                expected: s.n,
-                got: start.len(),
-            });
-        }
-        let data_finite = start
-            .iter()
-            .chain(problem.p().iter())
-            .chain(problem.q().iter())
-            .chain(problem.a_eq().iter())
-            .chain(problem.b_eq().iter())
-            .chain(problem.a_ineq().iter())
-            .chain(problem.b_ineq().iter())
-            .all(|v| v.is_finite());
-        if !data_finite {
-            return Err(OptError::NonFinite {
-                what: "problem data or start".into(),
-            });
-        }
         Ok(s)
     }
 

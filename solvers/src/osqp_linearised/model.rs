@@ -2,7 +2,7 @@
 //! consistency check of the linear equalities and the quasi-Newton proximal metric.
 
 use nalgebra::{DMatrix, DVector};
-use truss_opt::{NlpProblem, Result};
+use truss_opt::{NlpProblem, Result, Violation};
 
 use super::qp::Shape;
 
@@ -51,14 +51,16 @@ impl NonlinearEval {
 
     /// Worst nonlinear violation max((−g)⁺, |h|).
     pub fn max_violation(&self) -> f64 {
-        let g = self.g.iter().fold(0.0_f64, |w, &v| w.max(-v));
-        self.h.iter().fold(g, |w, &v| w.max(v.abs()))
+        Violation::new()
+            .at_least_zero(&self.g)
+            .equalities(&self.h)
+            .max
     }
 
-    /// Sum of the nonlinear violations.
+    /// Sum of the nonlinear violations (the g rows and the h rows summed separately).
     pub fn sum_violation(&self) -> f64 {
-        let g: f64 = self.g.iter().map(|&v| (-v).max(0.0)).sum();
-        g + self.h.iter().map(|v| v.abs()).sum::<f64>()
+        let g = Violation::new().at_least_zero(&self.g).sum;
+        g + Violation::new().equalities(&self.h).sum
     }
 
     /// (J(other) − J(self))ᵀ y over the nonlinear rows, y in OSQP's sign (`y_g`, `y_h`).
@@ -74,24 +76,6 @@ pub(super) fn objective(problem: &dyn NlpProblem, z: &DVector<f64>) -> f64 {
     0.5 * z.dot(&(problem.p() * z)) + problem.q().dot(z)
 }
 
-/// Sum and maximum of the linear-row violations at z.
-pub(super) fn linear_violation(problem: &dyn NlpProblem, z: &DVector<f64>) -> (f64, f64) {
-    let (mut sum, mut max) = (0.0_f64, 0.0_f64);
-    if problem.a_eq().nrows() > 0 {
-        for v in (problem.a_eq() * z - problem.b_eq()).iter() {
-            sum += v.abs();
-            max = max.max(v.abs());
-        }
-    }
-    if problem.a_ineq().nrows() > 0 {
-        for v in (problem.a_ineq() * z - problem.b_ineq()).iter() {
-            sum += v.max(0.0);
-            max = max.max(*v);
-        }
-    }
-    (sum, max)
-}
-
 /// The ℓ1 merit φ = F + μV at z (V: every row's violation), the nonlinear rows evaluated there.
 pub(super) fn merit(
     problem: &dyn NlpProblem,
@@ -99,7 +83,7 @@ pub(super) fn merit(
     at: &NonlinearEval,
     mu: f64,
 ) -> f64 {
-    objective(problem, z) + mu * (linear_violation(problem, z).0 + at.sum_violation())
+    objective(problem, z) + mu * (problem.linear_violation(z).sum + at.sum_violation())
 }
 
 /// Whether A_eq z = b_eq has a solution: its least-squares residual (SVD) within

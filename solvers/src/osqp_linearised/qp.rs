@@ -8,7 +8,8 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use nalgebra::{DMatrix, DVector};
 use truss_opt::{NlpProblem, OptError, Result};
 
-use super::{OsqpLinearisedOptions, BACKEND};
+use super::OsqpLinearisedOptions;
+use crate::registry::OSQP_LINEARISED;
 
 /// OSQP's infinity (`OSQP_INFTY` in constants.h): bounds beyond it are absent.
 pub(super) const OSQP_INFTY: f64 = 1e30;
@@ -407,11 +408,11 @@ impl QpWorkspace {
                 Ok(true)
             }
             Some(Err(osqp::SetupError::NonConvex)) => Err(OptError::Unsupported {
-                backend: BACKEND.into(),
+                backend: OSQP_LINEARISED.into(),
                 reason: "P is not positive semidefinite".into(),
             }),
             Some(Err(e)) => Err(OptError::Backend {
-                backend: BACKEND.into(),
+                backend: OSQP_LINEARISED.into(),
                 message: e.to_string(),
             }),
             _ => Ok(false),

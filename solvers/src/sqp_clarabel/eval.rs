@@ -4,7 +4,7 @@
 //! complementarity residuals.
 
 use nalgebra::{DMatrix, DVector};
-use truss_opt::NlpProblem;
+use truss_opt::{NlpProblem, Violation};
 
 /// Multipliers in the sign convention of `truss_opt::Multipliers`:
 /// ∇F + A_eqᵀ y_eq + A_inᵀ y_in − ∇gᵀ y_g + ∇hᵀ y_h = 0, y_in, y_g ≥ 0.
@@ -136,36 +136,33 @@ impl Point {
         if !finite {
             return false;
         }
-        let (mut l1, mut mx) = (0.0, 0.0_f64);
-        let mut add = |v: f64| {
-            l1 += v;
-            mx = mx.max(v);
-        };
-        self.r_eq.iter().for_each(|r| add(r.abs()));
         // Rows with b_in = +∞ have r_in = −∞ and never count.
-        self.r_in.iter().for_each(|r| add(r.max(0.0)));
-        self.g.iter().for_each(|g| add((-g).max(0.0)));
-        self.h.iter().for_each(|h| add(h.abs()));
-        self.viol_l1 = l1;
-        self.viol_max = mx;
+        let v = Violation::new()
+            .equalities(&self.r_eq)
+            .at_most_zero(&self.r_in)
+            .at_least_zero(&self.g)
+            .equalities(&self.h);
+        self.viol_l1 = v.sum;
+        self.viol_max = v.max;
         true
     }
 
     /// Largest violation of the linear rows alone.
     pub(super) fn linear_violation(&self) -> f64 {
-        let eq = self.r_eq.iter().fold(0.0_f64, |m, r| m.max(r.abs()));
-        self.r_in.iter().fold(eq, |m, r| m.max(*r))
+        Violation::new()
+            .equalities(&self.r_eq)
+            .at_most_zero(&self.r_in)
+            .max
     }
 
     /// ℓ1 violation of the constraints linearised here, at z + d.
     pub(super) fn linearised_violation(&self, problem: &dyn NlpProblem, d: &DVector<f64>) -> f64 {
-        let eq = (&self.r_eq + problem.a_eq() * d).abs().sum();
-        let ineq: f64 = (&self.r_in + problem.a_ineq() * d)
-            .iter()
-            .map(|r| r.max(0.0))
-            .sum();
-        let g: f64 = (&self.g + &self.jg * d).iter().map(|g| (-g).max(0.0)).sum();
-        let h = (&self.h + &self.jh * d).abs().sum();
+        // The four groups summed separately, then added.
+        let l1 = |v: Violation| v.sum;
+        let eq = l1(Violation::new().equalities(&(&self.r_eq + problem.a_eq() * d)));
+        let ineq = l1(Violation::new().at_most_zero(&(&self.r_in + problem.a_ineq() * d)));
+        let g = l1(Violation::new().at_least_zero(&(&self.g + &self.jg * d)));
+        let h = l1(Violation::new().equalities(&(&self.h + &self.jh * d)));
         eq + ineq + g + h
     }
 

@@ -6,9 +6,8 @@ use truss_opt::{NlpProblem, Status};
 
 use super::qp::QpStatus;
 use super::SqpClarabel;
+use crate::common::line_search::sufficient_decrease;
 
-/// Armijo constant of the merit line search.
-const ARMIJO: f64 = 1e-4;
 /// Backtracking steps before the line search gives up.
 const MAX_BACKTRACKS: usize = 40;
 
@@ -211,7 +210,7 @@ impl SqpClarabel {
             ws.trial.z.axpy(alpha, &ws.d, 1.0);
             let ok = ws.trial.evaluate(problem);
             let phi = ws.trial.f + rho * ws.trial.viol_l1;
-            if ok && phi <= phi0 + ARMIJO * alpha * slope + noise {
+            if ok && sufficient_decrease(phi0, phi, alpha, slope, noise) {
                 return true;
             }
             if k == 0 && ok && !elastic && lay.m_g + lay.m_h > 0 {
@@ -223,7 +222,7 @@ impl SqpClarabel {
                     ws.trial.z.copy_from_slice(self.qp.x());
                     if ws.trial.evaluate(problem) {
                         let phi_soc = ws.trial.f + rho * ws.trial.viol_l1;
-                        if phi_soc <= phi0 + ARMIJO * slope + noise {
+                        if sufficient_decrease(phi0, phi_soc, 1.0, slope, noise) {
                             return true;
                         }
                     }
