@@ -69,10 +69,8 @@ pub(super) struct Point {
 }
 
 impl Point {
-    /// Buffers sized for `problem`.
-    pub(super) fn new(problem: &dyn NlpProblem) -> Self {
-        let n = problem.num_vars();
-        let (m_g, m_h) = (problem.num_nonlinear(), problem.num_nonlinear_eq());
+    /// Buffers for n variables, m_g and m_h nonlinear rows, m_eq and m_in linear rows.
+    pub(super) fn sized(n: usize, m_g: usize, m_h: usize, m_eq: usize, m_in: usize) -> Self {
         Self {
             z: DVector::zeros(n),
             f: 0.0,
@@ -81,8 +79,8 @@ impl Point {
             jg: DMatrix::zeros(m_g, n),
             h: DVector::zeros(m_h),
             jh: DMatrix::zeros(m_h, n),
-            r_eq: DVector::zeros(problem.a_eq().nrows()),
-            r_in: DVector::zeros(problem.a_ineq().nrows()),
+            r_eq: DVector::zeros(m_eq),
+            r_in: DVector::zeros(m_in),
             viol_l1: 0.0,
             viol_max: 0.0,
             grad_f: DVector::zeros(n),

@@ -35,9 +35,7 @@ impl SqpClarabel {
     /// Solve the regular QP at `ws.cur`; fall back to the elastic QP when it is infeasible
     /// and there are nonlinear rows to relax.
     pub(super) fn subproblem(&mut self, problem: &dyn NlpProblem, rho_e: f64) -> Subproblem {
-        let Some(ws) = self.ws.as_mut() else {
-            return Subproblem::Failed;
-        };
+        let ws = &mut self.ws;
         let lay = ws.lay;
         let nonlinear_rows = lay.m_g + lay.m_h > 0;
         ws.fill_nonlinear_rows(false);
@@ -88,9 +86,7 @@ impl SqpClarabel {
     /// warm and cold solves then agree on every step where the barrier is not binding.
     /// Its infeasibility certificate proves the linear rows inconsistent.
     pub(super) fn relaxation(&mut self, problem: &dyn NlpProblem, linear_only: bool) -> Relaxation {
-        let Some(ws) = self.ws.as_mut() else {
-            return Relaxation::Answer(Status::NumericalFailure);
-        };
+        let ws = &mut self.ws;
         ws.stage_relaxation(problem);
         let status = self.linear.solve(ws.linear_qp(), false, &[]);
         match status {
@@ -118,9 +114,8 @@ impl SqpClarabel {
         let feas = ws.trial.viol_max;
         let status = self.verdict(feas, stat, comp, Status::NumericalFailure);
         if linear_only || status == Status::Solved {
-            if let Some(ws) = self.ws.as_mut() {
-                std::mem::swap(&mut ws.cur, &mut ws.trial);
-            }
+            let ws = &mut self.ws;
+            std::mem::swap(&mut ws.cur, &mut ws.trial);
             Relaxation::Answer(status)
         } else {
             Relaxation::Continue
@@ -137,9 +132,7 @@ impl SqpClarabel {
         problem: &dyn NlpProblem,
         of_trial: bool,
     ) -> std::result::Result<(), Status> {
-        let Some(ws) = self.ws.as_mut() else {
-            return Err(Status::NumericalFailure);
-        };
+        let ws = &mut self.ws;
         let point = if of_trial { &ws.trial } else { &ws.cur };
         if point.linear_violation() <= self.settings.feas_tol {
             return Ok(());
@@ -167,21 +160,18 @@ impl SqpClarabel {
     /// no longer suits the new state would otherwise lead to another, often much worse, local
     /// minimiser than the cold solve finds.
     pub(super) fn prefer_zero_start(&mut self, problem: &dyn NlpProblem) {
-        let Some(ws) = self.ws.as_mut() else {
-            return;
-        };
+        let ws = &mut self.ws;
         ws.trial.z.fill(0.0);
         if !ws.trial.evaluate(problem) || self.project_onto_linear_rows(problem, true).is_err() {
             return;
         }
         let tol = self.settings.feas_tol;
-        if let Some(ws) = self.ws.as_mut() {
-            let (start, zero) = (&ws.cur, &ws.trial);
-            let less_violated = zero.viol_l1 < start.viol_l1 - tol;
-            let as_violated_and_lower = zero.viol_l1 <= start.viol_l1 + tol && zero.f < start.f;
-            if less_violated || as_violated_and_lower {
-                std::mem::swap(&mut ws.cur, &mut ws.trial);
-            }
+        let ws = &mut self.ws;
+        let (start, zero) = (&ws.cur, &ws.trial);
+        let less_violated = zero.viol_l1 < start.viol_l1 - tol;
+        let as_violated_and_lower = zero.viol_l1 <= start.viol_l1 + tol && zero.f < start.f;
+        if less_violated || as_violated_and_lower {
+            std::mem::swap(&mut ws.cur, &mut ws.trial);
         }
     }
 
@@ -193,9 +183,7 @@ impl SqpClarabel {
         rho: f64,
         elastic: bool,
     ) -> bool {
-        let Some(ws) = self.ws.as_mut() else {
-            return false;
-        };
+        let ws = &mut self.ws;
         let lay = ws.lay;
         let phi0 = ws.cur.f + rho * ws.cur.viol_l1;
         let dec = ws.cur.viol_l1 - ws.cur.linearised_violation(problem, &ws.d);

@@ -83,22 +83,41 @@ pub(super) struct Workspace {
 }
 
 impl Workspace {
+    /// Buffers of `problem`'s shape; `keep` are the linear inequality rows with a finite
+    /// bound.
     pub(super) fn new(problem: &dyn NlpProblem, keep: Vec<usize>) -> Self {
-        let n = problem.num_vars();
         let lay = Layout {
-            n,
+            n: problem.num_vars(),
             m_eq: problem.a_eq().nrows(),
             m_h: problem.num_nonlinear_eq(),
             m_g: problem.num_nonlinear(),
             k_in: keep.len(),
         };
+        Self::with_layout(lay, problem.a_ineq().nrows(), keep)
+    }
+
+    /// Buffers of no problem (n = 0), which fit none (every problem has n > 0).
+    pub(super) fn empty() -> Self {
+        let lay = Layout {
+            n: 0,
+            m_eq: 0,
+            m_h: 0,
+            m_g: 0,
+            k_in: 0,
+        };
+        Self::with_layout(lay, 0, Vec::new())
+    }
+
+    fn with_layout(lay: Layout, m_in: usize, keep: Vec<usize>) -> Self {
+        let n = lay.n;
         let (ne, me) = (lay.elastic_vars(), lay.elastic_rows());
         let g0 = lay.g_row();
         let blocks = vec![(lay.m_eq..lay.m_zero(), 0..n), (g0..g0 + lay.m_g, 0..n)];
+        let point = || Point::sized(n, lay.m_g, lay.m_h, lay.m_eq, m_in);
         Self {
             lay,
-            cur: Point::new(problem),
-            trial: Point::new(problem),
+            cur: point(),
+            trial: point(),
             h: DMatrix::zeros(n, n),
             h0: DMatrix::zeros(n, n),
             a: DMatrix::zeros(lay.rows(), n),
@@ -115,7 +134,7 @@ impl Workspace {
             elastic_blocks: blocks.clone(),
             blocks,
             zqp: DVector::zeros(n),
-            yqp: Duals::zeros(lay.m_eq, problem.a_ineq().nrows(), lay.m_g, lay.m_h),
+            yqp: Duals::zeros(lay.m_eq, m_in, lay.m_g, lay.m_h),
             d: DVector::zeros(n),
             gl_cur: DVector::zeros(n),
             gl_new: DVector::zeros(n),

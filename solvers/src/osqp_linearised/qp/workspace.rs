@@ -1,0 +1,278 @@
+//! The OSQP workspace kept between calls: loaded or updated in place, the two-stage solve
+//! (eps, then eps_refine) and the mapping of OSQP's statuses.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use nalgebra::DVector;
+use truss_opt::{OptError, Result};
+
+use super::data::{QpData, Shape};
+use super::pattern::Pattern;
+use crate::osqp_linearised::OsqpLinearisedOptions;
+use crate::registry::OSQP_LINEARISED;
+
+/// What one QP gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum QpOutcome {
+    /// Solved; x and y are in the [`QpData`]. `accurate` when OSQP said Solved and the
+    /// independent check passed.
+    Solved { accurate: bool },
+    /// The constraints are inconsistent (OSQP PrimalInfeasible, exact or inaccurate).
+    Infeasible,
+    /// ADMM hit its cap (MaxIterationsReached, TimeLimitReached); x is in the [`QpData`].
+    Unconverged,
+    /// DualInfeasible (unbounded), NonConvex, NaN or a failure inside the wrapper.
+    Failure,
+}
+
+/// The OSQP workspace and the patterns it was built with.
+struct Cache {
+    shape: Shape,
+    h_pattern: Pattern,
+    a_pattern: Pattern,
+    solver: osqp::Problem,
+    /// Last dual, the next call's dual warm start.
+    y: Vec<f64>,
+}
+
+/// The reusable OSQP workspace. The osqp wrapper panics when the C library returns an error
+/// code; every call into it is guarded, a caught panic drops the workspace and reads as a
+/// [`QpOutcome::Failure`].
+#[derive(Default)]
+pub(crate) struct QpWorkspace {
+    cache: Option<Cache>,
+    h_values: Vec<f64>,
+    a_values: Vec<f64>,
+    /// Workspaces set up so far (every other QP was an in-place update).
+    pub setups: usize,
+    /// ADMM iterations since the counter was last reset.
+    pub admm_iterations: usize,
+}
+
+impl std::fmt::Debug for QpWorkspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("QpWorkspace")
+            .field("shape", &self.cache.as_ref().map(|c| c.shape))
+            .field("setups", &self.setups)
+            .finish_non_exhaustive()
+    }
+}
+
+fn guarded(f: impl FnOnce()) -> bool {
+    catch_unwind(AssertUnwindSafe(f)).is_ok()
+}
+
+impl QpWorkspace {
+    /// Load the whole QP: update the cached workspace in place when its shape matches and its
+    /// pattern covers the data, set a new one up otherwise (pattern = union with the old one,
+    /// so it only grows). H is stored dense when `dense_h`. Primal warm start `start`; dual
+    /// warm start the previous call's y. `Ok(false)` on a wrapper failure.
+    pub fn load(
+        &mut self,
+        data: &QpData,
+        dense_h: bool,
+        start: &DVector<f64>,
+        options: &OsqpLinearisedOptions,
+    ) -> Result<bool> {
+        let s = data.shape;
+        let (hm, am) = data.masks(dense_h);
+        if let Some(c) = self
+            .cache
+            .as_mut()
+            .filter(|c| c.shape == s && c.h_pattern.covers(&hm) && c.a_pattern.covers(&am))
+        {
+            c.h_pattern.gather(&data.h, &mut self.h_values);
+            c.a_pattern.gather(&data.a, &mut self.a_values);
+            let (hp, ap, solver, y) = (&c.h_pattern, &c.a_pattern, &mut c.solver, &c.y);
+            let (hv, av) = (&self.h_values, &self.a_values);
+            let ok = guarded(|| {
+                solver.update_P_A(hp.csc(hv), ap.csc(av));
+                solver.update_lin_cost(data.c.as_slice());
+                solver.update_bounds(&data.lower, &data.upper);
+                solver.warm_start(start.as_slice(), y);
+            });
+            if !ok {
+                self.cache = None;
+            }
+            return Ok(ok);
+        }
+        let (hm, am) = match self.cache.take() {
+            Some(c) if c.shape == s => (c.h_pattern.union(&hm), c.a_pattern.union(&am)),
+            _ => (hm, am),
+        };
+        let h_pattern = Pattern::from_mask(s.n, s.n, hm);
+        let a_pattern = Pattern::from_mask(s.rows(), s.n, am);
+        h_pattern.gather(&data.h, &mut self.h_values);
+        a_pattern.gather(&data.a, &mut self.a_values);
+        let settings = osqp_settings(options);
+        let (hv, av) = (&self.h_values, &self.a_values);
+        let mut built = None;
+        let ok = guarded(|| {
+            built = Some(
+                osqp::Problem::new(
+                    h_pattern.csc(hv),
+                    data.c.as_slice(),
+                    a_pattern.csc(av),
+                    &data.lower,
+                    &data.upper,
+                    &settings,
+                )
+                .map(|mut solver| {
+                    solver.warm_start_x(start.as_slice());
+                    solver
+                }),
+            );
+        });
+        match built {
+            Some(Ok(solver)) if ok => {
+                self.setups += 1;
+                self.cache = Some(Cache {
+                    shape: s,
+                    h_pattern,
+                    a_pattern,
+                    solver,
+                    y: vec![0.0; s.rows()],
+                });
+                Ok(true)
+            }
+            Some(Err(osqp::SetupError::NonConvex)) => Err(OptError::Unsupported {
+                backend: OSQP_LINEARISED.into(),
+                reason: "P is not positive semidefinite".into(),
+            }),
+            Some(Err(e)) => Err(OptError::Backend {
+                backend: OSQP_LINEARISED.into(),
+                message: e.to_string(),
+            }),
+            _ => Ok(false),
+        }
+    }
+
+    /// In-place update after [`QpWorkspace::load`] of everything that changes between the
+    /// iterations: H, c, the nonlinear rows and their bounds. False on a wrapper failure.
+    pub fn update(&mut self, data: &QpData) -> bool {
+        let Some(c) = self.cache.as_mut() else {
+            return false;
+        };
+        c.h_pattern.gather(&data.h, &mut self.h_values);
+        c.a_pattern.gather(&data.a, &mut self.a_values);
+        let (hp, ap, solver) = (&c.h_pattern, &c.a_pattern, &mut c.solver);
+        let (hv, av) = (&self.h_values, &self.a_values);
+        let ok = guarded(|| {
+            solver.update_P_A(hp.csc(hv), ap.csc(av));
+            solver.update_bounds(&data.lower, &data.upper);
+            solver.update_lin_cost(data.c.as_slice());
+        });
+        if !ok {
+            self.cache = None;
+        }
+        ok
+    }
+
+    /// Solve: first at `options.eps` with polishing, which is exact when ADMM has identified
+    /// the active set; if the result is inaccurate or fails [`QpData::error`] ≤ `qp_tol`, once
+    /// more from there at `eps_refine` (not after an ADMM cap: a tighter tolerance would not
+    /// help). x and y land in `data`.
+    pub fn solve(&mut self, data: &mut QpData, options: &OsqpLinearisedOptions) -> QpOutcome {
+        match self.run(data) {
+            QpOutcome::Solved { .. } if data.error() <= options.qp_tol => {
+                return QpOutcome::Solved { accurate: true }
+            }
+            o @ (QpOutcome::Infeasible | QpOutcome::Failure | QpOutcome::Unconverged) => return o,
+            _ => {}
+        }
+        if !self.set_eps(options.eps_refine) {
+            return QpOutcome::Failure;
+        }
+        let outcome = match self.run(data) {
+            QpOutcome::Solved { accurate } => QpOutcome::Solved {
+                accurate: accurate && data.error() <= options.qp_tol,
+            },
+            o => o,
+        };
+        if !self.set_eps(options.eps) {
+            return QpOutcome::Failure;
+        }
+        outcome
+    }
+
+    fn set_eps(&mut self, eps: f64) -> bool {
+        let Some(c) = self.cache.as_mut() else {
+            return false;
+        };
+        let solver = &mut c.solver;
+        let ok = guarded(|| {
+            solver.update_eps_abs(eps);
+            solver.update_eps_rel(eps);
+        });
+        if !ok {
+            self.cache = None;
+        }
+        ok
+    }
+
+    /// One OSQP run at the tolerances in force.
+    fn run(&mut self, data: &mut QpData) -> QpOutcome {
+        let Some(c) = self.cache.as_mut() else {
+            return QpOutcome::Failure;
+        };
+        let (x, y) = (&mut data.x, &mut data.y);
+        let solver = &mut c.solver;
+        let mut result = (QpOutcome::Failure, 0);
+        let ok = guarded(|| {
+            let status = solver.solve();
+            let iterations = status.iter() as usize;
+            let mut copy = |sol: &osqp::Solution| {
+                x.copy_from_slice(sol.x());
+                y.copy_from_slice(sol.y());
+            };
+            let outcome = match &status {
+                osqp::Status::Solved(sol) => {
+                    copy(sol);
+                    QpOutcome::Solved { accurate: true }
+                }
+                osqp::Status::SolvedInaccurate(sol) => {
+                    copy(sol);
+                    QpOutcome::Solved { accurate: false }
+                }
+                osqp::Status::MaxIterationsReached(sol) | osqp::Status::TimeLimitReached(sol) => {
+                    copy(sol);
+                    QpOutcome::Unconverged
+                }
+                osqp::Status::PrimalInfeasible(_) | osqp::Status::PrimalInfeasibleInaccurate(_) => {
+                    QpOutcome::Infeasible
+                }
+                _ => QpOutcome::Failure,
+            };
+            result = (outcome, iterations);
+        });
+        let (mut outcome, iterations) = result;
+        self.admm_iterations += iterations;
+        let finite = x.iter().chain(y.iter()).all(|v| v.is_finite());
+        if !ok || (!finite && matches!(outcome, QpOutcome::Solved { .. } | QpOutcome::Unconverged))
+        {
+            outcome = QpOutcome::Failure;
+        }
+        match (outcome, self.cache.as_mut()) {
+            (QpOutcome::Failure, _) => self.cache = None,
+            (_, Some(c)) => c.y.copy_from_slice(y),
+            (_, None) => {}
+        }
+        outcome
+    }
+}
+
+fn osqp_settings(o: &OsqpLinearisedOptions) -> osqp::Settings {
+    osqp::Settings::default()
+        .verbose(false)
+        .eps_abs(o.eps)
+        .eps_rel(o.eps)
+        .eps_prim_inf(o.eps_inf)
+        .eps_dual_inf(o.eps_inf)
+        .max_iter(o.admm_max_iter)
+        .polish(true)
+        .polish_refine_iter(10)
+        .warm_start(true)
+        // A fixed interval: the default (a fraction of the measured setup time) makes the
+        // iterates depend on the machine's timing.
+        .adaptive_rho_interval(Some(25))
+}

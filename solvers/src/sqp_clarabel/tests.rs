@@ -1,0 +1,420 @@
+//! Tests of the sqp-clarabel backend: truss steps against the KKT oracle, classical problems, statuses and reuse.
+
+use super::*;
+use nalgebra::DMatrix;
+use truss_opt::{GenericNlp, KktOracle, Problem, Status, StepInput};
+
+fn solver() -> SqpClarabel {
+    SqpClarabel::new(SolverSettings::default())
+}
+
+fn v(x: &[f64]) -> DVector<f64> {
+    DVector::from_column_slice(x)
+}
+
+/// The paper's step at the testbed's nominal pose, target velocity (0.02, 0.01) m/s.
+fn nominal_step(truss: &truss_model::Truss, failed: Vec<usize>, barrier: bool) -> Problem<'_> {
+    let mut problem = Problem::paper(truss, failed);
+    if !barrier {
+        problem.remove("barrier");
+    }
+    let input = StepInput::new(truss.nominal_pose().clone(), v(&[0.02, 0.01]));
+    assert!(problem.set_state(&input).is_ok());
+    problem
+}
+
+#[test]
+fn equality_only_truss_step_matches_the_kkt_oracle() {
+    let truss = truss_model::testbed_2d();
+    let problem = nominal_step(&truss, vec![0], false);
+    let ours = solver().solve(&problem, None).expect("solve");
+    let exact = KktOracle::new().solve(&problem, None).expect("oracle");
+    assert_eq!(ours.status, Status::Solved);
+    assert_eq!(exact.status, Status::Solved);
+    // Linear-only: the first QP is the problem.
+    assert_eq!(ours.iterations, 1);
+    // 1e-6 (the brief's bound): Clarabel is asked for residuals of 1e-10 and P is
+    // well conditioned on the null space at the nominal pose, so z errors are ~1e-9.
+    let dz = (&ours.z - &exact.z).amax();
+    assert!(dz <= 1e-6, "z differs by {dz:e}");
+    let rel = (ours.objective - exact.objective).abs() / exact.objective.abs().max(1e-12);
+    assert!(
+        rel <= 1e-6,
+        "objective {} vs {}",
+        ours.objective,
+        exact.objective
+    );
+    // Multipliers agree with the oracle's (sign convention of solution.rs).
+    let (ym, ye) = (
+        ours.multipliers.expect("duals"),
+        exact.multipliers.expect("duals"),
+    );
+    assert!((&ym.eq - &ye.eq).amax() <= 1e-6, "{} vs {}", ym.eq, ye.eq);
+}
+
+#[test]
+fn barrier_holds_on_a_sweep_that_reaches_the_rigidity_boundary() {
+    // Drive the target of the testbed along +x at 0.05 m/s with Euler updates
+    // x ← x + Δt ẋ, warm-starting from the previous ẋ, until the barrier has been active
+    // for five steps (σ_crit falls from 0.76 at the nominal pose to 0.17 at step 55, where
+    // the barrier first binds).
+    let truss = truss_model::testbed_2d();
+    let mut s = solver();
+    let mut x = truss.nominal_pose().clone();
+    let mut warm: Option<DVector<f64>> = None;
+    let mut active_steps = 0;
+    for step in 0..120 {
+        let mut problem = Problem::paper(&truss, vec![]);
+        let input = StepInput::new(x.clone(), v(&[0.05, 0.0]));
+        assert!(problem.set_state(&input).is_ok());
+        let sol = s.solve(&problem, warm.as_ref()).expect("solve");
+        assert_eq!(sol.status, Status::Solved, "step {step}");
+        // The framework's own σ recomputation (verify_tol = 1e-6).
+        assert!(sol.violation_of("barrier").unwrap_or(f64::INFINITY) <= 1e-6);
+        // DTCBF recomputed here: h(x⁺) ≥ (1 − α) h(x_k) − 1e-6 with α = 0.2, σ_min = 0.05.
+        let h_now = truss.sigma_crit(&x).expect("σ") - 0.05;
+        let x_next = &x + &sol.xdot * 0.5;
+        let h_next = truss.sigma_crit(&x_next).expect("σ") - 0.05;
+        assert!(
+            h_next >= 0.8 * h_now - 1e-6,
+            "step {step}: {h_next} < 0.8·{h_now}"
+        );
+        let y = sol.multipliers.as_ref().map_or(0.0, |m| m.nonlinear.amax());
+        if y > 1e-3 {
+            // Active: the bound holds with equality (to the feasibility tolerance).
+            assert!((h_next - 0.8 * h_now).abs() <= 1e-6, "step {step}");
+            active_steps += 1;
+            if active_steps == 5 {
+                return;
+            }
+        }
+        x = x_next;
+        warm = Some(sol.z.clone());
+    }
+    panic!("the barrier never became active ({active_steps} active steps)");
+}
+
+#[test]
+fn five_broken_rollers_are_infeasible() {
+    let truss = truss_model::testbed_2d();
+    let problem = nominal_step(&truss, vec![0, 1, 2, 3, 4], true);
+    let sol = solver().solve(&problem, None).expect("solve");
+    assert_eq!(sol.status, Status::Infeasible);
+    let problem = nominal_step(&truss, vec![0, 1, 2, 3, 4], false);
+    let sol = solver().solve(&problem, None).expect("solve");
+    assert_eq!(sol.status, Status::Infeasible);
+}
+
+#[test]
+fn hs21_linear_problem_in_one_qp() {
+    // min 0.01x₁² + x₂² − 100 s.t. 10x₁ − x₂ ≥ 10, 2 ≤ x₁ ≤ 50, −50 ≤ x₂ ≤ 50.
+    let p = DMatrix::from_diagonal(&v(&[0.02, 2.0]));
+    let nlp = GenericNlp::new(2)
+        .quadratic(p, DVector::zeros(2))
+        .and_then(|g| g.inequalities(DMatrix::from_row_slice(1, 2, &[-10.0, 1.0]), v(&[-10.0])))
+        .and_then(|g| g.bounds(&[2.0, -50.0], &[50.0, 50.0]))
+        .expect("hs21");
+    let (raw, viol) = solver()
+        .solve_generic(&nlp, &v(&[-1.0, -1.0]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    assert_eq!(raw.iterations, 1);
+    assert!(viol <= 1e-7);
+    let f = nlp.total_objective(&raw.z).expect("f") - 100.0;
+    // Objective to 1e-8 absolute (Clarabel's gap tolerance is 1e-11), x to 1e-6.
+    assert!((f + 99.96).abs() < 1e-8, "{f}");
+    assert!((&raw.z - v(&[2.0, 0.0])).amax() < 1e-6, "{}", raw.z);
+}
+
+#[test]
+fn hs35_quadratic_problem() {
+    let p = DMatrix::from_row_slice(3, 3, &[4.0, 2.0, 2.0, 2.0, 4.0, 0.0, 2.0, 0.0, 2.0]);
+    let nlp = GenericNlp::new(3)
+        .quadratic(p, v(&[-8.0, -6.0, -4.0]))
+        .and_then(|g| g.inequalities(DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 2.0]), v(&[3.0])))
+        .and_then(|g| g.bounds(&[0.0; 3], &[f64::INFINITY; 3]))
+        .expect("hs35");
+    let (raw, viol) = solver()
+        .solve_generic(&nlp, &v(&[0.5, 0.5, 0.5]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    assert_eq!(raw.iterations, 1);
+    assert!(viol <= 1e-7);
+    let f = nlp.total_objective(&raw.z).expect("f") + 9.0;
+    assert!((f - 1.0 / 9.0).abs() < 1e-8, "{f}");
+    assert!((&raw.z - v(&[4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0])).amax() < 1e-6);
+}
+
+fn hs71() -> GenericNlp {
+    GenericNlp::new(4)
+        .bounds(&[1.0; 4], &[5.0; 4])
+        .expect("bounds")
+        .nonlinear_objective_fn(Box::new(|x, grad| {
+            let s = x[0] + x[1] + x[2];
+            grad[0] = x[3] * s + x[0] * x[3];
+            grad[1] = x[0] * x[3];
+            grad[2] = x[0] * x[3] + 1.0;
+            grad[3] = x[0] * s;
+            x[0] * x[3] * s + x[2]
+        }))
+        .nonlinear_inequalities(
+            1,
+            Box::new(|x, g, jac| {
+                g[0] = x[0] * x[1] * x[2] * x[3] - 25.0;
+                jac[(0, 0)] = x[1] * x[2] * x[3];
+                jac[(0, 1)] = x[0] * x[2] * x[3];
+                jac[(0, 2)] = x[0] * x[1] * x[3];
+                jac[(0, 3)] = x[0] * x[1] * x[2];
+            }),
+        )
+        .nonlinear_equalities(
+            1,
+            Box::new(|x, h, jac| {
+                h[0] = x.norm_squared() - 40.0;
+                for i in 0..4 {
+                    jac[(0, i)] = 2.0 * x[i];
+                }
+            }),
+        )
+}
+
+#[test]
+fn hs71_nonlinear_problem() {
+    let nlp = hs71();
+    let (raw, viol) = solver()
+        .solve_generic(&nlp, &v(&[1.0, 5.0, 5.0, 1.0]))
+        .expect("solve");
+    assert_eq!(
+        raw.status,
+        Status::Solved,
+        "after {} iterations",
+        raw.iterations
+    );
+    assert!(viol <= 1e-7);
+    let f = nlp.total_objective(&raw.z).expect("f");
+    // Reference values to 8 digits (HS collection): f to 1e-6, x to 1e-5.
+    assert!((f - 17.0140173).abs() < 1e-6, "{f}");
+    let x_ref = v(&[1.0, 4.7429994, 3.8211503, 1.3794082]);
+    assert!((&raw.z - x_ref).amax() < 1e-5, "{}", raw.z);
+    assert!(
+        raw.iterations > 1 && raw.iterations < 30,
+        "{}",
+        raw.iterations
+    );
+}
+
+#[test]
+fn nan_from_a_callback_is_a_numerical_failure() {
+    let nlp = GenericNlp::new(2).nonlinear_inequalities(
+        1,
+        Box::new(|_, g, _| {
+            g[0] = f64::NAN;
+        }),
+    );
+    let (raw, _) = solver()
+        .solve_generic(&nlp, &v(&[0.0, 0.0]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::NumericalFailure);
+    assert_eq!(raw.z.len(), 2);
+}
+
+#[test]
+fn warm_and_cold_starts_agree_and_the_setup_is_reused() {
+    let truss = truss_model::testbed_2d();
+    let problem = nominal_step(&truss, vec![0], true);
+    let mut s = solver();
+    let cold = s.solve(&problem, None).expect("cold");
+    let setups = s.clarabel_setups();
+    let warm = s.solve(&problem, Some(&cold.z)).expect("warm");
+    assert_eq!(cold.status, Status::Solved);
+    assert_eq!(warm.status, Status::Solved);
+    // Same problem, same pattern: no new Clarabel setup.
+    assert_eq!(s.clarabel_setups(), setups);
+    assert!((&cold.z - &warm.z).amax() <= 1e-6);
+    let rel = (cold.objective - warm.objective).abs() / cold.objective.abs();
+    assert!(rel <= 1e-6);
+}
+
+#[test]
+fn unconstrained_rosenbrock_converges() {
+    // No rows at all (Clarabel with an empty A); P = 0, so B₀ = I.
+    let nlp = GenericNlp::new(2).nonlinear_objective_fn(Box::new(|x, g| {
+        g[0] = -2.0 * (1.0 - x[0]) - 400.0 * x[0] * (x[1] - x[0] * x[0]);
+        g[1] = 200.0 * (x[1] - x[0] * x[0]);
+        (1.0 - x[0]).powi(2) + 100.0 * (x[1] - x[0] * x[0]).powi(2)
+    }));
+    let (raw, _) = solver()
+        .solve_generic(&nlp, &v(&[-1.2, 1.0]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    // ‖∇f‖∞ ≤ 1e-7 near (1, 1), where ∇²f has eigenvalues ≥ 0.4: |x − x*| ≲ 3e-7.
+    assert!((&raw.z - v(&[1.0, 1.0])).amax() < 1e-6, "{}", raw.z);
+}
+
+#[test]
+fn infinite_bounds_are_dropped_and_minus_infinity_is_infeasible() {
+    let p = DMatrix::identity(1, 1);
+    let a = DMatrix::from_row_slice(2, 1, &[1.0, -1.0]);
+    let nlp = GenericNlp::new(1)
+        .quadratic(p.clone(), v(&[-1.0]))
+        .and_then(|g| g.inequalities(a.clone(), v(&[f64::INFINITY, 0.5])))
+        .expect("nlp");
+    let (raw, _) = solver().solve_generic(&nlp, &v(&[0.0])).expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    assert!((raw.z[0] - 1.0).abs() < 1e-8);
+    let bad = GenericNlp::new(1)
+        .quadratic(p, v(&[-1.0]))
+        .and_then(|g| g.inequalities(a, v(&[f64::NEG_INFINITY, 0.5])))
+        .expect("nlp");
+    let (raw, _) = solver().solve_generic(&bad, &v(&[0.0])).expect("solve");
+    assert_eq!(raw.status, Status::Infeasible);
+}
+
+#[test]
+fn inconsistent_inequalities_and_an_unbounded_lp_are_not_solved() {
+    // x ≤ −1 and x ≥ 1: Clarabel's certificate on the only QP.
+    let nlp = GenericNlp::new(1)
+        .quadratic(DMatrix::identity(1, 1), v(&[0.0]))
+        .and_then(|g| {
+            g.inequalities(
+                DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
+                v(&[-1.0, -1.0]),
+            )
+        })
+        .expect("nlp");
+    let (raw, _) = solver().solve_generic(&nlp, &v(&[0.0])).expect("solve");
+    assert_eq!(raw.status, Status::Infeasible);
+    // min x s.t. x ≤ 1: unbounded below, which no status names; never Solved.
+    let lp = GenericNlp::new(1)
+        .quadratic(DMatrix::zeros(1, 1), v(&[1.0]))
+        .and_then(|g| g.inequalities(DMatrix::from_row_slice(1, 1, &[1.0]), v(&[1.0])))
+        .expect("lp");
+    let (raw, _) = solver().solve_generic(&lp, &v(&[0.0])).expect("solve");
+    assert_eq!(raw.status, Status::NumericalFailure);
+}
+
+#[test]
+fn nonlinear_rows_that_cannot_hold_with_the_linear_ones_are_infeasible() {
+    // x² + y² ≤ 1 and x ≥ 2: the elastic QP keeps a positive slack at (2, 0).
+    let nlp = GenericNlp::new(2)
+        .quadratic(DMatrix::identity(2, 2), DVector::zeros(2))
+        .and_then(|g| g.inequalities(DMatrix::from_row_slice(1, 2, &[-1.0, 0.0]), v(&[-2.0])))
+        .expect("nlp")
+        .nonlinear_inequalities(
+            1,
+            Box::new(|x, g, j| {
+                g[0] = 1.0 - x.norm_squared();
+                j[(0, 0)] = -2.0 * x[0];
+                j[(0, 1)] = -2.0 * x[1];
+            }),
+        );
+    let (raw, _) = solver()
+        .solve_generic(&nlp, &v(&[0.0, 0.0]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Infeasible);
+}
+
+#[test]
+fn active_nonlinear_inequality_and_equality() {
+    // min (x − 2)² + (y − 1)² s.t. x² + y² ≤ 1: x* = (2, 1)/√5, y_g = √5 − 1 (from
+    // 2(x − c) = −2λx at the boundary), and min x + y s.t. x² + y² = 2: (−1, −1).
+    let disc = GenericNlp::new(2)
+        .quadratic(DMatrix::identity(2, 2) * 2.0, v(&[-4.0, -2.0]))
+        .expect("disc")
+        .nonlinear_inequalities(
+            1,
+            Box::new(|x, g, j| {
+                g[0] = 1.0 - x.norm_squared();
+                j[(0, 0)] = -2.0 * x[0];
+                j[(0, 1)] = -2.0 * x[1];
+            }),
+        );
+    let (raw, _) = solver()
+        .solve_generic(&disc, &v(&[0.0, 0.0]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    let r5 = 5f64.sqrt();
+    assert!(
+        (&raw.z - v(&[2.0 / r5, 1.0 / r5])).amax() < 1e-7,
+        "{}",
+        raw.z
+    );
+    let y = raw.multipliers.expect("duals").nonlinear[0];
+    assert!((y - (r5 - 1.0)).abs() < 1e-6, "{y}");
+    let circle = GenericNlp::new(2)
+        .quadratic(DMatrix::zeros(2, 2), v(&[1.0, 1.0]))
+        .expect("circle")
+        .nonlinear_equalities(
+            1,
+            Box::new(|x, h, j| {
+                h[0] = x.norm_squared() - 2.0;
+                j[(0, 0)] = 2.0 * x[0];
+                j[(0, 1)] = 2.0 * x[1];
+            }),
+        );
+    let (raw, _) = solver()
+        .solve_generic(&circle, &v(&[0.5, -0.2]))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    assert!((&raw.z - v(&[-1.0, -1.0])).amax() < 1e-6, "{}", raw.z);
+}
+
+/// Regression: an octahedron step with rollers 3 and 6 broken whose motion needs
+/// |ẋ| ≈ 2.4 m/s; no ẋ satisfying the linear rows keeps σ_crit(x⁺) ≥ 0.789 (a random
+/// search over the 3-dimensional feasible affine set found at most 0.536). The QP
+/// multipliers grew without bound (|y| → 1e19) and the SQP hit the iteration cap; the
+/// elastic switch on large multipliers and the stall rule end it as Infeasible with the
+/// linear rows holding.
+#[test]
+fn a_barrier_that_cannot_hold_is_infeasible_not_an_iteration_limit() {
+    let truss = truss_model::octahedron_3d();
+    let x = v(&[
+        0.0,
+        0.0,
+        0.1,
+        0.9737214253132929,
+        0.0,
+        0.1,
+        0.5433666783988896,
+        0.866312113576324,
+        0.1,
+        0.48241520954121614,
+        -0.31542465122164737,
+        0.9306081823523678,
+        -0.00877803828993607,
+        0.5980632577867895,
+        0.8811823551405452,
+        0.9677919397186158,
+        0.5348708756780649,
+        0.9630730263847714,
+    ]);
+    let velocity = v(&[
+        0.004939210213487363,
+        -0.000195989072684697,
+        -0.016524614069693373,
+    ]);
+    let mut problem = Problem::paper(&truss, vec![2, 5]);
+    assert!(problem.set_state(&StepInput::new(x, velocity)).is_ok());
+    let sol = solver().solve(&problem, None).expect("solve");
+    assert_eq!(sol.status, Status::Infeasible);
+    for piece in ["motion", "rigid-body", "loop-closure", "broken-rollers"] {
+        assert!(
+            sol.violation_of(piece).unwrap_or(f64::INFINITY) <= 1e-7,
+            "{piece}"
+        );
+    }
+}
+
+#[test]
+fn an_overshooting_step_is_cut_by_the_merit_line_search() {
+    // min cosh(x) from x = 10 with B₀ = I: the first QP step is −sinh(10) ≈ −1.1e4, where
+    // cosh overflows; full steps never settle, Armijo backtracking does.
+    let nlp = GenericNlp::new(1).nonlinear_objective_fn(Box::new(|x, g| {
+        g[0] = x[0].sinh();
+        x[0].cosh()
+    }));
+    let (raw, _) = solver().solve_generic(&nlp, &v(&[10.0])).expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    // |sinh x| ≤ 1e-7 at the end: |x| ≤ 1e-7.
+    assert!(raw.z[0].abs() <= 1e-7, "{}", raw.z[0]);
+}
