@@ -69,8 +69,7 @@ pub struct AlOptions {
     /// objective's curvature. Default 0.1: a weak first penalty makes the first inner
     /// minimiser (nearly) that of the objective alone, whatever the start, so that warm and
     /// cold starts follow the same path to the same local optimum of the nonconvex barrier
-    /// problem (with 10 or 1, the conformance property `warm_equals_cold` found a split
-    /// within 256–768 cases; with 0.1, none in 768).
+    /// problem (docs/solvers/argmin.md has the conformance runs behind the value).
     pub rho_init: f64,
     /// Factor by which ρ grows when V does not drop by `decrease`. Default 10.
     pub rho_growth: f64,

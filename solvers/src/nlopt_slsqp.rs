@@ -10,8 +10,8 @@
 //! by an equivalent full-rank system when it has redundant rows (see `layout`).
 //!
 //! **Hessian scaling.** SLSQP's BFGS model of the Lagrangian's Hessian starts at the identity,
-//! so on a quadratic objective it spends about one iteration per variable learning P (15, 28,
-//! 50 iterations on strips of 5, 11, 21 triangles). When the objective is exactly quadratic
+//! so on a quadratic objective it spends about one iteration per variable learning P (numbers
+//! in docs/solvers/nlopt-slsqp.md). When the objective is exactly quadratic
 //! and there are no bounds (every truss step), SLSQP is handed w = Lᵀz with L Lᵀ =
 //! P + ρ A_eqᵀA_eq + εI, for which the identity is the exact reduced Hessian: equality-only
 //! steps then converge in 2 iterations at any size. The optimum is unchanged (a linear change
@@ -29,11 +29,9 @@
 //!    does the same). Otherwise the whole problem is solved with the iterations left.
 //! 3. Starts on nonconvex problems: with nonlinear rows (the barrier) there are several local
 //!    optima, and a warm start from the previous step's z can land in a different one than
-//!    z = 0 (octahedron-chain-2 near the boundary: −0.0160 from zero, −0.1437 warm; a drifted
-//!    testbed pose: 0.0949 from zero, 11.9 from the warm start's basin). Steps 4–5 therefore
-//!    run from z = 0 first, the documented default start (docs/conventions.md §6) ("from a zero start SLSQP found the best of 30
-//!    random starts"), and from the given start only when that does not solve and no callback
-//!    failed. The command is then a function of the state alone, and warm and cold solves
+//!    z = 0 (examples in docs/solvers/nlopt-slsqp.md). Steps 4–5 therefore run from z = 0
+//!    first, the documented default start (docs/conventions.md §6), and from the given start
+//!    only when that does not solve and no callback failed. The command is then a function of the state alone, and warm and cold solves
 //!    agree whenever the zero start solves. Problems without nonlinear rows are convex and
 //!    start from `start` as given.
 //! 4. SLSQP (start clamped into the bounds). Stopping: |Δf| < `FTOL_ABS` or relative

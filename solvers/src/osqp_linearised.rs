@@ -30,16 +30,13 @@
 //!
 //! **Proximal metric W_k.** The linearisation drops the curvature of g. Near the rigidity
 //! boundary that curvature dominates: P = 2RᵀR is smallest exactly along the critical singular
-//! direction, so the plain iteration (W = 0) overshoots along the curved constraint and zigzags
-//! (on a testbed sweep it hit the 100-QP cap). W_k models the dropped term Σ_j y_j ∇²c_j
+//! direction, so the plain iteration (W = 0) overshoots along the curved constraint and
+//! zigzags. W_k models the dropped term Σ_j y_j ∇²c_j
 //! (y: the QP's multipliers): H_k = P + W_k is updated after every accepted step s by Powell's
 //! damped BFGS formula with y_L = P s + (J(z + s) − J(z))ᵀy, starting from W_0 = 0
 //! (`model::CurvatureMetric`). It costs no extra evaluations, keeps H positive semidefinite (a
-//! convex QP), and gives superlinear convergence. (A first version estimated W by forward
-//! differences on the null space of A_eq, clipped to its convex part: faster per iteration on
-//! the testbed but r = dim null(A_eq) evaluations per QP — 60 on strip-31, 16 s a step — and
-//! its clipping biased the model, so that strip-31 took 63 QPs; damped BFGS takes 21.) The
-//! proximal terms vanish at a fixed point, so they change the path, not the solution.
+//! convex QP), and gives superlinear convergence (docs/solvers/osqp-linearised.md compares it
+//! with a finite-difference model). The proximal terms vanish at a fixed point, so they change the path, not the solution.
 //!
 //! **Safeguard: ℓ1-merit line search with a Levenberg–Marquardt weight ρ.** With
 //! φ = F + μV (V the sum of all constraint violations; μ = 1.1‖y‖∞ at a feasible z_k, else by

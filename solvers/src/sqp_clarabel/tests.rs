@@ -33,7 +33,7 @@ fn equality_only_truss_step_matches_the_kkt_oracle() {
     assert_eq!(exact.status, Status::Solved);
     // Linear-only: the first QP is the problem.
     assert_eq!(ours.iterations, 1);
-    // 1e-6 (the brief's bound): Clarabel is asked for residuals of 1e-10 and P is
+    // 1e-6: Clarabel is asked for residuals of 1e-10 and P is
     // well conditioned on the null space at the nominal pose, so z errors are ~1e-9.
     let dz = (&ours.z - &exact.z).amax();
     assert!(dz <= 1e-6, "z differs by {dz:e}");
