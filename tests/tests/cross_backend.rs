@@ -17,17 +17,17 @@ fn pair(a: &'static str, b: &'static str) {
 
 #[test]
 fn sqp_clarabel_agrees_with_nlopt_slsqp() {
-    pair("sqp-clarabel", "nlopt-slsqp");
+    pair(solvers::SQP_CLARABEL, solvers::NLOPT_SLSQP);
 }
 
 #[test]
 fn osqp_linearised_agrees_with_sqp_clarabel() {
-    pair("osqp-linearised", "sqp-clarabel");
+    pair(solvers::OSQP_LINEARISED, solvers::SQP_CLARABEL);
 }
 
 #[test]
 fn argmin_agrees_with_nlopt_slsqp() {
-    pair("argmin", "nlopt-slsqp");
+    pair(solvers::ARGMIN, solvers::NLOPT_SLSQP);
 }
 
 #[test]

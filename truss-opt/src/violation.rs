@@ -34,71 +34,61 @@ impl Violation {
         Self::default()
     }
 
-    /// Add one row's violation v ≥ 0 (NaN counts as +∞).
-    fn add(&mut self, v: f64) {
-        let v = if v.is_nan() { f64::INFINITY } else { v };
-        self.sum += v;
-        self.max = self.max.max(v);
+    /// Add one row per value, its violation `measure(value)` (NaN counts as +∞).
+    fn rows<T: Borrow<f64>>(
+        mut self,
+        values: impl IntoIterator<Item = T>,
+        measure: impl Fn(f64) -> f64,
+    ) -> Self {
+        for v in values {
+            let v = measure(*v.borrow());
+            let v = if v.is_nan() { f64::INFINITY } else { v };
+            self.sum += v;
+            self.max = self.max.max(v);
+        }
+        self
     }
 
     /// Add equality rows r = 0 by their residuals: |r| each.
-    pub fn equalities<T: Borrow<f64>>(mut self, residuals: impl IntoIterator<Item = T>) -> Self {
-        for r in residuals {
-            self.add(r.borrow().abs());
-        }
-        self
+    pub fn equalities<T: Borrow<f64>>(self, residuals: impl IntoIterator<Item = T>) -> Self {
+        self.rows(residuals, f64::abs)
     }
 
     /// Add inequality rows r ≤ 0 by their residuals (e.g. r = A z − b): r⁺ each.
-    pub fn at_most_zero<T: Borrow<f64>>(mut self, residuals: impl IntoIterator<Item = T>) -> Self {
-        for r in residuals {
-            let r = *r.borrow();
-            self.add(if r.is_nan() { r } else { r.max(0.0) });
-        }
-        self
+    pub fn at_most_zero<T: Borrow<f64>>(self, residuals: impl IntoIterator<Item = T>) -> Self {
+        self.rows(residuals, |r| if r.is_nan() { r } else { r.max(0.0) })
     }
 
     /// Add inequality rows g ≥ 0 by their values: (−g)⁺ each.
-    pub fn at_least_zero<T: Borrow<f64>>(mut self, values: impl IntoIterator<Item = T>) -> Self {
-        for g in values {
-            let g = *g.borrow();
-            self.add(if g.is_nan() { g } else { (-g).max(0.0) });
-        }
-        self
+    pub fn at_least_zero<T: Borrow<f64>>(self, values: impl IntoIterator<Item = T>) -> Self {
+        self.rows(values, |g| if g.is_nan() { g } else { (-g).max(0.0) })
     }
 
     /// Add nonlinear inequality rows g ≥ 0 by the values a callback returned: (−g)⁺ each,
     /// and +∞ for a non-finite value (a callback that returns ±∞ has failed).
     pub fn nonlinear_at_least_zero<T: Borrow<f64>>(
-        mut self,
+        self,
         values: impl IntoIterator<Item = T>,
     ) -> Self {
-        for g in values {
-            let g = *g.borrow();
-            self.add(if g.is_finite() {
+        self.rows(values, |g| {
+            if g.is_finite() {
                 (-g).max(0.0)
             } else {
                 f64::INFINITY
-            });
-        }
-        self
+            }
+        })
     }
 
     /// Add nonlinear equality rows h = 0 by the values a callback returned: |h| each, and +∞
     /// for a non-finite value.
-    pub fn nonlinear_equalities<T: Borrow<f64>>(
-        mut self,
-        values: impl IntoIterator<Item = T>,
-    ) -> Self {
-        for h in values {
-            let h = *h.borrow();
-            self.add(if h.is_finite() {
+    pub fn nonlinear_equalities<T: Borrow<f64>>(self, values: impl IntoIterator<Item = T>) -> Self {
+        self.rows(values, |h| {
+            if h.is_finite() {
                 h.abs()
             } else {
                 f64::INFINITY
-            });
-        }
-        self
+            }
+        })
     }
 
     /// Both sets of rows: sums added, maxima combined.

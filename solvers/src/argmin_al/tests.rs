@@ -57,7 +57,7 @@ fn equality_only_step_matches_the_kkt_oracle() {
     let sol = s.solve(&problem, None).expect("solve");
     assert_eq!(sol.status, Status::Solved);
     // The Newton polish solves the reduced quadratic exactly: only rounding (‖P‖ ~ 1,
-    // cond(NᵀPN) ≲ 1e3) separates the two, far below the brief's 1e-6.
+    // cond(NᵀPN) ≲ 1e3) separates the two, far below the 1e-6 asked of every backend.
     let dz = (&sol.z - &exact.z).amax();
     assert!(dz <= 1e-9, "z differs by {dz:e}");
     let rel = (sol.objective - exact.objective).abs() / exact.objective.abs().max(1e-12);

@@ -50,7 +50,7 @@ fn equality_only_step_matches_kkt_oracle() -> Result<()> {
     let exact = KktOracle::new().solve(&problem, None)?;
     assert_eq!(exact.status, Status::Solved);
     assert_eq!(ours.status, Status::Solved, "{ours:?}");
-    // z to 1e-6 (m/s): the brief's bound; SLSQP's final steps are superlinear, so the
+    // z to 1e-6 (m/s), as asked of every backend; SLSQP's final steps are superlinear, so the
     // stop on |Δf| < 1e-14 leaves an error far below it.
     let dz = (&ours.z - &exact.z).amax();
     assert!(dz <= 1e-6, "|Δz| = {dz:e}");

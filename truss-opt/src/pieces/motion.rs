@@ -3,7 +3,7 @@
 use super::check_axes;
 use crate::{ConstraintSet, LinearRowsMut, Result, RowCounts, StepContext, VarLayout};
 
-/// Hard motion constraint on selected axes of the target vertex: ṗ_target[a] = b_move[a]
+/// Hard motion constraint on selected axes of the target vertex: ṗ_target\[a\] = b_move\[a\]
 /// (m/s) for each axis a. The velocity is read from the step input.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Motion {

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use super::{check_axes, Motion};
 use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
 
-/// ṗ_target[a] − s_a = b_move[a] with objective term w·‖s‖² (w in (s/m)², default 1e4).
+/// ṗ_target\[a\] − s_a = b_move\[a\] with objective term w·‖s‖² (w in (s/m)², default 1e4).
 /// Use it instead of [`Motion`], not with it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SoftMotion {
