@@ -134,7 +134,7 @@ impl Solution {
                 }
             })
             .fold(0.0, f64::max);
-        let status = if raw.status.is_solved() && !(max_violation <= tol) {
+        let status = if raw.status.is_solved() && (max_violation.is_nan() || max_violation > tol) {
             Status::ConstraintViolation
         } else {
             raw.status

@@ -91,7 +91,8 @@ pub trait NlpSolver: Send {
         }
         let mut raw = self.solve_raw(problem, start)?;
         let v = problem.max_violation(&raw.z)?;
-        if raw.status.is_solved() && !(v <= self.settings().verify_tol) {
+        let tol = self.settings().verify_tol;
+        if raw.status.is_solved() && (v.is_nan() || v > tol) {
             raw.status = crate::Status::ConstraintViolation;
         }
         Ok((raw, v))

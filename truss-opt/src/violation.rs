@@ -107,9 +107,9 @@ mod tests {
     #[test]
     fn each_kind_of_row_is_measured_by_its_own_rule() {
         let v = Violation::new()
-            .equalities(&[-2.0, 0.5])
-            .at_most_zero(&[1.0, -3.0, f64::NEG_INFINITY])
-            .at_least_zero(&[-0.25, 4.0, f64::INFINITY]);
+            .equalities([-2.0, 0.5])
+            .at_most_zero([1.0, -3.0, f64::NEG_INFINITY])
+            .at_least_zero([-0.25, 4.0, f64::INFINITY]);
         assert_eq!(v.sum, 2.0 + 0.5 + 1.0 + 0.25);
         assert_eq!(v.max, 2.0);
     }
@@ -118,25 +118,25 @@ mod tests {
     fn nan_counts_as_infinitely_violated_on_every_kind_of_row() {
         let nan = [f64::NAN];
         for v in [
-            Violation::new().equalities(&nan),
-            Violation::new().at_most_zero(&nan),
-            Violation::new().at_least_zero(&nan),
-            Violation::new().nonlinear_at_least_zero(&nan),
-            Violation::new().nonlinear_equalities(&nan),
+            Violation::new().equalities(nan),
+            Violation::new().at_most_zero(nan),
+            Violation::new().at_least_zero(nan),
+            Violation::new().nonlinear_at_least_zero(nan),
+            Violation::new().nonlinear_equalities(nan),
         ] {
             assert_eq!(v.max, f64::INFINITY);
             assert_eq!(v.sum, f64::INFINITY);
         }
         // A NaN before or after finite rows is not dropped by the maximum.
-        let v = Violation::new().equalities(&[1.0, f64::NAN, 2.0]);
+        let v = Violation::new().equalities([1.0, f64::NAN, 2.0]);
         assert_eq!(v.max, f64::INFINITY);
     }
 
     #[test]
     fn a_non_finite_callback_value_is_violated() {
-        let v = Violation::new().nonlinear_at_least_zero(&[f64::INFINITY]);
+        let v = Violation::new().nonlinear_at_least_zero([f64::INFINITY]);
         assert_eq!(v.max, f64::INFINITY);
-        let v = Violation::new().nonlinear_equalities(&[f64::NEG_INFINITY]);
+        let v = Violation::new().nonlinear_equalities([f64::NEG_INFINITY]);
         assert_eq!(v.max, f64::INFINITY);
     }
 }

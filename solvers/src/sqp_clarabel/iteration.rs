@@ -2,6 +2,8 @@
 //! subproblem, the penalty, the line search, the quasi-Newton update, and the termination
 //! test, which [`SqpClarabel::decide`] takes in one place.
 
+use std::ops::ControlFlow;
+
 use nalgebra::DVector;
 use truss_opt::{Multipliers, NlpProblem, RawSolution, Status};
 
@@ -108,26 +110,27 @@ impl SqpClarabel {
     /// Evaluate the start, run phase 0 and the SQP loop; `ws` fits `problem`.
     pub(super) fn run(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> RawSolution {
         match self.phase0(problem, start) {
-            Ok(done) => self.iterate(problem, done),
-            Err(answer) => answer,
+            ControlFlow::Continue(done) => self.iterate(problem, done),
+            ControlFlow::Break(answer) => answer,
         }
     }
 
-    /// The start and phase 0 (module docs): `Ok` with the iterations used, or the answer.
+    /// The start and phase 0 (module docs): `Continue` with the iterations used, or `Break`
+    /// with the answer.
     fn phase0(
         &mut self,
         problem: &dyn NlpProblem,
         start: &DVector<f64>,
-    ) -> Result<usize, RawSolution> {
+    ) -> ControlFlow<RawSolution, usize> {
         let ws = &mut self.ws;
         ws.cur.z.copy_from(start);
         if problem.b_ineq().iter().any(|&v| v == f64::NEG_INFINITY) {
             // A row A_in z ≤ −∞ can never hold.
             let _ = ws.cur.evaluate(problem);
-            return Err(self.finish(Status::Infeasible, 0, false));
+            return ControlFlow::Break(self.finish(Status::Infeasible, 0, false));
         }
         if !ws.cur.evaluate(problem) {
-            return Err(self.finish(Status::NumericalFailure, 0, false));
+            return ControlFlow::Break(self.finish(Status::NumericalFailure, 0, false));
         }
         let lay = ws.lay;
         let linear_only = lay.m_g + lay.m_h == 0 && !problem.has_nonlinear_objective();
@@ -139,7 +142,7 @@ impl SqpClarabel {
             done = 1;
             if let Relaxation::Answer(status) = self.relaxation(problem, linear_only) {
                 let with_duals = status != Status::Infeasible;
-                return Err(self.finish(status, 1, with_duals));
+                return ControlFlow::Break(self.finish(status, 1, with_duals));
             }
         }
         let ws = &mut self.ws;
@@ -154,12 +157,12 @@ impl SqpClarabel {
         // Phase 0b and 0c (not counted): project the start onto the linear rows; prefer the
         // projected zero vector when it is the better start.
         if let Err(status) = self.project_onto_linear_rows(problem, false) {
-            return Err(self.finish(status, done, false));
+            return ControlFlow::Break(self.finish(status, done, false));
         }
         if start.iter().any(|&v| v != 0.0) {
             self.prefer_zero_start(problem);
         }
-        Ok(done)
+        ControlFlow::Continue(done)
     }
 
     /// The SQP loop after `done` phase-0 iterations.
