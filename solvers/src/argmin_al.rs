@@ -56,8 +56,8 @@ use truss_opt::{
     Multipliers, NlpProblem, NlpSolver, OptError, RawSolution, Result, SolverSettings, Status,
 };
 
+use crate::catalogue::ARGMIN;
 use crate::common::{self, input::Accepts};
-use crate::registry::ARGMIN;
 use merit::{AlMultipliers, EvalFailure};
 use nullspace::NullSpace;
 use reduced::{Evaluator, Point, ReducedData};

@@ -2,6 +2,7 @@
 
 #[cfg(feature = "argmin")]
 pub mod argmin_al;
+pub mod catalogue;
 #[cfg(any(
     feature = "sqp-clarabel",
     feature = "osqp-linearised",

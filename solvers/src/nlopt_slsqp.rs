@@ -76,8 +76,8 @@ use truss_opt::{
     NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, Status,
 };
 
+use crate::catalogue::NLOPT_SLSQP;
 use crate::common::{self, input::Accepts};
-use crate::registry::NLOPT_SLSQP;
 
 use callbacks::{
     equality_fn, inequality_fn, objective_fn, Buffers, Eval, Halt, Mode, HALT_STOPVAL,

@@ -94,7 +94,7 @@ mod qp;
 use nalgebra::{DMatrix, DVector};
 use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, Status};
 
-use crate::registry::OSQP_LINEARISED;
+use crate::catalogue::OSQP_LINEARISED;
 use iteration::{raw, Relaxation};
 use model::{equalities_consistent, CurvatureMetric, NonlinearEval};
 use qp::{QpData, QpWorkspace, Shape};

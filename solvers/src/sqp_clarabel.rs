@@ -58,8 +58,8 @@ mod workspace;
 use nalgebra::DVector;
 use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings};
 
+use crate::catalogue::SQP_CLARABEL;
 use crate::common::{self, input::Accepts};
-use crate::registry::SQP_CLARABEL;
 use qp::CachedQp;
 use workspace::Workspace;
 

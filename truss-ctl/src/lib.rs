@@ -53,8 +53,8 @@ pub mod cli;
 pub mod figures;
 
 pub use control::{
-    Controller, ControllerConfig, DetectorConfig, DetectorError, Error, Estimator,
+    Controller, ControllerConfig, DetectorConfig, DetectorError, EdgeBowing, Error, Estimator,
     EstimatorError, FailureDetection, FailureDetector, ForwardKinematicsConfig,
     ForwardKinematicsEstimator, Integrator, OpenLoopEstimator, Plant, PlantError, SimulatedPlant,
-    SimulatedPlantConfig, SpeedFactorEstimate, WindowTest, EdgeBowing, SpeedFactor, TimedFailure,
+    SimulatedPlantConfig, SpeedFactor, SpeedFactorEstimate, TimedFailure, WindowTest,
 };

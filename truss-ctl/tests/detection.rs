@@ -8,10 +8,10 @@
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use truss_ctl::control::controller::{Controller, ControllerConfig};
 use truss_ctl::analysis::table_one::{
     run_table, scenario_config, scenario_plant, Condition, Disturbance, TableConfig, Variant,
 };
+use truss_ctl::control::controller::{Controller, ControllerConfig};
 use truss_ctl::control::tracking::{run_track, TrackConfig, TrackResult};
 use truss_ctl::{
     DetectorConfig, FailureDetector, Plant, SimulatedPlant, SimulatedPlantConfig, SpeedFactor,

@@ -21,8 +21,8 @@ pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
-    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody, UnknownPrediction,
-    RollerSpeedLimit, SoftMotion,
+    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
+    RollerSpeedLimit, SoftMotion, UnknownPrediction,
 };
 pub use problem::{PieceRows, Problem};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};

@@ -52,7 +52,9 @@ fn generic_pose(t: &Truss) -> DVector<f64> {
 fn barrier_value_matches_a_fresh_svd() {
     let t = testbed_2d();
     let x = generic_pose(&t);
-    let b = Barrier::new(0.05, 0.2).unwrap().with_prediction(Prediction::Euler);
+    let b = Barrier::new(0.05, 0.2)
+        .unwrap()
+        .with_prediction(Prediction::Euler);
     let p = problem_at(&t, x.clone(), b);
     let z = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 0.7).sin());
     let (g, _) = eval(&p, &z);

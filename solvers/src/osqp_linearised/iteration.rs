@@ -7,8 +7,8 @@ use truss_opt::{Multipliers, NlpProblem, OptError, RawSolution, Result, Status};
 use super::model::{merit, objective};
 use super::qp::{QpOutcome, Shape};
 use super::OsqpLinearised;
+use crate::catalogue::OSQP_LINEARISED;
 use crate::common::{self, input::Accepts, line_search::sufficient_decrease};
-use crate::registry::OSQP_LINEARISED;
 
 /// A full step is accepted when its actual merit decrease is this fraction of the predicted.
 const ACCEPT_RATIO: f64 = 0.1;

@@ -18,9 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
-use solvers::truss_opt::{
-    defaults, Barrier, KktOracle, NlpSolver, OptError, Problem, StepInput,
-};
+use solvers::truss_opt::{defaults, Barrier, KktOracle, NlpSolver, OptError, Problem, StepInput};
 use truss_model::Truss;
 
 use super::BenchError;

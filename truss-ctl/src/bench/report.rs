@@ -42,7 +42,7 @@ pub struct PaperSpeedup {
 
 /// Which linear algebra a backend factorises its systems with.
 pub fn uses_sparse_factorisation(solver: &str) -> bool {
-    matches!(solver, "sqp-clarabel" | "osqp-linearised")
+    solvers::backend_info(solver).is_some_and(|b| b.sparse_factorisation)
 }
 
 /// One backend's results.

@@ -62,8 +62,9 @@ pub struct WorkspaceArgs {
     #[arg(long, value_name = "NAME", default_value = solvers::DEFAULT_BACKEND, help = format!("{}; it solves the sweep's control steps", super::solver_help()))]
     pub solver: String,
     /// Backends tried, cold-started, on a sweep step the main backend does not solve:
-    /// comma-separated names, `others` (nlopt-slsqp, sqp-clarabel, osqp-linearised but the main one) or `none`
-    #[arg(long, value_name = "NAMES", default_value = "others")]
+    /// comma-separated names, `others` ([`solvers::fallback_order`] without the main one) or
+    /// `none`.
+    #[arg(long, value_name = "NAMES", default_value = "others", help = format!("Backends tried, cold-started, on a sweep step the main backend does not solve: comma-separated names, `others` ({} but the main one) or `none`", solvers::fallback_order("").join(", ")))]
     pub fallback: String,
     /// End a sweep direction on a step no backend solves to optimality, even when one
     /// returned a verified-feasible step (by default such a step is taken)

@@ -13,8 +13,7 @@ use crate::control::detector::{
     DetectorConfig, FailureDetection, FailureDetector, SpeedFactorEstimate,
 };
 use crate::control::estimator::{
-    Estimator, ForwardKinematicsConfig, ForwardKinematicsEstimator,
-    OpenLoopEstimator,
+    Estimator, ForwardKinematicsConfig, ForwardKinematicsEstimator, OpenLoopEstimator,
 };
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};

@@ -8,8 +8,8 @@ use truss_opt::{OptError, Result};
 
 use super::data::{QpData, Shape};
 use super::pattern::Pattern;
+use crate::catalogue::OSQP_LINEARISED;
 use crate::osqp_linearised::OsqpLinearisedOptions;
-use crate::registry::OSQP_LINEARISED;
 
 /// What one QP gave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

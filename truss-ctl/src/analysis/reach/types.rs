@@ -72,11 +72,7 @@ impl Default for ReachConfig {
 /// the fastest of the backends at the same certified results, docs/analysis-notes.md), else
 /// [`solvers::DEFAULT_BACKEND`] (the fastest on control steps).
 pub fn default_reach_solver() -> &'static str {
-    if solvers::available().contains(&"nlopt-slsqp") {
-        "nlopt-slsqp"
-    } else {
-        solvers::DEFAULT_BACKEND
-    }
+    solvers::default_reach_backend()
 }
 
 impl ReachConfig {

@@ -106,10 +106,8 @@ pub fn default_fallbacks() -> Vec<String> {
 /// no step the others had not (docs/analysis-notes.md); name it in [`SweepConfig::fallbacks`]
 /// to use it.
 pub fn fallbacks_for(solver: &str) -> Vec<String> {
-    let available = solvers::available();
-    ["nlopt-slsqp", "sqp-clarabel", "osqp-linearised"]
+    solvers::fallback_order(solver)
         .into_iter()
-        .filter(|b| *b != solver && available.contains(b))
         .map(str::to_string)
         .collect()
 }

@@ -37,8 +37,8 @@ use truss_model::{ModelError, RealiseOptions, Truss};
 
 mod config;
 
-pub use config::{EdgeBowing, SimulatedPlantConfig, SpeedFactor, TimedFailure};
 use config::RollerTables;
+pub use config::{EdgeBowing, SimulatedPlantConfig, SpeedFactor, TimedFailure};
 
 /// Why a plant could not be built or could not execute a command.
 #[derive(Debug, Clone, PartialEq, Error)]
