@@ -69,15 +69,8 @@ pub fn failure_set(labels: &[usize], num_rollers: usize) -> Result<Vec<usize>, A
 
 /// "R1+R4" for labels 1 and 4, "nominal" for none.
 pub fn set_label(rollers: &[usize]) -> String {
-    if rollers.is_empty() {
-        "nominal".into()
-    } else {
-        rollers
-            .iter()
-            .map(|r| format!("R{r}"))
-            .collect::<Vec<_>>()
-            .join("+")
-    }
+    let indices: Vec<usize> = rollers.iter().map(|r| r.saturating_sub(1)).collect();
+    truss_model::Truss::failure_set_label(&indices)
 }
 
 /// Roller indices (0-based) ordered least to most severe by the areas of their single

@@ -143,7 +143,7 @@ pub fn roller_figure(
         .chain(&measured)
         .fold((0.0f64, 0.0f64), |(lo, hi), &(_, y)| (lo.min(y), hi.max(y)));
     let marker = |label: String, t: f64| Series::new(label, vec![(t, lo), (t, hi)]);
-    let label = format!("R{}", roller + 1);
+    let label = Truss::roller_label(roller);
     let mut series = vec![
         Series::new(format!("{label} commanded ∫u dt"), commanded),
         Series::new(format!("{label} measured (encoder)"), measured),

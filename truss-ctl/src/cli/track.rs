@@ -358,7 +358,7 @@ fn report(r: &TrackResult, config: &TrackConfig, solver: &str) -> TrackReport {
             .detections
             .iter()
             .map(|d| DetectionReport {
-                roller: format!("R{}", d.roller + 1),
+                roller: truss_model::Truss::roller_label(d.roller),
                 time_s: d.time,
                 period: d.period,
                 delay_s: plant
@@ -374,7 +374,7 @@ fn report(r: &TrackResult, config: &TrackConfig, solver: &str) -> TrackReport {
             .speed_factors
             .iter()
             .map(|f| SpeedFactorReport {
-                roller: format!("R{}", f.roller + 1),
+                roller: truss_model::Truss::roller_label(f.roller),
                 factor: f.factor,
                 standard_error: f.standard_error,
                 confident: f.confident,

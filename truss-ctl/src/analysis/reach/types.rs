@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
 use crate::analysis::error::AnalysisError;
-use crate::analysis::regions::region_like;
+use crate::analysis::regions::{region_like, set_label};
 use crate::analysis::sweep::{displacement_bound, VerticalMotion};
 
 /// Settings of the reachability program. Defaults: σ_min 0.05, length bounds on, margin
@@ -154,19 +154,8 @@ impl ReachSource {
             ReachSource::Sweep => "sweep".into(),
             ReachSource::Neighbour => "neighbour".into(),
             ReachSource::Random => "random".into(),
-            ReachSource::Superset { rollers } => rollers
-                .iter()
-                .map(|r| format!("R{r}"))
-                .collect::<Vec<_>>()
-                .join("+"),
-            ReachSource::Projected { rollers } => {
-                let from: Vec<String> = rollers.iter().map(|r| format!("R{r}")).collect();
-                if from.is_empty() {
-                    "projected nominal".into()
-                } else {
-                    format!("projected {}", from.join("+"))
-                }
-            }
+            ReachSource::Superset { rollers } => set_label(rollers),
+            ReachSource::Projected { rollers } => format!("projected {}", set_label(rollers)),
             ReachSource::None => "none".into(),
         }
     }
