@@ -84,7 +84,7 @@ def _truss(truss: TrussLike) -> Truss:
 
 
 def _flags(options: Mapping[str, Any]) -> list:
-    """Keyword options as ``truss`` command-line flags: ``k_f=2`` → ``--k-f 2``, ``True`` →
+    """Keyword options as ``truss`` command-line flags: ``k_f=2`` → ``--k-f=2``, ``True`` →
     a bare flag, ``False``/``None`` → nothing, a sequence → comma-joined, a mapping
     ``{roller: value}`` → one ``--flag R:V`` per entry."""
     argv = []
@@ -96,14 +96,14 @@ def _flags(options: Mapping[str, Any]) -> list:
             argv.append(flag)
         elif isinstance(value, Mapping):
             for k, v in value.items():
-                argv += [flag, f"{k}:{v!r}"]
+                argv.append(f"{flag}={k}:{v!r}")
         elif isinstance(value, (list, tuple)):
             if value:
-                argv += [flag, ",".join(repr(v) if isinstance(v, float) else str(v) for v in value)]
+                argv.append(flag + "=" + ",".join(repr(v) if isinstance(v, float) else str(v) for v in value))
         elif isinstance(value, float):
-            argv += [flag, repr(value)]
+            argv.append(f"{flag}={value!r}")
         else:
-            argv += [flag, str(value)]
+            argv.append(f"{flag}={value}")
     return argv
 
 

@@ -56,7 +56,7 @@ STEP_CASES = [
 @pytest.mark.parametrize("solver", BACKENDS)
 @pytest.mark.parametrize("options, settings_, keywords", STEP_CASES)
 def test_step_matches_the_binary_bit_for_bit(cli, solver, options, settings_, keywords):
-    expected = cli("step", "--velocity", "-0.02,0.01", "--solver", solver, *options)
+    expected = cli("step", "--velocity=-0.02,0.01", "--solver", solver, *options)
     # The same step through the Python API: Problem.controller + solve …
     truss = TRUSSES["testbed-2d"]
     problem = Problem.controller(truss, **settings_)
@@ -111,7 +111,7 @@ def test_problem_errors():
     p = Problem.paper(truss)
     with pytest.raises(ValueError, match=r"velocity: expected shape \(2,\), got \(3,\)"):
         p.set_state(truss.nominal_pose, [0.1, 0.0, 0.0])
-    with pytest.raises(ValueError, match="velocity: entry 1 is nan"):
+    with pytest.raises(ValueError, match="velocity: entry 1 is NaN"):
         p.set_state(truss.nominal_pose, [0.1, float("nan")])
     with pytest.raises(ValueError, match="warm_start"):
         p.set_state(truss.nominal_pose, [0.01, 0.0])

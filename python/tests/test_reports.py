@@ -43,9 +43,9 @@ def test_table_matches_the_binary(cli):
 
 
 def test_workspace_matches_the_binary(cli):
-    args = dict(directions=8, method="sweep", failures="none", broken=[1], barrier="dtcbf")
-    expected = cli("workspace", "--directions", "8", "--method", "sweep", "--failures", "none",
-                   "--broken", "1", "--barrier", "dtcbf", "--quiet")
+    args = dict(directions=8, method="sweep", failures="single", barrier="both")
+    expected = cli("workspace", "--directions", "8", "--method", "sweep", "--failures", "single",
+                   "--barrier", "both", "--quiet")
     ours = isotruss.workspace("testbed-2d", raw=True, **args)
     assert untimed(ours) == untimed(expected)
 

@@ -49,9 +49,12 @@ def test_in_process_equals_one_job_at_a_time(truss, in_process):
 
 
 def test_matches_the_command_line_sweep(truss, in_process, cli):
-    report = cli("workspace", "--directions", str(DIRECTIONS), "--method", "sweep", "--failures", "none",
-                 "--broken", "1", "--barrier", "dtcbf", "--quiet")
+    report = cli("workspace", "--directions", str(DIRECTIONS), "--method", "sweep", "--failures", "single",
+                 "--barrier", "dtcbf", "--quiet")
     assert report["sweep"]["nominal"]["area_m2"] == in_process["nominal"]["area_m2"]
+    assert report["sweep"]["nominal"]["boundary"] == in_process["nominal"]["boundary"].tolist()
+    r1 = report["sweep"]["single"][0]
+    assert r1["label"] == "R1" and r1["area_m2"] == in_process["R1"]["area_m2"]
 
 
 def test_dask_local_cluster_gives_identical_results(truss, in_process):
