@@ -74,7 +74,7 @@ pub fn step_dict<'py>(py: Python<'py>, s: truss_ctl::control::ControlStep) -> Py
 #[pymethods]
 impl PyController {
     #[new]
-    #[pyo3(signature = (truss, solver = solvers::DEFAULT_BACKEND, known_failures = Vec::new(), **settings))]
+    #[pyo3(signature = (truss, solver = solvers::DEFAULT_BACKEND, known_failures = Vec::new(), **settings), text_signature = "(truss, solver='sqp-clarabel', known_failures=(), **settings)")]
     fn new(truss: &PyTruss, solver: &str, known_failures: Vec<usize>, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let config = controller_config(settings)?;
         let known = truss.indices(&known_failures)?;

@@ -26,11 +26,24 @@ pub trait ToPyErr {
     fn to_py(&self) -> PyErr;
 }
 
-impl ToPyErr for ModelError {
-    fn to_py(&self) -> PyErr {
-        TrussError::new_err(self.to_string())
-    }
+/// `impl ToPyErr` mapping every value of a Rust error type to one exception class.
+macro_rules! one_class {
+    ($($rust:ty => $class:ident),* $(,)?) => {$(
+        impl ToPyErr for $rust {
+            fn to_py(&self) -> PyErr {
+                $class::new_err(self.to_string())
+            }
+        }
+    )*};
 }
+
+one_class!(
+    ModelError => TrussError,
+    UnknownSolver => SolverError,
+    UnknownPrediction => PyValueError,
+    RsEstimatorError => EstimatorError,
+    RsDetectorError => DetectorError,
+);
 
 impl ToPyErr for OptError {
     fn to_py(&self) -> PyErr {
@@ -44,36 +57,12 @@ impl ToPyErr for OptError {
     }
 }
 
-impl ToPyErr for UnknownSolver {
-    fn to_py(&self) -> PyErr {
-        SolverError::new_err(self.to_string())
-    }
-}
-
-impl ToPyErr for UnknownPrediction {
-    fn to_py(&self) -> PyErr {
-        PyValueError::new_err(self.to_string())
-    }
-}
-
 impl ToPyErr for RsPlantError {
     fn to_py(&self) -> PyErr {
         match self {
             RsPlantError::Model(m) => m.to_py(),
             other => PlantError::new_err(other.to_string()),
         }
-    }
-}
-
-impl ToPyErr for RsEstimatorError {
-    fn to_py(&self) -> PyErr {
-        EstimatorError::new_err(self.to_string())
-    }
-}
-
-impl ToPyErr for RsDetectorError {
-    fn to_py(&self) -> PyErr {
-        DetectorError::new_err(self.to_string())
     }
 }
 

@@ -126,7 +126,7 @@ pub struct PyBrokenRollers;
 #[pymethods]
 impl PyBrokenRollers {
     #[new]
-    #[pyo3(signature = (rollers = Vec::new()))]
+    #[pyo3(signature = (rollers = Vec::new()), text_signature = "(rollers=())")]
     fn new(rollers: Vec<usize>) -> (Self, PyPiece) {
         (Self, PyPiece { spec: PieceSpec::BrokenRollers(rollers) })
     }
@@ -139,7 +139,7 @@ pub struct PyBarrier;
 #[pymethods]
 impl PyBarrier {
     #[new]
-    #[pyo3(signature = (sigma_min = solvers::truss_opt::defaults::SIGMA_MIN, alpha = solvers::truss_opt::defaults::ALPHA, prediction = "kinematic"))]
+    #[pyo3(signature = (sigma_min = solvers::truss_opt::defaults::SIGMA_MIN, alpha = solvers::truss_opt::defaults::ALPHA, prediction = "kinematic"), text_signature = "(sigma_min=0.05, alpha=0.2, prediction='kinematic')")]
     fn new(sigma_min: f64, alpha: f64, prediction: &str) -> PyResult<PyClassInitializer<Self>> {
         let p: Prediction = prediction.parse().py()?;
         Barrier::new(sigma_min, alpha).py()?;

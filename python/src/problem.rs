@@ -79,7 +79,7 @@ impl PyProblem {
 #[pymethods]
 impl PyProblem {
     #[new]
-    #[pyo3(signature = (truss, pieces, k_f = solvers::truss_opt::defaults::K_F))]
+    #[pyo3(signature = (truss, pieces, k_f = ::solvers::truss_opt::defaults::K_F), text_signature = "(truss, pieces, k_f=1.0)")]
     fn new(truss: &PyTruss, pieces: Vec<PyRef<'_, PyPiece>>, k_f: f64) -> PyResult<Self> {
         let specs: Vec<PieceSpec> = pieces.iter().map(|p| p.spec.clone()).collect();
         let objective = LengthRateObjective::with_k_f(k_f).py()?;
@@ -100,7 +100,7 @@ impl PyProblem {
     /// rollers (1-based labels) and the DTCBF with σ_min = 0.05, α = 0.2 and the Euler
     /// prediction.
     #[staticmethod]
-    #[pyo3(signature = (truss, broken = Vec::new()))]
+    #[pyo3(signature = (truss, broken = Vec::new()), text_signature = "(truss, broken=())")]
     fn paper(truss: &PyTruss, broken: Vec<usize>) -> PyResult<Self> {
         let failed = truss.indices(&broken)?;
         let barrier = Barrier::default().with_prediction(Prediction::Euler);
@@ -112,7 +112,7 @@ impl PyProblem {
     /// ``sigma_min``, ``alpha``, ``prediction`` (``"kinematic"``/``"euler"``),
     /// ``speed_limit``, ``soft_motion``, ``target_speed``.
     #[staticmethod]
-    #[pyo3(signature = (truss, broken = Vec::new(), **settings))]
+    #[pyo3(signature = (truss, broken = Vec::new(), **settings), text_signature = "(truss, broken=(), **settings)")]
     fn controller(truss: &PyTruss, broken: Vec<usize>, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let failed = truss.indices(&broken)?;
         let config = controller_config(settings)?;
@@ -128,7 +128,7 @@ impl PyProblem {
 
     /// Set the state of the step: pose ``x`` (``(D·N,)`` or ``(N, D)``), target velocity
     /// ``velocity`` (``(D,)``, m/s) and period ``dt`` (s). Assembles every piece.
-    #[pyo3(signature = (x, velocity, dt = solvers::truss_opt::defaults::DT))]
+    #[pyo3(signature = (x, velocity, dt = ::solvers::truss_opt::defaults::DT), text_signature = "(self, x, velocity, dt=0.5)")]
     fn set_state(&mut self, py: Python<'_>, x: &Bound<'_, PyAny>, velocity: &Bound<'_, PyAny>, dt: f64) -> PyResult<()> {
         let t = &self.truss.inner;
         let input = StepInput {
@@ -277,7 +277,7 @@ impl PySolution {
 /// optionally warm-started from ``warm_start`` (``(num_vars,)``). The GIL is released while
 /// the backend runs. A failed solve is a status, not an exception.
 #[pyfunction]
-#[pyo3(signature = (problem, solver = solvers::DEFAULT_BACKEND, warm_start = None))]
+#[pyo3(signature = (problem, solver = ::solvers::DEFAULT_BACKEND, warm_start = None), text_signature = "(problem, solver='sqp-clarabel', warm_start=None)")]
 pub fn solve(py: Python<'_>, problem: PyRef<'_, PyProblem>, solver: &str, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
     let mut backend = solvers::backend(solver).py()?;
     let warm: Option<DVector<f64>> = match warm_start {

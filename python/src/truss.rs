@@ -290,7 +290,7 @@ impl PyTruss {
     }
     /// Manipulability √det(J_t J_tᵀ) of the target at x, with the 1-based rollers ``failed``
     /// modelled as zero columns of J.
-    #[pyo3(signature = (x = None, failed = Vec::new()))]
+    #[pyo3(signature = (x = None, failed = Vec::new()), text_signature = "(self, x=None, failed=())")]
     fn manipulability(&self, x: Option<&Bound<'_, PyAny>>, failed: Vec<usize>) -> PyResult<f64> {
         let x = self.pose_or_nominal(x)?;
         let failed = self.indices(&failed)?;
@@ -301,7 +301,7 @@ impl PyTruss {
     /// Joint positions with edge lengths ``lengths`` ``(N_L,)``, by Newton's method with
     /// continuation from ``start`` (default: the nominal pose), fixed coordinates held.
     /// Converged to max |L(x) − L*| ≤ ``tol`` or a ``TrussError``.
-    #[pyo3(signature = (lengths, start = None, tol = RealiseOptions::default().tol))]
+    #[pyo3(signature = (lengths, start = None, tol = RealiseOptions::default().tol), text_signature = "(self, lengths, start=None, tol=1e-11)")]
     fn realise<'py>(
         &self,
         py: Python<'py>,

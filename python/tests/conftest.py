@@ -23,15 +23,19 @@ def truss_binary() -> Path:
     return target / "release" / "truss"
 
 
-@pytest.fixture(scope="session")
-def cli():
-    """Run `truss <args> --json` and return the decoded report."""
+def _truss_command(*args: str) -> subprocess.CompletedProcess:
     exe = truss_binary()
     if not exe.exists():
         pytest.skip(f"the truss binary is not built at {exe} (cargo build --release -p truss-ctl)")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, cwd=REPO)
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """Run `truss <args> --json` and return the decoded report."""
 
     def run(*args: str) -> dict:
-        out = subprocess.run([str(exe), *args, "--json"], capture_output=True, text=True, cwd=REPO)
+        out = _truss_command(*args, "--json")
         if out.returncode != 0:
             raise RuntimeError(out.stderr.strip())
         return json.loads(out.stdout)
@@ -42,15 +46,12 @@ def cli():
 @pytest.fixture(scope="session")
 def cli_error():
     """Run `truss <args>` expecting failure; return its one-line message without `error: `."""
-    exe = truss_binary()
-    if not exe.exists():
-        pytest.skip(f"the truss binary is not built at {exe}")
 
     def run(*args: str) -> str:
-        out = subprocess.run([str(exe), *args], capture_output=True, text=True, cwd=REPO)
+        out = _truss_command(*args)
         assert out.returncode == 2, out
         line = out.stderr.strip()
-        assert line.startswith("error: ")
+        assert line.startswith("error: ") and "\n" not in line
         return line[len("error: "):]
 
     return run
