@@ -2,7 +2,9 @@
 
 For each backend, the paper's step (testbed-2d, R1 broken, v = (0.02, 0.01) m/s) is solved
 ``--repeats`` times from Python. Each call's wall time (time.perf_counter_ns around
-``isotruss.solve``) is paired with ``Solution.step_time``, the wall time of the Rust
+``isotruss.solve``), once with a kept ``isotruss.Solver`` (as a Rust controller keeps its
+backend) and once by name (a fresh backend per call, as ``truss step``), is paired with
+``Solution.step_time``, the wall time of the Rust
 ``NlpSolver::solve`` call measured inside the extension; the difference is the binding's
 cost: backend lookup, argument conversion, releasing and re-taking the GIL, building the
 Solution object. Medians are printed (never asserted in a test).
@@ -23,7 +25,7 @@ import isotruss
 from isotruss import Problem, Truss
 
 
-def measure(problem: Problem, solver: str, repeats: int) -> dict:
+def measure(problem: Problem, solver, repeats: int) -> dict:
     for _ in range(50):  # warm-up
         isotruss.solve(problem, solver=solver)
     calls, steps = [], []
@@ -35,7 +37,8 @@ def measure(problem: Problem, solver: str, repeats: int) -> dict:
         steps.append(sol.step_time * 1e6)
     overhead = [c - s for c, s in zip(calls, steps)]
     return {
-        "solver": solver,
+        "solver": solver if isinstance(solver, str) else solver.name,
+        "backend": "fresh per call (by name)" if isinstance(solver, str) else "kept (isotruss.Solver)",
         "python_call_median_us": statistics.median(calls),
         "rust_step_median_us": statistics.median(steps),
         "overhead_median_us": statistics.median(overhead),
@@ -51,13 +54,16 @@ def main() -> None:
     truss = Truss.preset("testbed-2d")
     problem = Problem.paper(truss, broken=[1])
     problem.set_state(truss.nominal_pose, np.array([0.02, 0.01]))
-    rows = [measure(problem, s, args.repeats) for s in isotruss.solvers()]
+    rows = []
+    for name in isotruss.solvers():
+        rows.append(measure(problem, isotruss.Solver(name), args.repeats))
+        rows.append(measure(problem, name, args.repeats))
     if args.json:
         print(json.dumps(rows))
         return
-    print(f"{'backend':<18} {'Python call':>12} {'Rust step':>10} {'overhead':>9} {'p90':>7}  (µs, medians of {args.repeats})")
+    print(f"{'backend':<18} {'how':<26} {'Python call':>12} {'Rust step':>10} {'overhead':>9} {'p90':>7}  (µs, medians of {args.repeats})")
     for r in rows:
-        print(f"{r['solver']:<18} {r['python_call_median_us']:>12.1f} {r['rust_step_median_us']:>10.1f} "
+        print(f"{r['solver']:<18} {r['backend']:<26} {r['python_call_median_us']:>12.1f} {r['rust_step_median_us']:>10.1f} "
               f"{r['overhead_median_us']:>9.2f} {r['overhead_p90_us']:>7.2f}")
 
 

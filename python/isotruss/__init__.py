@@ -54,6 +54,7 @@ from ._isotruss import (  # noqa: F401  (re-exports)
     SimulatedPlant,
     SoftMotion,
     Solution,
+    Solver,
     SolverError,
     Truss,
     TrussError,
@@ -71,7 +72,7 @@ __all__ = [
     "DetectorError", "EdgeLengthBounds", "Estimator", "EstimatorError", "FailureDetector",
     "ForwardKinematicsEstimator", "IsotrussError", "LoopClosure", "Motion",
     "OpenLoopEstimator", "Piece", "PlantError", "PlantProtocol", "Problem", "ProblemError",
-    "RigidBody", "RollerSpeedLimit", "SimulatedPlant", "SoftMotion", "Solution",
+    "RigidBody", "RollerSpeedLimit", "SimulatedPlant", "SoftMotion", "Solution", "Solver",
     "SolverError", "Truss", "TrussError", "inspect", "manipulability", "polygon_area",
     "run_loop", "solve", "solvers", "square_path", "step", "table", "track", "workspace",
 ]

@@ -1,7 +1,7 @@
 //! `isotruss.Problem`, `isotruss.solve` and `isotruss.Solution`: the per-step problem,
 //! composed from pieces or as the paper/controller state it, solved by a registry backend.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use nalgebra::DVector;
@@ -10,7 +10,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use self_cell::self_cell;
-use solvers::truss_opt::{Barrier, LengthRateObjective, Prediction, Problem, Solution, StepInput};
+use solvers::truss_opt::{Barrier, LengthRateObjective, NlpSolver, Prediction, Problem, Solution, StepInput};
 use truss_ctl::ControllerConfig;
 use truss_model::Truss;
 
@@ -273,24 +273,72 @@ impl PySolution {
     }
 }
 
-/// Solve an assembled problem with the backend ``solver`` (a name from ``solvers()``),
-/// optionally warm-started from ``warm_start`` (``(num_vars,)``). The GIL is released while
-/// the backend runs. A failed solve is a status, not an exception.
-#[pyfunction]
-#[pyo3(signature = (problem, solver = ::solvers::DEFAULT_BACKEND, warm_start = None), text_signature = "(problem, solver='sqp-clarabel', warm_start=None)")]
-pub fn solve(py: Python<'_>, problem: PyRef<'_, PyProblem>, solver: &str, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
-    let mut backend = solvers::backend(solver).py()?;
+/// One backend, kept across steps as a Rust controller keeps its backend:
+/// ``Solver("nlopt-slsqp").solve(problem)``. ``isotruss.solve(problem, "name")`` builds a
+/// fresh one per call instead (as ``truss step`` does).
+#[pyclass(name = "Solver", module = "isotruss", frozen)]
+pub struct PySolver {
+    name: &'static str,
+    inner: Mutex<Box<dyn NlpSolver>>,
+}
+
+#[pymethods]
+impl PySolver {
+    #[new]
+    fn new(name: &str) -> PyResult<Self> {
+        let inner = ::solvers::backend(name).py()?;
+        let name = ::solvers::available().into_iter().find(|n| *n == name).unwrap_or("unknown");
+        Ok(Self { name, inner: Mutex::new(inner) })
+    }
+    /// Registry name.
+    #[getter]
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    /// Solve ``problem`` (see ``isotruss.solve``).
+    #[pyo3(signature = (problem, warm_start = None))]
+    fn solve(&self, py: Python<'_>, problem: PyRef<'_, PyProblem>, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+        let mut guard = crate::control::lock(&self.inner, "solver")?;
+        run(py, &mut guard, &problem, warm_start)
+    }
+    fn __repr__(&self) -> String {
+        format!("Solver({:?})", self.name)
+    }
+}
+
+/// The Rust step `backend.solve(problem, warm)`, timed, with the GIL released.
+fn run(py: Python<'_>, backend: &mut Box<dyn NlpSolver>, problem: &PyProblem, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+    let p = problem.problem();
     let warm: Option<DVector<f64>> = match warm_start {
-        Some(w) => Some(arrays::vector(w, "warm_start", problem.problem().num_vars())?),
+        Some(w) => Some(arrays::vector(w, "warm_start", p.num_vars())?),
         None => None,
     };
-    let p = problem.problem();
     let (inner, elapsed) = py.allow_threads(|| {
         let t0 = Instant::now();
         let s = backend.solve(p, warm.as_ref());
         (s, t0.elapsed())
     });
     Ok(PySolution { inner: inner.py()?, step_time: Some(elapsed.as_secs_f64()) })
+}
+
+/// Solve an assembled problem with the backend ``solver``: a name from ``solvers()`` (a fresh
+/// backend for this call, as ``truss step`` uses) or a ``Solver`` (kept across calls),
+/// optionally warm-started from ``warm_start`` (``(num_vars,)``). The GIL is released while
+/// the backend runs. A failed solve is a status, not an exception.
+#[pyfunction]
+#[pyo3(signature = (problem, solver = None, warm_start = None), text_signature = "(problem, solver='sqp-clarabel', warm_start=None)")]
+pub fn solve(py: Python<'_>, problem: PyRef<'_, PyProblem>, solver: Option<&Bound<'_, PyAny>>, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+    if let Some(kept) = solver.and_then(|s| s.downcast::<PySolver>().ok()) {
+        let kept = kept.get();
+        let mut guard = crate::control::lock(&kept.inner, "solver")?;
+        return run(py, &mut guard, &problem, warm_start);
+    }
+    let name: String = match solver {
+        None => ::solvers::DEFAULT_BACKEND.to_string(),
+        Some(s) => s.extract().map_err(|_| PyValueError::new_err("solver: expected a backend name or an isotruss.Solver"))?,
+    };
+    let mut backend = ::solvers::backend(&name).py()?;
+    run(py, &mut backend, &problem, warm_start)
 }
 
 /// Names of the backends compiled into this build, in registry order.
@@ -304,6 +352,7 @@ pub fn list_solvers() -> Vec<&'static str> {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyProblem>()?;
     m.add_class::<PySolution>()?;
+    m.add_class::<PySolver>()?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(list_solvers, m)?)?;
     m.add("DEFAULT_SOLVER", solvers::DEFAULT_BACKEND)?;

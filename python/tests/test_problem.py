@@ -75,6 +75,20 @@ def test_step_matches_the_binary_bit_for_bit(cli, solver, options, settings_, ke
     assert untimed(report) == untimed(expected)
 
 
+@pytest.mark.parametrize("solver", BACKENDS)
+def test_a_kept_solver_gives_the_fresh_backends_first_answer(solver):
+    truss = TRUSSES["testbed-2d"]
+    problem = Problem.paper(truss, broken=[1])
+    problem.set_state(truss.nominal_pose, [0.02, 0.01])
+    kept = isotruss.Solver(solver)
+    assert kept.name == solver
+    a, b = isotruss.solve(problem, solver=kept), isotruss.solve(problem, solver=solver)
+    assert a.xdot.tolist() == b.xdot.tolist() and a.objective == b.objective
+    assert kept.solve(problem).solved
+    with pytest.raises(isotruss.SolverError):
+        isotruss.Solver("ipopt")
+
+
 def test_composed_problem_equals_the_paper():
     truss = TRUSSES["testbed-2d"]
     pieces = [Motion(), RigidBody(), LoopClosure(), BrokenRollers([1]), Barrier(prediction="euler")]
