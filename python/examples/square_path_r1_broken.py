@@ -36,7 +36,7 @@ def main() -> None:
     for name, aware, closed in [("OL-U", False, False), ("OL-A", True, False), ("CL", True, True)]:
         out = run(truss, aware, closed)
         traced = out["traced"]
-        ax.plot(traced[:, 0], traced[:, 1], label=f"{name}: {out['goals_reached']}/5 corners, "
+        ax.plot(traced[:, 0], traced[:, 1], label=f"{name}: {out['goals_reached']}/5 corners (estimated), "
                 f"{out['halted_steps']} halts, min σ_crit {out['barrier_min']:.3f}")
         print(f"{name}: {out['steps']} periods, {out['goals_reached']} of 5 corners, "
               f"median solve {np.median(out['solve_times_us']):.0f} µs")

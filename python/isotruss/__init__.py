@@ -15,7 +15,9 @@ Quick tour::
     problem = isotruss.Problem.paper(truss, broken=[1])        # R1 broken
     problem.set_state(truss.nominal_pose, np.array([0.02, 0.01]))
     sol = isotruss.solve(problem, solver="sqp-clarabel")
-    sol.status, sol.roller_velocities[0]                       # 'solved', ~0
+    sol.status, sol.roller_velocities[0]                       # "solved", ~0
+    kept = isotruss.Solver("nlopt-slsqp")                     # a backend kept across steps
+    kept.solve(problem).objective
 
 See ``help(isotruss.Problem)``, ``help(isotruss.run_loop)``, ``isotruss.PlantProtocol`` and
 docs/python.md.
