@@ -12,7 +12,10 @@ fn shape_text(shape: &[usize]) -> String {
         [n] => format!("({n},)"),
         s => format!(
             "({})",
-            s.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+            s.iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -30,14 +33,15 @@ fn values(obj: &Bound<'_, PyAny>, name: &str, expected: &str) -> PyResult<(Vec<u
         )));
     } else {
         let np = py.import("numpy")?;
-        let converted = np
-            .call_method1("asarray", (obj, "float64"))
-            .map_err(|_| {
-                PyValueError::new_err(format!(
-                    "{name}: expected a float64 array of shape {expected}, got {}",
-                    obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
-                ))
-            })?;
+        let converted = np.call_method1("asarray", (obj, "float64")).map_err(|_| {
+            PyValueError::new_err(format!(
+                "{name}: expected a float64 array of shape {expected}, got {}",
+                obj.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
+            ))
+        })?;
         converted.downcast_into::<PyArrayDyn<f64>>()?
     };
     let ro = array.readonly();

@@ -6,94 +6,23 @@
 use nalgebra::DVector;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use truss_ctl::{Controller, Estimator, FailureDetection, FailureDetector, Plant};
-use truss_model::Truss;
+use truss_ctl::control::{visit_goals, LoopLimits};
+use truss_ctl::FailureDetector;
 
 use crate::arrays;
-use crate::control::{detection_dict, lock, ControllerCell, EstimatorKind, PyController, PyEstimator, PyFailureDetector};
+use crate::control::{
+    detection_dict, lock, ControllerCell, EstimatorKind, PyController, PyEstimator,
+    PyFailureDetector,
+};
 use crate::errors::PyResultExt;
 use crate::plant::{PyPlant, PySimulatedPlant};
-
-/// Loop limits.
-struct Limits {
-    max_steps: usize,
-    tolerance: f64,
-    max_consecutive_halts: usize,
-}
-
-/// What a run recorded.
-#[derive(Default)]
-struct Record {
-    steps: usize,
-    reached: usize,
-    traced: Vec<Vec<f64>>,
-    estimated: Vec<Vec<f64>>,
-    commands: Vec<Vec<f64>>,
-    encoders: Vec<Vec<f64>>,
-    solve_us: Vec<f64>,
-    barrier_min: f64,
-    detections: Vec<FailureDetection>,
-}
 
 fn v(x: &DVector<f64>) -> Vec<f64> {
     x.iter().copied().collect()
 }
 
-#[allow(clippy::too_many_arguments)]
-fn drive(
-    truss: &Truss,
-    ctl: &mut Controller<'_>,
-    plant: &mut dyn Plant,
-    est: &mut dyn Estimator,
-    mut det: Option<&mut FailureDetector>,
-    goals: &[DVector<f64>],
-    lim: &Limits,
-    true_pose: bool,
-) -> Result<Record, truss_ctl::Error> {
-    let dt = ctl.config().dt;
-    est.reset(truss.nominal_pose(), plant.encoders())?;
-    if let Some(d) = det.as_deref_mut() {
-        d.reset(plant.encoders())?;
-    }
-    let mut r = Record { encoders: vec![v(plant.encoders())], ..Record::default() };
-    r.barrier_min = if true_pose { truss.sigma_crit(plant.pose())? } else { f64::NAN };
-    let mut consecutive = 0;
-    while r.steps < lim.max_steps {
-        let estimate = est.estimate().clone();
-        while r.reached < goals.len() && (truss.target_position(&estimate) - &goals[r.reached]).norm() <= lim.tolerance {
-            r.reached += 1;
-        }
-        if r.reached == goals.len() {
-            break;
-        }
-        let out = ctl.step(&estimate, &goals[r.reached]);
-        if let Some(s) = &out.solution {
-            r.solve_us.push(s.solve_time.as_secs_f64() * 1e6);
-        }
-        consecutive = if out.halted { consecutive + 1 } else { 0 };
-        plant.apply(&out.command, dt)?;
-        est.update(&out.xdot, plant.encoders(), dt)?;
-        if let Some(d) = det.as_deref_mut() {
-            for found in d.update(&out.command, plant.encoders(), dt)? {
-                ctl.add_failure(found.roller)?;
-                r.detections.push(found);
-            }
-            let f = d.compensation();
-            ctl.set_speed_factors(f.iter().any(|&c| c != 1.0).then_some(f))?;
-        }
-        r.commands.push(v(&out.command));
-        r.encoders.push(v(plant.encoders()));
-        r.steps += 1;
-        if true_pose {
-            r.barrier_min = r.barrier_min.min(truss.sigma_crit(plant.pose())?);
-            r.traced.push(v(&truss.target_position(plant.pose())));
-        }
-        r.estimated.push(v(&truss.target_position(est.estimate())));
-        if consecutive >= lim.max_consecutive_halts {
-            break;
-        }
-    }
-    Ok(r)
+fn rows(xs: &[DVector<f64>]) -> Vec<Vec<f64>> {
+    xs.iter().map(v).collect()
 }
 
 /// Run the closed loop: ``controller`` drives ``plant`` (a ``SimulatedPlant`` or any object
@@ -122,8 +51,15 @@ pub fn run_loop<'py>(
     max_consecutive_halts: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let truss = controller.truss.inner.clone();
-    let goals: Vec<DVector<f64>> = arrays::rows(goals, "goals", Some(truss.dim()))?.into_iter().map(DVector::from_vec).collect();
-    let lim = Limits { max_steps, tolerance, max_consecutive_halts };
+    let goals: Vec<DVector<f64>> = arrays::rows(goals, "goals", Some(truss.dim()))?
+        .into_iter()
+        .map(DVector::from_vec)
+        .collect();
+    let lim = LoopLimits {
+        max_steps,
+        tolerance,
+        max_consecutive_halts,
+    };
     let mut cguard = lock(&controller.cell, "controller")?;
     let cell: &mut ControllerCell = &mut cguard;
     let mut eguard = lock(&estimator.inner, "estimator")?;
@@ -137,12 +73,20 @@ pub fn run_loop<'py>(
         let sim = sim.get();
         let mut pguard = lock(&sim.inner, "plant")?;
         let p: &mut truss_ctl::SimulatedPlant = &mut pguard;
-        let r = py.allow_threads(|| cell.with_dependent_mut(|_, c| drive(&truss, c, p, est.as_dyn(), det, &goals, &lim, true)));
+        let r = py.allow_threads(|| {
+            cell.with_dependent_mut(|_, c| {
+                visit_goals(&truss, c, p, est.as_dyn(), det, &goals, &lim, true)
+            })
+        });
         (r.py()?, true)
     } else {
         let mut p = PyPlant::new(plant, &truss, truss.nominal_pose().clone())?;
         let has_pose = p.has_positions();
-        let r = py.allow_threads(|| cell.with_dependent_mut(|_, c| drive(&truss, c, &mut p, est.as_dyn(), det, &goals, &lim, has_pose)));
+        let r = py.allow_threads(|| {
+            cell.with_dependent_mut(|_, c| {
+                visit_goals(&truss, c, &mut p, est.as_dyn(), det, &goals, &lim, has_pose)
+            })
+        });
         if let Some(e) = p.error.take() {
             return Err(e);
         }
@@ -153,17 +97,30 @@ pub fn run_loop<'py>(
     let d = PyDict::new(py);
     d.set_item("steps", record.steps)?;
     d.set_item("halted_steps", ctl.halts().len())?;
-    d.set_item("halts", ctl.halts().iter().map(|h| (h.step, h.reason.clone())).collect::<Vec<_>>())?;
-    d.set_item("goals_reached", record.reached)?;
-    d.set_item("completed", record.reached == goals.len())?;
-    let traced = has_pose.then(|| arrays::out_rows(py, &record.traced, truss.dim()));
+    d.set_item(
+        "halts",
+        ctl.halts()
+            .iter()
+            .map(|h| (h.step, h.reason.clone()))
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item("goals_reached", record.goals_reached)?;
+    d.set_item("completed", record.goals_reached == goals.len())?;
+    let traced = has_pose.then(|| arrays::out_rows(py, &rows(&record.traced), truss.dim()));
     d.set_item("traced", traced)?;
-    d.set_item("estimated", arrays::out_rows(py, &record.estimated, truss.dim()))?;
-    d.set_item("commands", arrays::out_rows(py, &record.commands, m))?;
-    d.set_item("encoders", arrays::out_rows(py, &record.encoders, m))?;
+    d.set_item(
+        "estimated",
+        arrays::out_rows(py, &rows(&record.estimated), truss.dim()),
+    )?;
+    d.set_item("commands", arrays::out_rows(py, &rows(&record.commands), m))?;
+    d.set_item("encoders", arrays::out_rows(py, &rows(&record.encoders), m))?;
     d.set_item("solve_times_us", arrays::out_slice(py, &record.solve_us))?;
     d.set_item("barrier_min", record.barrier_min)?;
-    let det: Vec<_> = record.detections.iter().map(|x| detection_dict(py, x)).collect::<PyResult<_>>()?;
+    let det: Vec<_> = record
+        .detections
+        .iter()
+        .map(|x| detection_dict(py, x))
+        .collect::<PyResult<_>>()?;
     d.set_item("detections", det)?;
     Ok(d)
 }

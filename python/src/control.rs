@@ -34,14 +34,22 @@ self_cell!(
 
 /// Lock a mutex; a poisoned one (a panic elsewhere) is a `RuntimeError`, never a panic.
 pub fn lock<'a, T>(m: &'a Mutex<T>, what: &str) -> PyResult<MutexGuard<'a, T>> {
-    m.lock().map_err(|_| PyRuntimeError::new_err(format!("{what} is unusable after an earlier internal error")))
+    m.lock().map_err(|_| {
+        PyRuntimeError::new_err(format!(
+            "{what} is unusable after an earlier internal error"
+        ))
+    })
 }
 
 /// Settings of type `T` from keyword arguments (its serde field names), defaults elsewhere.
-pub fn settings<T: serde::de::DeserializeOwned + Default>(what: &str, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<T> {
+pub fn settings<T: serde::de::DeserializeOwned + Default>(
+    what: &str,
+    kwargs: Option<&Bound<'_, PyDict>>,
+) -> PyResult<T> {
     match kwargs {
         None => Ok(T::default()),
-        Some(d) => pythonize::depythonize(d.as_any()).map_err(|e| PyValueError::new_err(format!("{what}: {e}"))),
+        Some(d) => pythonize::depythonize(d.as_any())
+            .map_err(|e| PyValueError::new_err(format!("{what}: {e}"))),
     }
 }
 
@@ -60,14 +68,23 @@ pub struct PyController {
 
 /// One control period as a dict: command, xdot, target_velocity, halted, halt_reason,
 /// solution.
-pub fn step_dict<'py>(py: Python<'py>, s: truss_ctl::control::ControlStep) -> PyResult<Bound<'py, PyDict>> {
+pub fn step_dict<'py>(
+    py: Python<'py>,
+    s: truss_ctl::control::ControlStep,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("command", arrays::out1(py, &s.command))?;
     d.set_item("xdot", arrays::out1(py, &s.xdot))?;
     d.set_item("target_velocity", arrays::out1(py, &s.target_velocity))?;
     d.set_item("halted", s.halted)?;
     d.set_item("halt_reason", s.halt_reason)?;
-    d.set_item("solution", s.solution.map(|inner| PySolution { inner, step_time: None }))?;
+    d.set_item(
+        "solution",
+        s.solution.map(|inner| PySolution {
+            inner,
+            step_time: None,
+        }),
+    )?;
     Ok(d)
 }
 
@@ -75,17 +92,32 @@ pub fn step_dict<'py>(py: Python<'py>, s: truss_ctl::control::ControlStep) -> Py
 impl PyController {
     #[new]
     #[pyo3(signature = (truss, solver = solvers::DEFAULT_BACKEND, known_failures = Vec::new(), **settings), text_signature = "(truss, solver='sqp-clarabel', known_failures=(), **settings)")]
-    fn new(truss: &PyTruss, solver: &str, known_failures: Vec<usize>, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+    fn new(
+        truss: &PyTruss,
+        solver: &str,
+        known_failures: Vec<usize>,
+        settings: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
         let config = controller_config(settings)?;
         let known = truss.indices(&known_failures)?;
         let backend = solvers::backend(solver).py()?;
-        let cell = ControllerCell::try_new(truss.inner.clone(), |t| Controller::new(t, config, backend, known).py())?;
-        Ok(Self { truss: truss.clone(), cell: Mutex::new(cell) })
+        let cell = ControllerCell::try_new(truss.inner.clone(), |t| {
+            Controller::new(t, config, backend, known).py()
+        })?;
+        Ok(Self {
+            truss: truss.clone(),
+            cell: Mutex::new(cell),
+        })
     }
 
     /// One period from the estimate x̂ (pose) towards ``goal`` (``(D,)``, m). The GIL is
     /// released while the step problem is solved.
-    fn step<'py>(&self, py: Python<'py>, estimate: &Bound<'py, PyAny>, goal: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        estimate: &Bound<'py, PyAny>,
+        goal: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let t = &self.truss.inner;
         let x = arrays::pose(estimate, "estimate", t.num_vertices(), t.dim())?;
         let goal = arrays::vector(goal, "goal", t.dim())?;
@@ -98,31 +130,48 @@ impl PyController {
     /// Put roller ``label`` (1-based) into A_broken from the next period.
     fn add_failure(&self, label: usize) -> PyResult<()> {
         let i = self.truss.indices(&[label])?[0];
-        lock(&self.cell, "controller")?.with_dependent_mut(|_, c| c.add_failure(i)).py()
+        lock(&self.cell, "controller")?
+            .with_dependent_mut(|_, c| c.add_failure(i))
+            .py()
     }
 
     /// Compensate per-roller speed factors ``(m,)`` (commands are divided by them), or
     /// ``None`` for none.
     #[pyo3(signature = (factors = None))]
     fn set_speed_factors(&self, factors: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
-        let f = factors.map(|f| arrays::vector(f, "factors", self.truss.inner.num_rollers())).transpose()?;
-        lock(&self.cell, "controller")?.with_dependent_mut(|_, c| c.set_speed_factors(f)).py()
+        let f = factors
+            .map(|f| arrays::vector(f, "factors", self.truss.inner.num_rollers()))
+            .transpose()?;
+        lock(&self.cell, "controller")?
+            .with_dependent_mut(|_, c| c.set_speed_factors(f))
+            .py()
     }
 
     /// Backend name.
     #[getter]
     fn solver(&self) -> PyResult<String> {
-        Ok(lock(&self.cell, "controller")?.borrow_dependent().solver_name().to_string())
+        Ok(lock(&self.cell, "controller")?
+            .borrow_dependent()
+            .solver_name()
+            .to_string())
     }
     /// Control period Δt (s).
     #[getter]
     fn dt(&self) -> PyResult<f64> {
-        Ok(lock(&self.cell, "controller")?.borrow_dependent().config().dt)
+        Ok(lock(&self.cell, "controller")?
+            .borrow_dependent()
+            .config()
+            .dt)
     }
     /// Known failed rollers, 1-based labels.
     #[getter]
     fn known_failures(&self) -> PyResult<Vec<usize>> {
-        Ok(lock(&self.cell, "controller")?.borrow_dependent().known_failures().iter().map(|i| i + 1).collect())
+        Ok(lock(&self.cell, "controller")?
+            .borrow_dependent()
+            .known_failures()
+            .iter()
+            .map(|i| i + 1)
+            .collect())
     }
     /// Periods stepped so far.
     #[getter]
@@ -132,7 +181,12 @@ impl PyController {
     /// Halted periods: ``[(period, reason), …]``.
     #[getter]
     fn halts(&self) -> PyResult<Vec<(usize, String)>> {
-        Ok(lock(&self.cell, "controller")?.borrow_dependent().halts().iter().map(|h| (h.step, h.reason.clone())).collect())
+        Ok(lock(&self.cell, "controller")?
+            .borrow_dependent()
+            .halts()
+            .iter()
+            .map(|h| (h.step, h.reason.clone()))
+            .collect())
     }
 }
 
@@ -174,13 +228,21 @@ impl PyEstimator {
         lock(&self.inner, "estimator")?.as_dyn().reset(&x0, &e).py()
     }
     /// Advance one period ``dt`` given the commanded ẋ* and the new readings; returns x̂.
-    fn update<'py>(&self, py: Python<'py>, xdot: &Bound<'py, PyAny>, encoders: &Bound<'py, PyAny>, dt: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn update<'py>(
+        &self,
+        py: Python<'py>,
+        xdot: &Bound<'py, PyAny>,
+        encoders: &Bound<'py, PyAny>,
+        dt: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let t = &self.truss.inner;
         let xdot = arrays::vector(xdot, "xdot", t.num_coords())?;
         let e = arrays::vector(encoders, "encoders", t.num_rollers())?;
         let mut guard = lock(&self.inner, "estimator")?;
         let est: &mut EstimatorKind = &mut guard;
-        let x = py.allow_threads(|| est.as_dyn().update(&xdot, &e, dt).cloned()).py()?;
+        let x = py
+            .allow_threads(|| est.as_dyn().update(&xdot, &e, dt).cloned())
+            .py()?;
         Ok(arrays::out1(py, &x))
     }
     /// The current estimate x̂, ``(D·N,)``.
@@ -199,7 +261,13 @@ impl PyOpenLoopEstimator {
     #[new]
     fn new(truss: &PyTruss) -> (Self, PyEstimator) {
         let inner = Mutex::new(EstimatorKind::Open(OpenLoopEstimator::new(&truss.inner)));
-        (Self, PyEstimator { truss: truss.clone(), inner })
+        (
+            Self,
+            PyEstimator {
+                truss: truss.clone(),
+                inner,
+            },
+        )
     }
 }
 
@@ -213,7 +281,13 @@ impl PyForwardKinematicsEstimator {
     fn new(truss: &PyTruss, settings: Option<&Bound<'_, PyDict>>) -> PyResult<(Self, PyEstimator)> {
         let config: ForwardKinematicsConfig = self::settings("estimator settings", settings)?;
         let e = ForwardKinematicsEstimator::new(&truss.inner, config).py()?;
-        Ok((Self, PyEstimator { truss: truss.clone(), inner: Mutex::new(EstimatorKind::Forward(e)) }))
+        Ok((
+            Self,
+            PyEstimator {
+                truss: truss.clone(),
+                inner: Mutex::new(EstimatorKind::Forward(e)),
+            },
+        ))
     }
 }
 
@@ -245,7 +319,10 @@ impl PyFailureDetector {
     fn new(truss: &PyTruss, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let config: DetectorConfig = self::settings("detector settings", settings)?;
         let m = truss.inner.num_rollers();
-        Ok(Self { rollers: m, inner: Mutex::new(FailureDetector::new(m, config).py()?) })
+        Ok(Self {
+            rollers: m,
+            inner: Mutex::new(FailureDetector::new(m, config).py()?),
+        })
     }
     /// Start from the readings ``encoders0``.
     fn reset(&self, encoders0: &Bound<'_, PyAny>) -> PyResult<()> {
@@ -254,7 +331,13 @@ impl PyFailureDetector {
     }
     /// One period: the command applied and the readings after it. Returns the newly flagged
     /// rollers as dicts (``roller`` is the label, e.g. ``"R1"``).
-    fn update<'py>(&self, py: Python<'py>, command: &Bound<'py, PyAny>, encoders: &Bound<'py, PyAny>, dt: f64) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    fn update<'py>(
+        &self,
+        py: Python<'py>,
+        command: &Bound<'py, PyAny>,
+        encoders: &Bound<'py, PyAny>,
+        dt: f64,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
         let u = arrays::vector(command, "command", self.rollers)?;
         let e = arrays::vector(encoders, "encoders", self.rollers)?;
         let new = lock(&self.inner, "detector")?.update(&u, &e, dt).py()?;
@@ -263,7 +346,11 @@ impl PyFailureDetector {
     /// Rollers flagged failed so far, 1-based labels.
     #[getter]
     fn failed(&self) -> PyResult<Vec<usize>> {
-        Ok(lock(&self.inner, "detector")?.failed().iter().map(|i| i + 1).collect())
+        Ok(lock(&self.inner, "detector")?
+            .failed()
+            .iter()
+            .map(|i| i + 1)
+            .collect())
     }
     /// Speed factors to compensate, ``(m,)`` (1 where unknown or not confident).
     #[getter]

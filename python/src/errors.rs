@@ -8,17 +8,55 @@ use solvers::truss_opt::{OptError, UnknownPrediction};
 use solvers::UnknownSolver;
 use truss_ctl::analysis::AnalysisError as RsAnalysisError;
 use truss_ctl::cli::CliError;
-use truss_ctl::{DetectorError as RsDetectorError, EstimatorError as RsEstimatorError, PlantError as RsPlantError};
+use truss_ctl::{
+    DetectorError as RsDetectorError, EstimatorError as RsEstimatorError,
+    PlantError as RsPlantError,
+};
 use truss_model::ModelError;
 
-create_exception!(isotruss, IsotrussError, PyException, "Base class of every isotruss error.");
+create_exception!(
+    isotruss,
+    IsotrussError,
+    PyException,
+    "Base class of every isotruss error."
+);
 create_exception!(isotruss, TrussError, IsotrussError, "A truss description was rejected, or a kinematic quantity does not exist at the pose (Rust `ModelError`).");
-create_exception!(isotruss, ProblemError, IsotrussError, "The step problem could not be composed or assembled (Rust `OptError`).");
-create_exception!(isotruss, SolverError, IsotrussError, "Unknown backend name, or a backend failed outright (not a solve status).");
-create_exception!(isotruss, PlantError, IsotrussError, "The simulated plant rejected its configuration or a command (Rust `PlantError`).");
-create_exception!(isotruss, EstimatorError, IsotrussError, "A state estimator rejected its configuration or a reading (Rust `EstimatorError`).");
-create_exception!(isotruss, DetectorError, IsotrussError, "The failure detector rejected its configuration or a reading (Rust `DetectorError`).");
-create_exception!(isotruss, AnalysisError, IsotrussError, "An analysis (workspace, manipulability, Table I) could not be set up.");
+create_exception!(
+    isotruss,
+    ProblemError,
+    IsotrussError,
+    "The step problem could not be composed or assembled (Rust `OptError`)."
+);
+create_exception!(
+    isotruss,
+    SolverError,
+    IsotrussError,
+    "Unknown backend name, or a backend failed outright (not a solve status)."
+);
+create_exception!(
+    isotruss,
+    PlantError,
+    IsotrussError,
+    "The simulated plant rejected its configuration or a command (Rust `PlantError`)."
+);
+create_exception!(
+    isotruss,
+    EstimatorError,
+    IsotrussError,
+    "A state estimator rejected its configuration or a reading (Rust `EstimatorError`)."
+);
+create_exception!(
+    isotruss,
+    DetectorError,
+    IsotrussError,
+    "The failure detector rejected its configuration or a reading (Rust `DetectorError`)."
+);
+create_exception!(
+    isotruss,
+    AnalysisError,
+    IsotrussError,
+    "An analysis (workspace, manipulability, Table I) could not be set up."
+);
 
 /// Conversion of a Rust error into the matching Python exception.
 pub trait ToPyErr {

@@ -94,7 +94,12 @@ impl PyMotion {
     #[new]
     #[pyo3(signature = (axes = None))]
     fn new(axes: Option<Vec<usize>>) -> (Self, PyPiece) {
-        (Self, PyPiece { spec: PieceSpec::Motion(axes) })
+        (
+            Self,
+            PyPiece {
+                spec: PieceSpec::Motion(axes),
+            },
+        )
     }
 }
 
@@ -105,7 +110,12 @@ pub struct PyRigidBody;
 impl PyRigidBody {
     #[new]
     fn new() -> (Self, PyPiece) {
-        (Self, PyPiece { spec: PieceSpec::RigidBody })
+        (
+            Self,
+            PyPiece {
+                spec: PieceSpec::RigidBody,
+            },
+        )
     }
 }
 
@@ -116,7 +126,12 @@ pub struct PyLoopClosure;
 impl PyLoopClosure {
     #[new]
     fn new() -> (Self, PyPiece) {
-        (Self, PyPiece { spec: PieceSpec::LoopClosure })
+        (
+            Self,
+            PyPiece {
+                spec: PieceSpec::LoopClosure,
+            },
+        )
     }
 }
 
@@ -128,7 +143,12 @@ impl PyBrokenRollers {
     #[new]
     #[pyo3(signature = (rollers = Vec::new()), text_signature = "(rollers=())")]
     fn new(rollers: Vec<usize>) -> (Self, PyPiece) {
-        (Self, PyPiece { spec: PieceSpec::BrokenRollers(rollers) })
+        (
+            Self,
+            PyPiece {
+                spec: PieceSpec::BrokenRollers(rollers),
+            },
+        )
     }
 }
 

@@ -7,7 +7,9 @@ use std::sync::Mutex;
 use nalgebra::DVector;
 use numpy::PyArray1;
 use pyo3::prelude::*;
-use truss_ctl::{EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use truss_ctl::{
+    EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor, TimedFailure,
+};
 
 use crate::arrays;
 use crate::control::lock;
@@ -47,23 +49,49 @@ impl PySimulatedPlant {
         let one = |label: usize| truss.indices(&[label]).map(|v| v[0]);
         let config = SimulatedPlantConfig {
             failed: truss.indices(&failed)?,
-            failures_at: failures_at.iter().map(|&(r, time)| Ok(TimedFailure { roller: one(r)?, time })).collect::<PyResult<_>>()?,
-            speed_factors: speed_factors.iter().map(|&(r, factor)| Ok(SpeedFactor { roller: one(r)?, factor })).collect::<PyResult<_>>()?,
+            failures_at: failures_at
+                .iter()
+                .map(|&(r, time)| {
+                    Ok(TimedFailure {
+                        roller: one(r)?,
+                        time,
+                    })
+                })
+                .collect::<PyResult<_>>()?,
+            speed_factors: speed_factors
+                .iter()
+                .map(|&(r, factor)| {
+                    Ok(SpeedFactor {
+                        roller: one(r)?,
+                        factor,
+                    })
+                })
+                .collect::<PyResult<_>>()?,
             motor_time_constant,
             encoder_step,
             encoder_noise,
             seed,
-            bowing: bowing.iter().map(|&(edge, fraction)| EdgeBowing { edge, fraction }).collect(),
+            bowing: bowing
+                .iter()
+                .map(|&(edge, fraction)| EdgeBowing { edge, fraction })
+                .collect(),
             substeps,
             realise_tolerance,
         };
         let plant = SimulatedPlant::new(&truss.inner, config).py()?;
-        Ok(Self { truss: truss.clone(), inner: Mutex::new(plant) })
+        Ok(Self {
+            truss: truss.clone(),
+            inner: Mutex::new(plant),
+        })
     }
 
     /// Apply roller velocities ``(m,)`` (m/s) for ``dt`` seconds. The GIL is released.
     fn apply(&self, py: Python<'_>, roller_velocities: &Bound<'_, PyAny>, dt: f64) -> PyResult<()> {
-        let u = arrays::vector(roller_velocities, "roller_velocities", self.truss.inner.num_rollers())?;
+        let u = arrays::vector(
+            roller_velocities,
+            "roller_velocities",
+            self.truss.inner.num_rollers(),
+        )?;
         let mut guard = lock(&self.inner, "plant")?;
         let p: &mut SimulatedPlant = &mut guard;
         py.allow_threads(|| p.apply(&u, dt)).py()
@@ -78,7 +106,10 @@ impl PySimulatedPlant {
     }
     /// True roller displacements d ``(m,)``.
     fn roller_displacements<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        Ok(arrays::out1(py, lock(&self.inner, "plant")?.roller_displacements()))
+        Ok(arrays::out1(
+            py,
+            lock(&self.inner, "plant")?.roller_displacements(),
+        ))
     }
     /// Simulated time (s).
     #[getter]
@@ -107,7 +138,11 @@ pub struct PyPlant {
 
 impl PyPlant {
     /// Wrap `obj`, reading its first encoder sample (and pose, if it has `positions()`).
-    pub fn new(obj: &Bound<'_, PyAny>, truss: &truss_model::Truss, x0: DVector<f64>) -> PyResult<Self> {
+    pub fn new(
+        obj: &Bound<'_, PyAny>,
+        truss: &truss_model::Truss,
+        x0: DVector<f64>,
+    ) -> PyResult<Self> {
         let mut p = Self {
             obj: obj.clone().unbind(),
             rollers: truss.num_rollers(),
@@ -125,9 +160,17 @@ impl PyPlant {
 
     fn read(&mut self, py: Python<'_>) -> PyResult<()> {
         let obj = self.obj.bind(py);
-        self.encoders = arrays::vector(&obj.call_method0("encoders")?, "plant.encoders()", self.rollers)?;
+        self.encoders = arrays::vector(
+            &obj.call_method0("encoders")?,
+            "plant.encoders()",
+            self.rollers,
+        )?;
         if self.has_positions {
-            self.pose = arrays::vector(&obj.call_method0("positions")?, "plant.positions()", self.coords)?;
+            self.pose = arrays::vector(
+                &obj.call_method0("positions")?,
+                "plant.positions()",
+                self.coords,
+            )?;
         }
         Ok(())
     }
@@ -153,7 +196,10 @@ impl Plant for PyPlant {
             Err(e) => {
                 let reason = e.to_string().replace('\n', "; ");
                 self.error.get_or_insert(e);
-                Err(PlantError::InvalidConfig { field: "python plant", reason })
+                Err(PlantError::InvalidConfig {
+                    field: "python plant",
+                    reason,
+                })
             }
         }
     }

@@ -10,7 +10,9 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use self_cell::self_cell;
-use solvers::truss_opt::{Barrier, LengthRateObjective, NlpSolver, Prediction, Problem, Solution, StepInput};
+use solvers::truss_opt::{
+    Barrier, LengthRateObjective, NlpSolver, Prediction, Problem, Solution, StepInput,
+};
 use truss_ctl::ControllerConfig;
 use truss_model::Truss;
 
@@ -66,8 +68,18 @@ impl PyProblem {
         build: impl for<'a> FnOnce(&'a Truss) -> PyResult<Problem<'a>>,
     ) -> PyResult<Self> {
         let cell = ProblemCell::try_new(truss.inner.clone(), |t| build(t))?;
-        let names = cell.borrow_dependent().pieces().iter().map(|p| p.name().to_string()).collect();
-        Ok(Self { truss: truss.clone(), cell, barrier, names })
+        let names = cell
+            .borrow_dependent()
+            .pieces()
+            .iter()
+            .map(|p| p.name().to_string())
+            .collect();
+        Ok(Self {
+            truss: truss.clone(),
+            cell,
+            barrier,
+            names,
+        })
     }
 
     /// The Rust problem.
@@ -113,11 +125,19 @@ impl PyProblem {
     /// ``speed_limit``, ``soft_motion``, ``target_speed``.
     #[staticmethod]
     #[pyo3(signature = (truss, broken = Vec::new(), **settings), text_signature = "(truss, broken=(), **settings)")]
-    fn controller(truss: &PyTruss, broken: Vec<usize>, settings: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+    fn controller(
+        truss: &PyTruss,
+        broken: Vec<usize>,
+        settings: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
         let failed = truss.indices(&broken)?;
         let config = controller_config(settings)?;
         let barrier = if config.barrier {
-            Some(Barrier::new(config.sigma_min, config.alpha).py()?.with_prediction(config.prediction))
+            Some(
+                Barrier::new(config.sigma_min, config.alpha)
+                    .py()?
+                    .with_prediction(config.prediction),
+            )
         } else {
             None
         };
@@ -129,7 +149,13 @@ impl PyProblem {
     /// Set the state of the step: pose ``x`` (``(D·N,)`` or ``(N, D)``), target velocity
     /// ``velocity`` (``(D,)``, m/s) and period ``dt`` (s). Assembles every piece.
     #[pyo3(signature = (x, velocity, dt = ::solvers::truss_opt::defaults::DT), text_signature = "(self, x, velocity, dt=0.5)")]
-    fn set_state(&mut self, py: Python<'_>, x: &Bound<'_, PyAny>, velocity: &Bound<'_, PyAny>, dt: f64) -> PyResult<()> {
+    fn set_state(
+        &mut self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        velocity: &Bound<'_, PyAny>,
+        dt: f64,
+    ) -> PyResult<()> {
         let t = &self.truss.inner;
         let input = StepInput {
             x: arrays::pose(x, "x", t.num_vertices(), t.dim())?,
@@ -137,7 +163,8 @@ impl PyProblem {
             target_velocity: arrays::vector(velocity, "velocity", t.dim())?,
         };
         let cell = &mut self.cell;
-        py.allow_threads(|| cell.with_dependent_mut(|_, p| p.set_state(&input))).py()
+        py.allow_threads(|| cell.with_dependent_mut(|_, p| p.set_state(&input)))
+            .py()
     }
 
     /// The truss.
@@ -163,8 +190,14 @@ impl PyProblem {
 
     /// Barrier values at the assembled state for a step ``xdot``: ``{"h_before", "h_after",
     /// "bound"}`` as in ``truss step --json``, or ``None`` without a barrier.
-    fn barrier_values<'py>(&self, py: Python<'py>, xdot: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some(b) = &self.barrier else { return Ok(None) };
+    fn barrier_values<'py>(
+        &self,
+        py: Python<'py>,
+        xdot: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(b) = &self.barrier else {
+            return Ok(None);
+        };
         let xdot = arrays::vector(xdot, "xdot", self.truss.inner.num_coords())?;
         let ctx = self.problem().context().py()?;
         let h_before = b.h_now(ctx).py()?;
@@ -177,7 +210,11 @@ impl PyProblem {
     }
 
     fn __repr__(&self) -> String {
-        format!("Problem({:?}, pieces={:?})", self.truss.inner.name(), self.names)
+        format!(
+            "Problem({:?}, pieces={:?})",
+            self.truss.inner.name(),
+            self.names
+        )
     }
 }
 
@@ -287,8 +324,14 @@ impl PySolver {
     #[new]
     fn new(name: &str) -> PyResult<Self> {
         let inner = ::solvers::backend(name).py()?;
-        let name = ::solvers::available().into_iter().find(|n| *n == name).unwrap_or("unknown");
-        Ok(Self { name, inner: Mutex::new(inner) })
+        let name = ::solvers::available()
+            .into_iter()
+            .find(|n| *n == name)
+            .unwrap_or("unknown");
+        Ok(Self {
+            name,
+            inner: Mutex::new(inner),
+        })
     }
     /// Registry name.
     #[getter]
@@ -297,7 +340,12 @@ impl PySolver {
     }
     /// Solve ``problem`` (see ``isotruss.solve``).
     #[pyo3(signature = (problem, warm_start = None))]
-    fn solve(&self, py: Python<'_>, problem: PyRef<'_, PyProblem>, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+    fn solve(
+        &self,
+        py: Python<'_>,
+        problem: PyRef<'_, PyProblem>,
+        warm_start: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PySolution> {
         let mut guard = crate::control::lock(&self.inner, "solver")?;
         run(py, &mut guard, &problem, warm_start)
     }
@@ -307,7 +355,12 @@ impl PySolver {
 }
 
 /// The Rust step `backend.solve(problem, warm)`, timed, with the GIL released.
-fn run(py: Python<'_>, backend: &mut Box<dyn NlpSolver>, problem: &PyProblem, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+fn run(
+    py: Python<'_>,
+    backend: &mut Box<dyn NlpSolver>,
+    problem: &PyProblem,
+    warm_start: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PySolution> {
     let p = problem.problem();
     let warm: Option<DVector<f64>> = match warm_start {
         Some(w) => Some(arrays::vector(w, "warm_start", p.num_vars())?),
@@ -318,7 +371,10 @@ fn run(py: Python<'_>, backend: &mut Box<dyn NlpSolver>, problem: &PyProblem, wa
         let s = backend.solve(p, warm.as_ref());
         (s, t0.elapsed())
     });
-    Ok(PySolution { inner: inner.py()?, step_time: Some(elapsed.as_secs_f64()) })
+    Ok(PySolution {
+        inner: inner.py()?,
+        step_time: Some(elapsed.as_secs_f64()),
+    })
 }
 
 /// Solve an assembled problem with the backend ``solver``: a name from ``solvers()`` (a fresh
@@ -327,7 +383,12 @@ fn run(py: Python<'_>, backend: &mut Box<dyn NlpSolver>, problem: &PyProblem, wa
 /// the backend runs. A failed solve is a status, not an exception.
 #[pyfunction]
 #[pyo3(signature = (problem, solver = None, warm_start = None), text_signature = "(problem, solver='sqp-clarabel', warm_start=None)")]
-pub fn solve(py: Python<'_>, problem: PyRef<'_, PyProblem>, solver: Option<&Bound<'_, PyAny>>, warm_start: Option<&Bound<'_, PyAny>>) -> PyResult<PySolution> {
+pub fn solve(
+    py: Python<'_>,
+    problem: PyRef<'_, PyProblem>,
+    solver: Option<&Bound<'_, PyAny>>,
+    warm_start: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PySolution> {
     if let Some(kept) = solver.and_then(|s| s.downcast::<PySolver>().ok()) {
         let kept = kept.get();
         let mut guard = crate::control::lock(&kept.inner, "solver")?;
@@ -335,7 +396,9 @@ pub fn solve(py: Python<'_>, problem: PyRef<'_, PyProblem>, solver: Option<&Boun
     }
     let name: String = match solver {
         None => ::solvers::DEFAULT_BACKEND.to_string(),
-        Some(s) => s.extract().map_err(|_| PyValueError::new_err("solver: expected a backend name or an isotruss.Solver"))?,
+        Some(s) => s.extract().map_err(|_| {
+            PyValueError::new_err("solver: expected a backend name or an isotruss.Solver")
+        })?,
     };
     let mut backend = ::solvers::backend(&name).py()?;
     run(py, &mut backend, &problem, warm_start)

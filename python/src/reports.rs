@@ -31,10 +31,15 @@ fn truss_args(truss: &PyTruss) -> PyResult<(Vec<String>, Option<TempDescription>
         Source::File(p) => (vec!["--truss".into(), p.display().to_string()], None),
         Source::Built => {
             let k = TEMP_FILES.fetch_add(1, Ordering::Relaxed);
-            let path = std::env::temp_dir().join(format!("isotruss-{}-{k}.toml", std::process::id()));
-            std::fs::write(&path, truss.toml_text()?)
-                .map_err(|e| PyValueError::new_err(format!("cannot write {}: {e}", path.display())))?;
-            (vec!["--truss".into(), path.display().to_string()], Some(TempDescription(path)))
+            let path =
+                std::env::temp_dir().join(format!("isotruss-{}-{k}.toml", std::process::id()));
+            std::fs::write(&path, truss.toml_text()?).map_err(|e| {
+                PyValueError::new_err(format!("cannot write {}: {e}", path.display()))
+            })?;
+            (
+                vec!["--truss".into(), path.display().to_string()],
+                Some(TempDescription(path)),
+            )
         }
     })
 }
@@ -44,9 +49,19 @@ fn truss_args(truss: &PyTruss) -> PyResult<(Vec<String>, Option<TempDescription>
 /// The GIL is released while the command runs.
 #[pyfunction]
 #[pyo3(signature = (subcommand, truss, args))]
-pub fn cli_json(py: Python<'_>, subcommand: &str, truss: &PyTruss, args: Vec<String>) -> PyResult<String> {
-    if args.iter().any(|a| matches!(a.as_str(), "-h" | "--help" | "-V" | "--version" | "--out")) {
-        return Err(PyValueError::new_err("help, version and --out are not available from Python"));
+pub fn cli_json(
+    py: Python<'_>,
+    subcommand: &str,
+    truss: &PyTruss,
+    args: Vec<String>,
+) -> PyResult<String> {
+    if args
+        .iter()
+        .any(|a| matches!(a.as_str(), "-h" | "--help" | "-V" | "--version" | "--out"))
+    {
+        return Err(PyValueError::new_err(
+            "help, version and --out are not available from Python",
+        ));
     }
     let (selection, _temp) = truss_args(truss)?;
     let argv: Vec<String> = ["truss".to_string(), subcommand.to_string()]
@@ -57,6 +72,7 @@ pub fn cli_json(py: Python<'_>, subcommand: &str, truss: &PyTruss, args: Vec<Str
         .collect();
     let cli = truss_ctl::cli::parse_from(argv).py()?;
     let mut out: Vec<u8> = Vec::new();
-    py.allow_threads(|| truss_ctl::cli::execute(&cli, &mut out)).py()?;
+    py.allow_threads(|| truss_ctl::cli::execute(&cli, &mut out))
+        .py()?;
     String::from_utf8(out).map_err(|e| PyValueError::new_err(format!("report is not UTF-8: {e}")))
 }

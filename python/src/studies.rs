@@ -45,11 +45,19 @@ fn config(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<SweepConfig> {
 /// labels): the dict of one ``DirectionSweep``. The GIL is released while it runs.
 #[pyfunction]
 #[pyo3(signature = (truss, failed, k, **sweep))]
-pub fn sweep_job<'py>(py: Python<'py>, truss: &PyTruss, failed: Vec<usize>, k: usize, sweep: Option<&Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyDict>> {
+pub fn sweep_job<'py>(
+    py: Python<'py>,
+    truss: &PyTruss,
+    failed: Vec<usize>,
+    k: usize,
+    sweep: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
     let c = config(sweep)?;
     let failed = truss.indices(&failed)?;
     let t = &truss.inner;
-    let s = py.allow_threads(|| sweep_direction(t, &c, &failed, k)).py()?;
+    let s = py
+        .allow_threads(|| sweep_direction(t, &c, &failed, k))
+        .py()?;
     sweep_dict(py, &s)
 }
 
@@ -57,15 +65,23 @@ pub fn sweep_job<'py>(py: Python<'py>, truss: &PyTruss, failed: Vec<usize>, k: u
 /// job order. ``jobs`` is a list of ``(failed, k)``.
 #[pyfunction]
 #[pyo3(signature = (truss, jobs, **sweep))]
-pub fn sweep_jobs<'py>(py: Python<'py>, truss: &PyTruss, jobs: Vec<(Vec<usize>, usize)>, sweep: Option<&Bound<'py, PyDict>>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+pub fn sweep_jobs<'py>(
+    py: Python<'py>,
+    truss: &PyTruss,
+    jobs: Vec<(Vec<usize>, usize)>,
+    sweep: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let c = config(sweep)?;
     let jobs: Vec<(Vec<usize>, usize)> = jobs
         .into_iter()
         .map(|(f, k)| Ok((truss.indices(&f)?, k)))
         .collect::<PyResult<_>>()?;
     let t = &truss.inner;
-    let results: Result<Vec<DirectionSweep>, AnalysisError> =
-        py.allow_threads(|| jobs.par_iter().map(|(f, k)| sweep_direction(t, &c, f, *k)).collect());
+    let results: Result<Vec<DirectionSweep>, AnalysisError> = py.allow_threads(|| {
+        jobs.par_iter()
+            .map(|(f, k)| sweep_direction(t, &c, f, *k))
+            .collect()
+    });
     results.py()?.iter().map(|s| sweep_dict(py, s)).collect()
 }
 

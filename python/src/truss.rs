@@ -44,7 +44,10 @@ pub struct PyTruss {
 
 impl PyTruss {
     fn new(t: Truss, source: Source) -> Self {
-        Self { inner: Arc::new(t), source }
+        Self {
+            inner: Arc::new(t),
+            source,
+        }
     }
 
     /// The pose `x`, or the nominal pose for `None`.
@@ -81,7 +84,10 @@ impl PyTruss {
     /// ``lattice-K``, ``octahedron-chain-N`` (as ``truss --preset``).
     #[staticmethod]
     fn preset(name: &str) -> PyResult<Self> {
-        Ok(Self::new(truss_model::named(name).py()?, Source::Named(name.to_string())))
+        Ok(Self::new(
+            truss_model::named(name).py()?,
+            Source::Named(name.to_string()),
+        ))
     }
 
     /// The planar strip of ``n`` triangles (``strip-N``).
@@ -112,7 +118,10 @@ impl PyTruss {
     /// Parse and validate TOML description text (the inverse of ``to_toml``).
     #[staticmethod]
     fn from_toml_str(text: &str) -> PyResult<Self> {
-        let t = TrussDescription::from_toml_str(text).py()?.into_truss().py()?;
+        let t = TrussDescription::from_toml_str(text)
+            .py()?
+            .into_truss()
+            .py()?;
         Ok(Self::new(t, Source::Built))
     }
 
@@ -153,7 +162,10 @@ impl PyTruss {
         }
         let label = |v: usize| -> PyResult<&str> {
             labels.get(v).map(String::as_str).ok_or_else(|| {
-                TrussError::new_err(format!("vertex index {v} out of range (the truss has {} vertices)", labels.len()))
+                TrussError::new_err(format!(
+                    "vertex index {v} out of range (the truss has {} vertices)",
+                    labels.len()
+                ))
             })
         };
         let mut b = TrussBuilder::new(name, dim);
@@ -210,13 +222,17 @@ impl PyTruss {
     /// Roller labels R1 … Rm, in index order.
     #[getter]
     fn roller_labels(&self) -> Vec<String> {
-        (0..self.inner.num_rollers()).map(Truss::roller_label).collect()
+        (0..self.inner.num_rollers())
+            .map(Truss::roller_label)
+            .collect()
     }
     /// Nominal vertex positions, ``(N, D)`` (m).
     #[getter]
     fn vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let t = &self.inner;
-        let rows: Vec<Vec<f64>> = (0..t.num_vertices()).map(|v| t.position(t.nominal_pose(), v).to_vec()).collect();
+        let rows: Vec<Vec<f64>> = (0..t.num_vertices())
+            .map(|v| t.position(t.nominal_pose(), v).to_vec())
+            .collect();
         arrays::out_rows(py, &rows, t.dim())
     }
     /// Nominal pose x₀, ``(D·N,)`` (m).
@@ -232,25 +248,45 @@ impl PyTruss {
     /// Triangles, ``(T, 3)`` 0-based vertex indices in tube order.
     #[getter]
     fn triangles<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let rows = self.inner.triangles().iter().map(|t| t.vertices.iter().map(|&v| v as i64).collect()).collect();
+        let rows = self
+            .inner
+            .triangles()
+            .iter()
+            .map(|t| t.vertices.iter().map(|&v| v as i64).collect())
+            .collect();
         usize_rows(py, rows, 3)
     }
     /// Edges, ``(N_L, 2)`` 0-based vertex pairs (a, b), triangle by triangle.
     #[getter]
     fn edges<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let rows = self.inner.edges().iter().map(|e| vec![e.a as i64, e.b as i64]).collect();
+        let rows = self
+            .inner
+            .edges()
+            .iter()
+            .map(|e| vec![e.a as i64, e.b as i64])
+            .collect();
         usize_rows(py, rows, 2)
     }
     /// Active rollers, ``(m, 3)``: 0-based (triangle, corner, vertex); row i is R(i+1).
     #[getter]
     fn rollers<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let rows = self.inner.rollers().iter().map(|r| vec![r.triangle as i64, r.corner as i64, r.vertex as i64]).collect();
+        let rows = self
+            .inner
+            .rollers()
+            .iter()
+            .map(|r| vec![r.triangle as i64, r.corner as i64, r.vertex as i64])
+            .collect();
         usize_rows(py, rows, 3)
     }
     /// Fixed coordinates, ``(K, 2)`` 0-based (vertex, axis).
     #[getter]
     fn fixed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let rows = self.inner.fixed().iter().map(|f| vec![f.vertex as i64, f.axis as i64]).collect();
+        let rows = self
+            .inner
+            .fixed()
+            .iter()
+            .map(|f| vec![f.vertex as i64, f.axis as i64])
+            .collect();
         usize_rows(py, rows, 2)
     }
     /// The 0-based target vertex.
@@ -266,13 +302,21 @@ impl PyTruss {
 
     /// Edge lengths L(x), ``(N_L,)`` (m).
     #[pyo3(signature = (x = None))]
-    fn edge_lengths<'py>(&self, py: Python<'py>, x: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn edge_lengths<'py>(
+        &self,
+        py: Python<'py>,
+        x: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = self.pose_or_nominal(x)?;
         Ok(arrays::out1(py, &self.inner.edge_lengths(&x).py()?))
     }
     /// Rigidity matrix R(x), ``(N_L, D·N)``: L̇ = R ẋ.
     #[pyo3(signature = (x = None))]
-    fn rigidity_matrix<'py>(&self, py: Python<'py>, x: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn rigidity_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        x: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let x = self.pose_or_nominal(x)?;
         Ok(arrays::out2(py, &self.inner.rigidity_matrix(&x).py()?))
     }
@@ -284,7 +328,11 @@ impl PyTruss {
     }
     /// Forward-kinematics Jacobian J(x), ``(D·N, m)``: ẋ = J ḋ.
     #[pyo3(signature = (x = None))]
-    fn jacobian<'py>(&self, py: Python<'py>, x: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        x: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let x = self.pose_or_nominal(x)?;
         Ok(arrays::out2(py, &self.inner.jacobian(&x).py()?.matrix))
     }
@@ -311,13 +359,22 @@ impl PyTruss {
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let l = arrays::vector(lengths, "lengths", self.inner.num_edges())?;
         let start = self.pose_or_nominal(start)?;
-        let opts = RealiseOptions { tol, ..RealiseOptions::default() };
-        let x = py.allow_threads(|| self.inner.realise_with(&l, &start, &opts)).py()?;
+        let opts = RealiseOptions {
+            tol,
+            ..RealiseOptions::default()
+        };
+        let x = py
+            .allow_threads(|| self.inner.realise_with(&l, &start, &opts))
+            .py()?;
         Ok(arrays::out1(py, &x))
     }
     /// Position of the target vertex at x, ``(D,)``.
     #[pyo3(signature = (x = None))]
-    fn target_position<'py>(&self, py: Python<'py>, x: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn target_position<'py>(
+        &self,
+        py: Python<'py>,
+        x: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = self.pose_or_nominal(x)?;
         self.inner.check_pose(&x).py()?;
         Ok(arrays::out1(py, &self.inner.target_position(&x)))
@@ -329,7 +386,9 @@ impl PyTruss {
         if rollers.contains(&0) {
             return Err(PyValueError::new_err("roller labels are 1-based (R1 is 1)"));
         }
-        Ok(Truss::failure_set_label(&rollers.iter().map(|r| r - 1).collect::<Vec<_>>()))
+        Ok(Truss::failure_set_label(
+            &rollers.iter().map(|r| r - 1).collect::<Vec<_>>(),
+        ))
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
@@ -340,7 +399,13 @@ impl PyTruss {
             _ => None,
         };
         let restore = py.get_type::<Self>().getattr("_restore")?;
-        PyTuple::new(py, [restore.into_any(), (this.toml_text()?, named).into_pyobject(py)?.into_any()])
+        PyTuple::new(
+            py,
+            [
+                restore.into_any(),
+                (this.toml_text()?, named).into_pyobject(py)?.into_any(),
+            ],
+        )
     }
 
     /// Unpickling: the preset by name if it was one, else the TOML text.
@@ -356,7 +421,11 @@ impl PyTruss {
         let t = &self.inner;
         format!(
             "Truss({:?}: {}D, {} vertices, {} triangles, {} rollers)",
-            t.name(), t.dim(), t.num_vertices(), t.num_triangles(), t.num_rollers()
+            t.name(),
+            t.dim(),
+            t.num_vertices(),
+            t.num_triangles(),
+            t.num_rollers()
         )
     }
 }

@@ -16,7 +16,9 @@ fn read(rel: &str) -> String {
 fn registered_names() -> Vec<String> {
     let mut names = Vec::new();
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut files: Vec<_> = fs::read_dir(&dir).map(|d| d.flatten().map(|e| e.path()).collect()).unwrap_or_default();
+    let mut files: Vec<_> = fs::read_dir(&dir)
+        .map(|d| d.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default();
     files.sort();
     for f in files {
         let text = fs::read_to_string(&f).unwrap_or_default();
@@ -36,7 +38,10 @@ fn every_registered_class_is_in_the_stubs() {
     let names = registered_names();
     assert!(names.len() > 20, "{names:?}");
     for name in names {
-        assert!(stubs.contains(&format!("class {name}")), "class {name} is missing from _isotruss.pyi");
+        assert!(
+            stubs.contains(&format!("class {name}")),
+            "class {name} is missing from _isotruss.pyi"
+        );
     }
 }
 

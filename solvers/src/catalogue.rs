@@ -26,7 +26,7 @@ pub const PREFERRED_REACH_BACKEND: &str = NLOPT_SLSQP;
 /// What the registry knows about one backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BackendInfo {
-    /// Registry name, as given to [`backend`].
+    /// Registry name, as given to [`backend`](crate::registry::backend).
     pub name: &'static str,
     /// One line: the method.
     pub description: &'static str,

@@ -10,6 +10,7 @@
 //!   encoders, bowing);
 //! - [`estimator`]: open-loop and forward-kinematics estimators;
 //! - [`detector`]: online detection of failed rollers and speed factors from the encoders;
+//! - [`goal_loop`]: the closed loop itself, for any [`Plant`]: goals visited in turn;
 //! - [`path`]: the square path and its tracking error;
 //! - [`tracking`]: closed- and open-loop runs along the square and radial pushes.
 
@@ -18,6 +19,7 @@ pub mod controller;
 pub mod detector;
 mod error;
 pub mod estimator;
+pub mod goal_loop;
 pub mod path;
 pub mod plant;
 pub mod tracking;
@@ -33,6 +35,7 @@ pub use estimator::{
     Estimator, EstimatorError, ForwardKinematicsConfig, ForwardKinematicsEstimator, Integrator,
     OpenLoopEstimator,
 };
+pub use goal_loop::{visit_goals, LoopLimits, LoopRecord};
 pub use path::SquarePath;
 pub use plant::{
     EdgeBowing, Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor, TimedFailure,

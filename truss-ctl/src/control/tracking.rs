@@ -15,6 +15,7 @@ use crate::control::detector::{
 use crate::control::estimator::{
     Estimator, ForwardKinematicsConfig, ForwardKinematicsEstimator, OpenLoopEstimator,
 };
+use crate::control::goal_loop::{visit_goals, LoopLimits};
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};
 
@@ -172,89 +173,47 @@ pub fn run_track(
         Some(c) => Some(FailureDetector::new(truss.num_rollers(), c.clone())?),
         None => None,
     };
-    // The controller starts from the nominal pose it believes in.
-    let x0 = truss.nominal_pose().clone();
-    estimator.reset(&x0, plant.encoders())?;
-    if let Some(d) = &mut detector {
-        d.reset(plant.encoders())?;
-    }
+    let square = SquarePath::centred(&truss.target_position(truss.nominal_pose()), config.side);
+    let limits = LoopLimits {
+        max_steps: config.max_steps,
+        tolerance: config.corner_tolerance,
+        max_consecutive_halts: config.max_consecutive_halts,
+    };
+    let r = visit_goals(
+        truss,
+        &mut controller,
+        &mut plant,
+        estimator.as_mut(),
+        detector.as_mut(),
+        &square.corners,
+        &limits,
+        true,
+    )?;
     let to_vec = |v: &DVector<f64>| v.iter().copied().collect::<Vec<f64>>();
-    let mut commands = Vec::new();
-    let mut encoders = vec![to_vec(plant.encoders())];
-    let mut square = SquarePath::centred(&truss.target_position(&x0), config.side);
-    square.tolerance = config.corner_tolerance;
-
-    let mut corner = 0;
-    let mut started: Option<usize> = None;
-    let mut traced = Vec::new();
-    let mut estimated = Vec::new();
-    let mut barrier_min = truss.sigma_crit(plant.pose())?;
-    let mut consecutive_halts = 0;
-    let mut times = Vec::new();
-    let mut steps = 0;
-    while steps < config.max_steps {
-        let estimate = estimator.estimate().clone();
-        while corner < square.corners.len()
-            && (truss.target_position(&estimate) - &square.corners[corner]).norm()
-                <= square.tolerance
-        {
-            corner += 1;
-            if started.is_none() {
-                started = Some(traced.len());
-            }
-        }
-        if corner == square.corners.len() {
-            break;
-        }
-        let out = controller.step(&estimate, &square.corners[corner]);
-        if let Some(s) = &out.solution {
-            times.push(s.solve_time.as_secs_f64() * 1e6);
-        }
-        consecutive_halts = if out.halted { consecutive_halts + 1 } else { 0 };
-        plant.apply(&out.command, config.controller.dt)?;
-        estimator.update(&out.xdot, plant.encoders(), config.controller.dt)?;
-        if let Some(d) = &mut detector {
-            for detection in d.update(&out.command, plant.encoders(), config.controller.dt)? {
-                controller.add_failure(detection.roller)?;
-            }
-            let factors = d.compensation();
-            controller.set_speed_factors(factors.iter().any(|&f| f != 1.0).then_some(factors))?;
-        }
-        commands.push(to_vec(&out.command));
-        encoders.push(to_vec(plant.encoders()));
-        steps += 1;
-        barrier_min = barrier_min.min(truss.sigma_crit(plant.pose())?);
-        traced.push(truss.target_position(plant.pose()));
-        estimated.push(truss.target_position(estimator.estimate()));
-        if consecutive_halts >= config.max_consecutive_halts {
-            break;
-        }
-    }
-    let from = started.unwrap_or(traced.len());
-    let rmse_mm = if from < traced.len() {
-        square.rmse(&traced[from..]) * 1e3
+    let from = r.first_reached_at.unwrap_or(r.traced.len());
+    let rmse_mm = if from < r.traced.len() {
+        square.rmse(&r.traced[from..]) * 1e3
     } else {
         f64::NAN
     };
+    let mut times = r.solve_us;
     times.sort_by(f64::total_cmp);
     let median_solve_us = times.get(times.len() / 2).copied().unwrap_or(f64::NAN);
     Ok(TrackResult {
         rmse_mm,
         endpoint: to_vec(&truss.target_position(plant.pose())),
-        steps,
+        steps: r.steps,
         halted_steps: controller.halts().len(),
-        barrier_min,
-        corners_reached: corner,
-        completed: corner == square.corners.len(),
-        traced: traced.iter().map(to_vec).collect(),
-        estimated: estimated.iter().map(to_vec).collect(),
+        barrier_min: r.barrier_min,
+        corners_reached: r.goals_reached,
+        completed: r.goals_reached == square.corners.len(),
+        traced: r.traced.iter().map(to_vec).collect(),
+        estimated: r.estimated.iter().map(to_vec).collect(),
         halts: controller.halts().to_vec(),
         median_solve_us,
-        commands,
-        encoders,
-        detections: detector
-            .as_ref()
-            .map_or_else(Vec::new, |d| d.detections().to_vec()),
+        commands: r.commands.iter().map(to_vec).collect(),
+        encoders: r.encoders.iter().map(to_vec).collect(),
+        detections: r.detections,
         speed_factors: detector
             .as_ref()
             .map_or_else(Vec::new, FailureDetector::speed_factors),
