@@ -11,10 +11,9 @@ use truss_ctl::FailureDetector;
 
 use crate::arrays;
 use crate::control::{
-    detection_dict, lock, ControllerCell, EstimatorKind, PyController, PyEstimator,
-    PyFailureDetector,
+    detection_dict, ControllerCell, EstimatorKind, PyController, PyEstimator, PyFailureDetector,
 };
-use crate::errors::PyResultExt;
+use crate::errors::{lock, PyResultExt};
 use crate::plant::{PyPlant, PySimulatedPlant};
 
 fn v(x: &DVector<f64>) -> Vec<f64> {

@@ -2,11 +2,11 @@
 //! Python classes. Settings are keyword arguments named as the Rust config fields; roller
 //! labels are 1-based.
 
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 
 use nalgebra::DVector;
 use numpy::PyArray1;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use self_cell::self_cell;
@@ -17,7 +17,7 @@ use truss_ctl::{
 use truss_model::Truss;
 
 use crate::arrays;
-use crate::errors::PyResultExt;
+use crate::errors::{lock, PyResultExt};
 use crate::problem::{controller_config, PySolution};
 use crate::truss::PyTruss;
 
@@ -31,15 +31,6 @@ self_cell!(
         dependent: Ctl,
     }
 );
-
-/// Lock a mutex; a poisoned one (a panic elsewhere) is a `RuntimeError`, never a panic.
-pub fn lock<'a, T>(m: &'a Mutex<T>, what: &str) -> PyResult<MutexGuard<'a, T>> {
-    m.lock().map_err(|_| {
-        PyRuntimeError::new_err(format!(
-            "{what} is unusable after an earlier internal error"
-        ))
-    })
-}
 
 /// Settings of type `T` from keyword arguments (its serde field names), defaults elsewhere.
 pub fn settings<T: serde::de::DeserializeOwned + Default>(

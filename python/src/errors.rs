@@ -2,7 +2,9 @@
 //! `isotruss.IsotrussError`, each carrying the Rust error's one-line message unchanged.
 
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyValueError};
+use std::sync::{Mutex, MutexGuard};
+
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use solvers::truss_opt::{OptError, UnknownPrediction};
 use solvers::UnknownSolver;
@@ -169,4 +171,13 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DetectorError", py.get_type::<DetectorError>())?;
     m.add("AnalysisError", py.get_type::<AnalysisError>())?;
     Ok(())
+}
+
+/// Lock a mutex; a poisoned one (a panic elsewhere) is a `RuntimeError`, never a panic.
+pub fn lock<'a, T>(m: &'a Mutex<T>, what: &str) -> PyResult<MutexGuard<'a, T>> {
+    m.lock().map_err(|_| {
+        PyRuntimeError::new_err(format!(
+            "{what} is unusable after an earlier internal error"
+        ))
+    })
 }

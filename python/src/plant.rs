@@ -12,7 +12,7 @@ use truss_ctl::{
 };
 
 use crate::arrays;
-use crate::control::lock;
+use crate::errors::lock;
 use crate::errors::PyResultExt;
 use crate::truss::PyTruss;
 

@@ -346,7 +346,7 @@ impl PySolver {
         problem: PyRef<'_, PyProblem>,
         warm_start: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PySolution> {
-        let mut guard = crate::control::lock(&self.inner, "solver")?;
+        let mut guard = crate::errors::lock(&self.inner, "solver")?;
         run(py, &mut guard, &problem, warm_start)
     }
     fn __repr__(&self) -> String {
@@ -391,7 +391,7 @@ pub fn solve(
 ) -> PyResult<PySolution> {
     if let Some(kept) = solver.and_then(|s| s.downcast::<PySolver>().ok()) {
         let kept = kept.get();
-        let mut guard = crate::control::lock(&kept.inner, "solver")?;
+        let mut guard = crate::errors::lock(&kept.inner, "solver")?;
         return run(py, &mut guard, &problem, warm_start);
     }
     let name: String = match solver {
