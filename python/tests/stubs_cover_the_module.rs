@@ -21,12 +21,20 @@ fn registered_names() -> Vec<String> {
         .unwrap_or_default();
     files.sort();
     for f in files {
-        let text = fs::read_to_string(&f).unwrap_or_default();
+        // Whitespace collapsed, so the search does not depend on how rustfmt wraps a macro.
+        let text = fs::read_to_string(&f)
+            .unwrap_or_default()
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ");
         for part in text.split("#[pyclass(name = \"").skip(1) {
             names.extend(part.split('"').next().map(str::to_string));
         }
-        for part in text.split("create_exception!(isotruss, ").skip(1) {
-            names.extend(part.split(',').next().map(str::to_string));
+        for part in text.split("create_exception!(").skip(1) {
+            let mut args = part.split(',').map(str::trim);
+            if args.next() == Some("isotruss") {
+                names.extend(args.next().map(str::to_string));
+            }
         }
     }
     names
