@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::DetectorError;
 use crate::control::plant::SimulatedPlantConfig;
 
-/// Settings of a [`FailureDetector`]; every field has a default (`#[serde(default)]`). The
+/// Settings of a [`FailureDetector`](super::FailureDetector); every field has a default (`#[serde(default)]`). The
 /// sensor and motor fields describe the robot's hardware (data-sheet values), not its faults;
 /// [`DetectorConfig::for_plant`] copies them from a simulated plant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

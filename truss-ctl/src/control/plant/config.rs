@@ -38,7 +38,7 @@ pub struct EdgeBowing {
     pub fraction: f64,
 }
 
-/// Configuration of a [`SimulatedPlant`]. Every field has a default (`#[serde(default)]`),
+/// Configuration of a [`SimulatedPlant`](super::SimulatedPlant). Every field has a default (`#[serde(default)]`),
 /// so `{}` is an ideal robot: no failure, no lag, exact noiseless encoders, straight tubes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
