@@ -281,8 +281,9 @@ impl PySolution {
     fn solve_time(&self) -> f64 {
         self.inner.solve_time.as_secs_f64()
     }
-    /// Wall time (s) of the whole Rust step call ``isotruss.solve`` wraps (backend, then
-    /// truss-opt's verification); ``None`` for a controller's solution. The benchmark
+    /// Wall time (s) of the whole Rust step call ``isotruss.solve`` wraps (backend
+    /// construction when the solver is given by name, the solve, then truss-opt's
+    /// verification); ``None`` for a controller's solution. The benchmark
     /// (python/benchmarks) subtracts it from the Python call's time.
     #[getter]
     fn step_time(&self) -> Option<f64> {
@@ -400,8 +401,14 @@ pub fn solve(
             PyValueError::new_err("solver: expected a backend name or an isotruss.Solver")
         })?,
     };
+    // By name, the Rust step is what `truss step` does: build the backend, then solve; its
+    // construction counts in `step_time` so the benchmark's difference is the binding alone.
+    let t0 = Instant::now();
     let mut backend = ::solvers::backend(&name).py()?;
-    run(py, &mut backend, &problem, warm_start)
+    let built = t0.elapsed();
+    let mut solution = run(py, &mut backend, &problem, warm_start)?;
+    solution.step_time = solution.step_time.map(|t| t + built.as_secs_f64());
+    Ok(solution)
 }
 
 /// Names of the backends compiled into this build, in registry order.
