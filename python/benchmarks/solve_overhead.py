@@ -3,9 +3,10 @@
 For each backend, the paper's step (testbed-2d, R1 broken, v = (0.02, 0.01) m/s) is solved
 ``--repeats`` times from Python. Each call's wall time (time.perf_counter_ns around
 ``isotruss.solve``), once with a kept ``isotruss.Solver`` (as a Rust controller keeps its
-backend) and once by name (a fresh backend per call, as ``truss step``), is paired with
+backend) and once by name (a fresh backend per call, as ``truss step``: built, solved, dropped), is paired with
 ``Solution.step_time``, the wall time of the Rust
-``NlpSolver::solve`` call measured inside the extension; the difference is the binding's
+``NlpSolver::solve`` call measured inside the extension (by name: with the backend's
+construction and drop); the difference is the binding's
 cost: backend lookup, argument conversion, releasing and re-taking the GIL, building the
 Solution object. Medians are printed (never asserted in a test).
 

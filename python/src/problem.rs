@@ -348,17 +348,24 @@ impl PySolver {
         warm_start: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PySolution> {
         let mut guard = crate::errors::lock(&self.inner, "solver")?;
-        run(py, &mut guard, &problem, warm_start)
+        run(py, Backend::Kept(&mut guard), &problem, warm_start)
     }
     fn __repr__(&self) -> String {
         format!("Solver({:?})", self.name)
     }
 }
 
-/// The Rust step `backend.solve(problem, warm)`, timed, with the GIL released.
+/// Which backend a call uses: one the caller keeps, or one built for this call by name.
+enum Backend<'a> {
+    Kept(&'a mut Box<dyn NlpSolver>),
+    ByName(&'a str),
+}
+
+/// The Rust step, timed, with the GIL released: `backend.solve(problem, warm)` for a kept
+/// backend; for a name, what `truss step` does: build the backend, solve, drop the backend.
 fn run(
     py: Python<'_>,
-    backend: &mut Box<dyn NlpSolver>,
+    backend: Backend<'_>,
     problem: &PyProblem,
     warm_start: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PySolution> {
@@ -369,11 +376,18 @@ fn run(
     };
     let (inner, elapsed) = py.allow_threads(|| {
         let t0 = Instant::now();
-        let s = backend.solve(p, warm.as_ref());
+        let s = match backend {
+            Backend::Kept(b) => Ok(b.solve(p, warm.as_ref())),
+            Backend::ByName(name) => ::solvers::backend(name).map(|mut b| {
+                let s = b.solve(p, warm.as_ref());
+                drop(b);
+                s
+            }),
+        };
         (s, t0.elapsed())
     });
     Ok(PySolution {
-        inner: inner.py()?,
+        inner: inner.py()?.py()?,
         step_time: Some(elapsed.as_secs_f64()),
     })
 }
@@ -393,7 +407,7 @@ pub fn solve(
     if let Some(kept) = solver.and_then(|s| s.downcast::<PySolver>().ok()) {
         let kept = kept.get();
         let mut guard = crate::errors::lock(&kept.inner, "solver")?;
-        return run(py, &mut guard, &problem, warm_start);
+        return run(py, Backend::Kept(&mut guard), &problem, warm_start);
     }
     let name: String = match solver {
         None => ::solvers::DEFAULT_BACKEND.to_string(),
@@ -401,14 +415,9 @@ pub fn solve(
             PyValueError::new_err("solver: expected a backend name or an isotruss.Solver")
         })?,
     };
-    // By name, the Rust step is what `truss step` does: build the backend, then solve; its
-    // construction counts in `step_time` so the benchmark's difference is the binding alone.
-    let t0 = Instant::now();
-    let mut backend = ::solvers::backend(&name).py()?;
-    let built = t0.elapsed();
-    let mut solution = run(py, &mut backend, &problem, warm_start)?;
-    solution.step_time = solution.step_time.map(|t| t + built.as_secs_f64());
-    Ok(solution)
+    // By name, the Rust step is what `truss step` does (build, solve, drop the backend), all
+    // of it inside `step_time`, so the benchmark's difference is the binding alone.
+    run(py, Backend::ByName(&name), &problem, warm_start)
 }
 
 /// Names of the backends compiled into this build, in registry order.

@@ -89,6 +89,27 @@ def test_a_kept_solver_gives_the_fresh_backends_first_answer(solver):
         isotruss.Solver("ipopt")
 
 
+@pytest.mark.parametrize("solver", BACKENDS)
+def test_solving_by_name_answers_as_a_fresh_backend_whatever_came_before(solver):
+    # By name, every call gets what a fresh backend (truss step) answers, bit for bit, whatever
+    # was solved before. A backend kept between calls would not: sqp-clarabel's cached QP
+    # sparsity pattern and in-place updates change the last bits.
+    cases = []
+    for name, velocity in [("testbed-2d", [0.02, 0.01]), ("octahedron-3d", [0.01, -0.02, 0.01])]:
+        truss = TRUSSES[name]
+        for settings_ in ({}, {"broken": [1]}, {"barrier": False, "speed_limit": True}):
+            problem = Problem.controller(truss, **settings_)
+            problem.set_state(truss.nominal_pose, velocity)
+            cases.append(problem)
+    for _ in range(2):
+        for problem in cases:
+            reused = isotruss.solve(problem, solver=solver)
+            fresh = isotruss.solve(problem, solver=isotruss.Solver(solver))
+            assert reused.status == fresh.status
+            assert reused.xdot.tolist() == fresh.xdot.tolist()
+            assert reused.objective == fresh.objective and reused.iterations == fresh.iterations
+
+
 def test_composed_problem_equals_the_paper():
     truss = TRUSSES["testbed-2d"]
     pieces = [Motion(), RigidBody(), LoopClosure(), BrokenRollers([1]), Barrier(prediction="euler")]
