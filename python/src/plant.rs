@@ -77,6 +77,7 @@ impl PySimulatedPlant {
                 .collect(),
             substeps,
             realise_tolerance,
+            ..SimulatedPlantConfig::default()
         };
         let plant = SimulatedPlant::new(&truss.inner, config).py()?;
         Ok(Self {

@@ -17,6 +17,7 @@
 //! Directions run in parallel (rayon) and are independent and deterministic, so every
 //! result is identical whatever the number of threads.
 
+pub mod calibrate;
 mod error;
 pub mod manipulability;
 #[cfg(feature = "figures")]

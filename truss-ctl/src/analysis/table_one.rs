@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
 use crate::control::detector::DetectorConfig;
-use crate::control::plant::{SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use crate::control::plant::{HardwareEffects, SimulatedPlantConfig, SpeedFactor, TimedFailure};
 use crate::control::tracking::{plant_failures, run_track, LoopMode, TrackConfig, TrackResult};
 
 /// The disturbance profile of the simulated robot.
@@ -168,6 +168,9 @@ pub struct TableConfig {
     pub detection: Option<DetectorConfig>,
     /// Time (s) at which R1 fails in [`Condition::FailsMidRun1`]. Default 10.
     pub failure_time: f64,
+    /// Hardware effects of every scenario's plant (e.g. a calibrated plant file,
+    /// [`crate::analysis::calibrate::PlantProfile`]). Default: all off.
+    pub effects: HardwareEffects,
 }
 
 impl TableConfig {
@@ -191,6 +194,7 @@ impl Default for TableConfig {
             solver: solvers::DEFAULT_BACKEND.to_string(),
             detection: None,
             failure_time: 10.0,
+            effects: HardwareEffects::default(),
         }
     }
 }
@@ -242,6 +246,7 @@ pub fn scenario_config(
     };
     c.failure_aware = matches!(variant, Variant::OlA | Variant::Cl | Variant::ClA);
     c.plant = scenario_plant(truss, condition, &table.disturbance, seed);
+    c.plant.effects = table.effects.clone();
     if condition == Condition::FailsMidRun1 {
         c.plant.failures_at = vec![TimedFailure {
             roller: 0,

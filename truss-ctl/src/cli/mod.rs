@@ -8,6 +8,7 @@
 //! are 1-based (R1 …) and vertex labels are those of the truss, as in the paper.
 
 mod bench;
+mod calibrate;
 mod control_args;
 mod error;
 mod figures_out;
@@ -20,6 +21,7 @@ mod track;
 mod workspace;
 
 pub use bench::{BenchArgs, ScalingJson};
+pub use calibrate::CalibrateArgs;
 pub use control_args::{
     parse_degrade, prediction_parser, solver_help, ControlArgs, BROKEN_HELP, PREDICTION_HELP,
     SIGMA_MIN_HELP,
@@ -72,6 +74,9 @@ pub enum Command {
     /// Workspace of the target by radial sweeps and the reachability program, per roller
     /// failure, and the DTCBF against the fixed threshold
     Workspace(WorkspaceArgs),
+    /// Fit the simulated plant's hardware effects to the paper's Table I and predict the
+    /// cells not fitted
+    Calibrate(CalibrateArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -185,6 +190,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Manipulability(args) => manipulability::run(args, out),
         Command::Bench(args) => bench::run(args, out),
         Command::Workspace(args) => workspace::run(args, out),
+        Command::Calibrate(args) => calibrate::run(args, out),
     }
 }
 

@@ -8,7 +8,9 @@ use serde::Serialize;
 
 use super::track::DisturbanceArgs;
 use super::{CommonArgs, ControlArgs, Table};
+use crate::analysis::calibrate::PlantProfile;
 use crate::analysis::table_one::{run_table, ScenarioSummary, TableConfig};
+use crate::control::plant::HardwareEffects;
 use crate::cli::CliError;
 use crate::control::detector::DetectorConfig;
 use crate::control::tracking::TrackConfig;
@@ -41,6 +43,10 @@ pub struct TableArgs {
     /// Detection interval T (s) of the detection rows
     #[arg(long = "detect-interval", default_value_t = DetectorConfig::default().interval, allow_negative_numbers = true)]
     pub detect_interval: f64,
+    /// Plant file (TOML, e.g. docs/calibrated-plant.toml from `truss calibrate`): its
+    /// disturbance profile and hardware effects replace the disturbance options
+    #[arg(long = "plant-config", value_name = "FILE")]
+    pub plant_config: Option<std::path::PathBuf>,
 }
 
 /// The `--json` report of `truss table`.
@@ -89,9 +95,19 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
             });
         }
     }
+    let (disturbance, effects) = match &args.plant_config {
+        Some(path) => {
+            let p = PlantProfile::from_file(path, &truss).map_err(|e| CliError::Input {
+                message: format!("--plant-config: {e}"),
+            })?;
+            (p.disturbance, p.effects)
+        }
+        None => (args.disturbance.profile()?, HardwareEffects::default()),
+    };
     let config = TableConfig {
         seeds: args.seeds,
-        disturbance: args.disturbance.profile()?,
+        disturbance,
+        effects,
         base: TrackConfig {
             controller: args.control.config(),
             ..TrackConfig::default()
@@ -163,6 +179,9 @@ pub fn run(args: &TableArgs, out: &mut dyn Write) -> Result<(), CliError> {
             "Table I in simulation: {} on {}, {} seeds per scenario (paper: hardware, 5 repetitions)\n",
             report.solver, report.truss, report.seeds
         );
+        if let Some(path) = &args.plant_config {
+            s += &format!("plant: {}\n", path.display());
+        }
         s += &t.render(2);
         for p in &written {
             s += &format!("wrote {}\n", p.display());

@@ -6,6 +6,7 @@ use clap::Args;
 use serde::Serialize;
 
 use super::{parse_degrade, CommonArgs, ControlArgs};
+use crate::analysis::calibrate::PlantProfile;
 use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
 use crate::cli::CliError;
 use crate::control::detector::DetectorConfig;
@@ -107,6 +108,10 @@ pub struct TrackArgs {
         allow_negative_numbers = true
     )]
     pub max_steps: usize,
+    /// Plant file (TOML, e.g. docs/calibrated-plant.toml from `truss calibrate`): its
+    /// disturbance profile and hardware effects replace the disturbance options
+    #[arg(long = "plant-config", value_name = "FILE")]
+    pub plant_config: Option<std::path::PathBuf>,
 }
 
 /// The `--json` report of `truss track`.
@@ -194,12 +199,20 @@ pub fn parse_fail_at(
 /// Build the tracking configuration from the arguments.
 pub fn track_config(args: &TrackArgs, truss: &truss_model::Truss) -> Result<TrackConfig, CliError> {
     let broken = args.control.broken(truss)?;
-    let mut plant = scenario_plant(
-        truss,
-        Condition::AllOn,
-        &args.disturbance.profile()?,
-        args.seed,
-    );
+    let profile = match &args.plant_config {
+        Some(path) => Some(PlantProfile::from_file(path, truss).map_err(|e| CliError::Input {
+            message: format!("--plant-config: {e}"),
+        })?),
+        None => None,
+    };
+    let disturbance = match &profile {
+        Some(p) => p.disturbance,
+        None => args.disturbance.profile()?,
+    };
+    let mut plant = scenario_plant(truss, Condition::AllOn, &disturbance, args.seed);
+    if let Some(p) = profile {
+        plant.effects = p.effects;
+    }
     plant.failed = broken;
     for (roller, factor) in parse_degrade(&args.degrade, truss)? {
         match plant.speed_factors.iter_mut().find(|s| s.roller == roller) {

@@ -64,6 +64,145 @@ pub struct SimulatedPlantConfig {
     pub substeps: usize,
     /// Realisation tolerance: max |L(x) − L*| (m) of each realised pose, > 0. Default 1e-12.
     pub realise_tolerance: f64,
+    /// The hardware effects beyond the above (compliance, bowing growth, back-driven failed
+    /// rollers, velocity-loop dead band and droop, backlash). Default: all off.
+    pub effects: HardwareEffects,
+}
+
+/// A constant external force on one vertex (N), e.g. the weight of an end effector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VertexLoad {
+    /// 0-based vertex index (V6 is 5).
+    pub vertex: usize,
+    /// Force on the vertex (N), one entry per dimension; finite.
+    pub force: Vec<f64>,
+}
+
+/// An edge whose bowing grows with use.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BowingGrowth {
+    /// 0-based edge index (docs/conventions.md §1 edge order).
+    pub edge: usize,
+    /// Bowing fraction gained per metre of tube length change the edge goes through (1/m),
+    /// finite and ≥ 0.
+    pub rate: f64,
+}
+
+/// Unmodelled hardware effects of a [`SimulatedPlant`](super::SimulatedPlant) (module
+/// documentation of `plant` for the equations). Every field defaults to "off", and a plant
+/// with every effect off is exactly the plant without them (same floating-point operations).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HardwareEffects {
+    /// Axial compliance c of the tubes (1/N): a tube segment under tension t (N) is longer
+    /// than its rigid length ℓ by c·ℓ·t (i.e. c = 1/(EA)). Finite and ≥ 0; 0 = rigid.
+    pub compliance: f64,
+    /// External loads the tube forces balance (at most one entry per vertex). Default none.
+    pub loads: Vec<VertexLoad>,
+    /// Edges whose bowing grows with use (at most one entry per edge). Default none.
+    pub bowing_growth: Vec<BowingGrowth>,
+    /// Back-drive slip s of failed rollers, in [0, 1]: a failed roller is dragged by its tube
+    /// at s times the mean displacement rate of the other rollers on the same tube. 0 = stuck.
+    pub failed_slip: f64,
+    /// Velocity-loop dead band δ (m/s), ≥ 0: a motor commanded u reaches |u| − δ (nothing
+    /// below δ), the static friction of the drive. 0 = none.
+    pub dead_band: f64,
+    /// Speed-dependent velocity error η (s/m), ≥ 0: the motor's steady speed is reduced by
+    /// the factor (1 − η|u|) (clamped at 0), a loop losing authority at speed. 0 = none.
+    pub speed_droop: f64,
+    /// Backlash b (m) between motor (encoder side) and tube, ≥ 0: after a reversal the motor
+    /// travels b before the tube follows. 0 = none.
+    pub backlash: f64,
+}
+
+impl Default for HardwareEffects {
+    fn default() -> Self {
+        Self {
+            compliance: 0.0,
+            loads: Vec::new(),
+            bowing_growth: Vec::new(),
+            failed_slip: 0.0,
+            dead_band: 0.0,
+            speed_droop: 0.0,
+            backlash: 0.0,
+        }
+    }
+}
+
+impl HardwareEffects {
+    /// Whether the tubes deflect under load (compliance > 0 and a non-zero load).
+    pub fn compliant(&self) -> bool {
+        self.compliance > 0.0 && self.loads.iter().any(|l| l.force.iter().any(|&f| f != 0.0))
+    }
+
+    /// Whether the velocity loop shapes the command (dead band or droop).
+    pub fn shapes_command(&self) -> bool {
+        self.dead_band > 0.0 || self.speed_droop > 0.0
+    }
+
+    /// The steady speed a unit-factor motor reaches under command `u` (m/s):
+    /// sign(u)·max(|u| − δ, 0)·max(1 − η|u|, 0); exactly `u` when both effects are off.
+    pub fn shaped_command(&self, u: f64) -> f64 {
+        if !self.shapes_command() {
+            return u;
+        }
+        let a = u.abs();
+        let moving = (a - self.dead_band).max(0.0);
+        let droop = (1.0 - self.speed_droop * a).max(0.0);
+        u.signum() * moving * droop
+    }
+
+    /// Check the effects against a truss of dimension `dim` with `vertices` vertices and
+    /// `edges` edges; the first problem found is the error, naming its field.
+    pub fn validate(&self, dim: usize, vertices: usize, edges: usize) -> Result<(), PlantError> {
+        check_non_negative("effects.compliance", self.compliance)?;
+        let mut loads = IndexField::new("effects.loads", "vertex", vertices);
+        for l in &self.loads {
+            loads.insert(l.vertex, false)?;
+            if l.force.len() != dim {
+                return Err(invalid(
+                    "effects.loads",
+                    format!(
+                        "vertex {}: force has {} entries, the truss is {dim}-D",
+                        l.vertex,
+                        l.force.len()
+                    ),
+                ));
+            }
+            if l.force.iter().any(|f| !f.is_finite()) {
+                return Err(invalid(
+                    "effects.loads",
+                    format!("vertex {}: force entries must be finite", l.vertex),
+                ));
+            }
+        }
+        let mut growth = IndexField::new("effects.bowing_growth", "edge", edges);
+        for g in &self.bowing_growth {
+            growth.insert(g.edge, false)?;
+            check_non_negative("effects.bowing_growth", g.rate)?;
+        }
+        if !(self.failed_slip.is_finite() && (0.0..=1.0).contains(&self.failed_slip)) {
+            return Err(invalid(
+                "effects.failed_slip",
+                format!("{} must be in [0, 1]", self.failed_slip),
+            ));
+        }
+        check_non_negative("effects.dead_band", self.dead_band)?;
+        check_non_negative("effects.speed_droop", self.speed_droop)?;
+        check_non_negative("effects.backlash", self.backlash)?;
+        Ok(())
+    }
+
+    /// Bowing growth rate per edge (1/m) of `edges` edges (validated effects).
+    pub(super) fn growth_rates(&self, edges: usize) -> DVector<f64> {
+        let mut rate = DVector::zeros(edges);
+        for g in &self.bowing_growth {
+            rate[g.edge] = g.rate;
+        }
+        rate
+    }
 }
 
 impl Default for SimulatedPlantConfig {
@@ -79,6 +218,7 @@ impl Default for SimulatedPlantConfig {
             bowing: Vec::new(),
             substeps: 10,
             realise_tolerance: 1e-12,
+            effects: HardwareEffects::default(),
         }
     }
 }

@@ -27,6 +27,32 @@
 //!
 //! The plant deliberately differs from the controller's kinematic model: lag, speed factors,
 //! quantisation, noise and bowing are invisible to it.
+//!
+//! # Hardware effects ([`HardwareEffects`], all off by default)
+//!
+//! With every effect off the plant performs exactly the operations above. Each effect, when on:
+//!
+//! - **Velocity loop.** The lag's target is f_i·s(u_i) instead of f_i·u_i, with
+//!   s(u) = sign(u)·max(|u| − δ, 0)·max(1 − η|u|, 0): a dead band δ (static friction of the
+//!   drive) and a speed-dependent error η (the loop losing authority at speed).
+//! - **Backlash.** The lag integrates the *motor* position θ_i, which the encoders read; the
+//!   tube position d_i follows it through a play of width b:
+//!   d_i ← clamp(d_i, θ_i − b/2, θ_i + b/2) after each substep (d = θ when b = 0). Both start at 0,
+//!   centred in the play.
+//! - **Back-driven failed roller.** A failed roller is dragged by its tube: over each substep
+//!   its d_i (and θ_i: the motor shaft turns with it) moves by s times the mean displacement
+//!   change of the other active rollers of the same tube. s = 0 is the stuck roller.
+//! - **Tube compliance.** External loads f (N, on vertices) are balanced by tube tensions t and
+//!   the supports: [R(x); A_fixed]ᵀ [t; −ρ] = f (exact for statically determinate trusses, the
+//!   least-squares force distribution otherwise). A segment under tension t is longer than its
+//!   rigid length ℓ_e by c·ℓ_e·t_e (c = 1/EA). The forces are evaluated at the pose of the
+//!   previous substep (at construction: the nominal pose), so each realisation stays one Newton
+//!   solve. The encoders see nothing of it.
+//! - **Bowing that grows with use.** Edge e's bowing fraction is
+//!   min(fraction_e + γ_e·w_e, 0.5), where w_e = Σ|Δℓ_e| is the tube length change the edge
+//!   has gone through since the start (its use) and γ_e its growth rate (1/m).
+//!
+//! Per substep the realised lengths are thus β(w) ∘ (L_0 + Bᵀd) + c·ℓ∘t(x_prev).
 
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
@@ -38,7 +64,14 @@ use truss_model::{ModelError, RealiseOptions, Truss};
 mod config;
 
 use config::RollerTables;
-pub use config::{EdgeBowing, SimulatedPlantConfig, SpeedFactor, TimedFailure};
+pub use config::{
+    BowingGrowth, EdgeBowing, HardwareEffects, SimulatedPlantConfig, SpeedFactor, TimedFailure,
+    VertexLoad,
+};
+
+/// The largest bowing fraction growth can reach (a tube bowed further is not a straight-ish
+/// tube any more, and the realisation would be meaningless).
+pub const MAX_GROWN_BOWING: f64 = 0.5;
 
 /// Why a plant could not be built or could not execute a command.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -125,7 +158,18 @@ pub struct SimulatedPlant {
     /// β_e = 1 − bowing fraction, per edge.
     bow: DVector<f64>,
     realise: RealiseOptions,
+    /// Bowing growth rate per edge (1/m).
+    growth: DVector<f64>,
+    /// External load per coordinate (N, D·N).
+    load: DVector<f64>,
+    /// The other active rollers of each roller's tube.
+    mates: Vec<Vec<usize>>,
+    /// Tube displacement.
     d: DVector<f64>,
+    /// Motor (encoder-side) displacement: d unless there is backlash or back-drive.
+    motor: DVector<f64>,
+    /// Use of each edge: Σ|Δℓ_e| since the start (m).
+    wear: DVector<f64>,
     v: DVector<f64>,
     x: DVector<f64>,
     encoders: DVector<f64>,
@@ -139,7 +183,25 @@ impl SimulatedPlant {
     /// The first encoder sample (noise and quantisation applied) is taken here.
     pub fn new(truss: &Truss, config: SimulatedPlantConfig) -> Result<Self, PlantError> {
         config.validate(truss.num_rollers(), truss.num_edges())?;
+        config
+            .effects
+            .validate(truss.dim(), truss.num_vertices(), truss.num_edges())?;
         let m = truss.num_rollers();
+        let mut load = DVector::zeros(truss.num_coords());
+        for l in &config.effects.loads {
+            for (k, &f) in l.force.iter().enumerate() {
+                load[truss.coord(l.vertex, k)] = f;
+            }
+        }
+        let rollers = truss.rollers();
+        let mates = (0..m)
+            .map(|i| {
+                (0..m)
+                    .filter(|&j| j != i && rollers[j].triangle == rollers[i].triangle)
+                    .collect()
+            })
+            .collect();
+        let growth = config.effects.growth_rates(truss.num_edges());
         let RollerTables {
             failed,
             fail_time,
@@ -150,13 +212,7 @@ impl SimulatedPlant {
             tol: config.realise_tolerance,
             ..RealiseOptions::default()
         };
-        let start = truss.nominal_pose();
-        let x = if config.bowing.is_empty() {
-            start.clone()
-        } else {
-            let lengths = truss.nominal_lengths().component_mul(&bow);
-            truss.realise_with(&lengths, start, &realise)?
-        };
+        let start = truss.nominal_pose().clone();
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         let mut plant = Self {
             truss: truss.clone(),
@@ -166,13 +222,27 @@ impl SimulatedPlant {
             fail_time,
             bow,
             realise,
+            growth,
+            load,
+            mates,
             d: DVector::zeros(m),
+            motor: DVector::zeros(m),
+            wear: DVector::zeros(truss.num_edges()),
             v: DVector::zeros(m),
-            x,
+            x: start.clone(),
             encoders: DVector::zeros(m),
             time: 0.0,
             rng,
         };
+        let compliant = plant.config.effects.compliant();
+        if !plant.config.bowing.is_empty() || compliant {
+            let tube = truss.nominal_lengths().clone();
+            let mut lengths = tube.component_mul(&plant.bow);
+            if compliant {
+                lengths += plant.deflection(&start, &tube)?;
+            }
+            plant.x = truss.realise_with(&lengths, &start, &plant.realise)?;
+        }
         plant.sample_encoders();
         Ok(plant)
     }
@@ -185,6 +255,69 @@ impl SimulatedPlant {
     /// The configuration the plant was built with.
     pub fn config(&self) -> &SimulatedPlantConfig {
         &self.config
+    }
+
+    /// Motor-side roller displacements θ (m, what the encoders measure before noise and
+    /// quantisation): the tube displacements d except for backlash.
+    pub fn motor_displacements(&self) -> &DVector<f64> {
+        &self.motor
+    }
+
+    /// Use of each edge so far: Σ|Δℓ_e| (m), what bowing growth is driven by.
+    pub fn edge_use(&self) -> &DVector<f64> {
+        &self.wear
+    }
+
+    /// Bowing factors β_e = 1 − fraction_e now (with growth applied).
+    pub fn bow_factors(&self) -> DVector<f64> {
+        self.bow_at(&self.wear)
+    }
+
+    /// Elastic elongation of each tube segment c·ℓ_e·t_e (m) at pose `x` with tube lengths
+    /// `tube` under the configured loads (zeros when the plant is not compliant).
+    pub fn deflection(&self, x: &DVector<f64>, tube: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
+        let ne = self.truss.num_edges();
+        if !self.config.effects.compliant() {
+            return Ok(DVector::zeros(ne));
+        }
+        let t = self.tensions(x)?;
+        Ok((self.config.effects.compliance * tube).component_mul(&t))
+    }
+
+    /// Tube tensions t (N, positive = tension) balancing the configured loads at pose `x`:
+    /// the first N_L entries of the solution of [R(x); A_fixed]ᵀ y = f (least squares when
+    /// the system is not square or singular).
+    pub fn tensions(&self, x: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
+        let ne = self.truss.num_edges();
+        let r = self.truss.rigidity_matrix(x)?;
+        let kt = self.truss.constraint_matrix(&r).transpose();
+        let y = if kt.is_square() {
+            kt.clone().lu().solve(&self.load)
+        } else {
+            None
+        };
+        let y = match y {
+            Some(y) if y.iter().all(|v| v.is_finite()) => y,
+            _ => kt
+                .svd(true, true)
+                .solve(&self.load, 1e-12)
+                .map_err(|reason| PlantError::NoRealisation {
+                    time: self.time,
+                    substep: 0,
+                    reason: format!("tube forces: {reason}"),
+                })?,
+        };
+        Ok(y.rows(0, ne).into_owned())
+    }
+
+    fn bow_at(&self, wear: &DVector<f64>) -> DVector<f64> {
+        if self.config.effects.bowing_growth.is_empty() {
+            return self.bow.clone();
+        }
+        DVector::from_fn(self.bow.len(), |e, _| {
+            let grown = (1.0 - self.bow[e]) + self.growth[e] * wear[e];
+            1.0 - grown.min(MAX_GROWN_BOWING.max(1.0 - self.bow[e]))
+        })
     }
 
     /// Tube segment lengths ℓ = L_0 + Bᵀ d (N_L, m), before bowing.
@@ -232,36 +365,60 @@ impl SimulatedPlant {
         Ok(())
     }
 
-    /// Advance d and v by one substep [t, t + h] under command u (exact for the lag ODE); a
-    /// roller whose failure time falls inside the substep moves until then only.
+    /// Advance the motors θ, tubes d and motor velocities v by one substep [t, t + h] under
+    /// command u (exact for the lag ODE); a roller whose failure time falls inside the
+    /// substep moves until then only. Failed rollers are back-driven and backlash applied
+    /// when those effects are on.
     fn advance_rollers(
         &self,
         u: &DVector<f64>,
         t: f64,
         h: f64,
+        motor: &mut DVector<f64>,
         d: &mut DVector<f64>,
         v: &mut DVector<f64>,
     ) {
         let tau = self.config.motor_time_constant;
+        let effects = &self.config.effects;
+        let slip = effects.failed_slip;
+        let before = (slip > 0.0).then(|| d.clone());
+        let failed_now = |i: usize| self.failed[i] || self.fail_time[i] <= t;
         for i in 0..d.len() {
-            if self.failed[i] || self.fail_time[i] <= t {
+            if failed_now(i) {
                 v[i] = 0.0;
                 continue;
             }
             let fails_now = self.fail_time[i] <= t + h;
             let h = if fails_now { self.fail_time[i] - t } else { h };
-            let target = self.gain[i] * u[i];
+            let target = self.gain[i] * effects.shaped_command(u[i]);
             if tau == 0.0 {
-                d[i] += target * h;
+                motor[i] += target * h;
                 v[i] = target;
             } else {
                 // 1 − e^{−h/τ} without cancellation.
                 let decay = -(-h / tau).exp_m1();
-                d[i] += target * h + (v[i] - target) * tau * decay;
+                motor[i] += target * h + (v[i] - target) * tau * decay;
                 v[i] = target + (v[i] - target) * (1.0 - decay);
             }
             if fails_now {
                 v[i] = 0.0;
+            }
+            d[i] = if effects.backlash == 0.0 {
+                motor[i]
+            } else {
+                let half = 0.5 * effects.backlash;
+                d[i].clamp(motor[i] - half, motor[i] + half)
+            };
+        }
+        if let Some(before) = before {
+            for i in (0..d.len()).filter(|&i| failed_now(i)) {
+                let mates = &self.mates[i];
+                if mates.is_empty() {
+                    continue;
+                }
+                let mean = mates.iter().map(|&j| d[j] - before[j]).sum::<f64>() / mates.len() as f64;
+                d[i] += slip * mean;
+                motor[i] += slip * mean;
             }
         }
     }
@@ -270,7 +427,7 @@ impl SimulatedPlant {
         let sigma = self.config.encoder_noise;
         let q = self.config.encoder_step;
         for i in 0..self.d.len() {
-            let mut reading = self.d[i];
+            let mut reading = self.motor[i];
             if sigma > 0.0 {
                 let n: f64 = self.rng.sample(StandardNormal);
                 reading += sigma * n;
@@ -291,28 +448,47 @@ impl Plant for SimulatedPlant {
         self.check_command(roller_velocity, dt)?;
         let n = self.config.substeps;
         let h = dt / n as f64;
+        let compliant = self.config.effects.compliant();
+        let growing = !self.config.effects.bowing_growth.is_empty();
         let mut d = self.d.clone();
+        let mut motor = self.motor.clone();
         let mut v = self.v.clone();
         let mut x = self.x.clone();
+        let mut wear = self.wear.clone();
+        let mut tube_prev = self.tube_lengths_of(&d);
+        let failed_at = |s: usize, e: PlantError| match e {
+            PlantError::Model(ModelError::NoRealisation { reason })
+            | PlantError::NoRealisation { reason, .. } => PlantError::NoRealisation {
+                time: self.time + (s + 1) as f64 * h,
+                substep: s + 1,
+                reason,
+            },
+            other => other,
+        };
         for s in 0..n {
             let t = self.time + s as f64 * h;
-            self.advance_rollers(roller_velocity, t, h, &mut d, &mut v);
-            let lengths = self.tube_lengths_of(&d).component_mul(&self.bow);
+            self.advance_rollers(roller_velocity, t, h, &mut motor, &mut d, &mut v);
+            let tube = self.tube_lengths_of(&d);
+            let mut lengths = if growing {
+                wear += (&tube - &tube_prev).abs();
+                tube.component_mul(&self.bow_at(&wear))
+            } else {
+                tube.component_mul(&self.bow)
+            };
+            if compliant {
+                lengths += self.deflection(&x, &tube).map_err(|e| failed_at(s, e))?;
+            }
+            tube_prev = tube;
             x = self
                 .truss
                 .realise_with(&lengths, &x, &self.realise)
-                .map_err(|e| match e {
-                    ModelError::NoRealisation { reason } => PlantError::NoRealisation {
-                        time: self.time + (s + 1) as f64 * h,
-                        substep: s + 1,
-                        reason,
-                    },
-                    other => PlantError::Model(other),
-                })?;
+                .map_err(|e| failed_at(s, PlantError::Model(e)))?;
         }
         self.d = d;
+        self.motor = motor;
         self.v = v;
         self.x = x;
+        self.wear = wear;
         self.time += dt;
         self.sample_encoders();
         Ok(())
