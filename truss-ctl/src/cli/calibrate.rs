@@ -49,7 +49,7 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 5, allow_negative_numbers = true)]
     pub seeds: u64,
     /// Objective evaluations allowed (each simulates every seed of every fitted cell)
-    #[arg(long = "max-evals", default_value_t = CalibrationConfig::default().max_evals)]
+    #[arg(long = "max-evals", default_value_t = CalibrationConfig::default().max_evals, allow_negative_numbers = true)]
     pub max_evals: u32,
     /// Hide the progress bar
     #[arg(long)]
@@ -138,11 +138,12 @@ pub fn run(args: &CalibrateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     .map_err(input)?;
     bar.finish_and_clear();
     report.profile.note = format!(
-        "fitted by `truss calibrate --target {} --fit {} --params {} --seeds {}` to {} ({} evaluations, J = {:.5})",
+        "fitted by `truss calibrate --target {} --fit {} --params {} --seeds {} --prediction {}` to {} ({} evaluations, J = {:.5})",
         args.target,
         config.fit.name(),
         args.params.join(","),
         args.seeds,
+        args.control.prediction,
         report.target_source,
         report.evaluations,
         report.objective

@@ -350,6 +350,20 @@ pub fn calibrate(
     config.start.validate(truss)?;
     solvers::backend(&config.solver).map_err(crate::Error::from)?;
     let cells = config.fit.cells();
+    // One run at the start point: a setting the controller or plant refuses (a period ≤ 0,
+    // say) is an error here, not a penalty the optimiser would wander around.
+    {
+        let table = TableConfig {
+            disturbance: config.start.disturbance,
+            base: config.base.clone(),
+            solver: config.solver.clone(),
+            effects: config.start.effects.clone(),
+            ..TableConfig::default()
+        };
+        let (condition, variant) = SCENARIOS[cells[0]];
+        let run = scenario_config(truss, &table, condition, variant, config.first_seed);
+        run_track(truss, &run, &config.solver)?;
+    }
     let goal: Vec<f64> = cells.iter().map(|&c| target.cells[c].rmse_mean_mm).collect();
     let n = config.params.len();
     let z0: Vec<f64> = config
