@@ -21,11 +21,24 @@ fn paper_table_reproduces_the_printed_improvements() {
     let global = [30.7, -19.2, -11.8, 22.3, -41.7, -5.3, 24.0, -52.9, 7.1];
     for (k, g) in global.iter().enumerate() {
         let got = pct(m[0], m[k + 1]);
-        assert!((got - g).abs() < 0.06, "cell {}: global {got} vs {g}", k + 1);
+        assert!(
+            (got - g).abs() < 0.06,
+            "cell {}: global {got} vs {g}",
+            k + 1
+        );
     }
-    for (better, reference, printed) in [(3, 2, 6.3), (4, 2, 34.9), (6, 5, 25.7), (7, 5, 46.4), (9, 8, 39.2)] {
+    for (better, reference, printed) in [
+        (3, 2, 6.3),
+        (4, 2, 34.9),
+        (6, 5, 25.7),
+        (7, 5, 46.4),
+        (9, 8, 39.2),
+    ] {
         let got = pct(m[reference], m[better]);
-        assert!((got - printed).abs() < 0.1, "cell {better}: local {got} vs {printed}");
+        assert!(
+            (got - printed).abs() < 0.1,
+            "cell {better}: local {got} vs {printed}"
+        );
     }
     assert_eq!(t.repetitions, 5);
 }
@@ -72,9 +85,15 @@ fn calibration_recovers_known_parameters_from_a_table_the_plant_generated() {
     let report = calibrate(&truss, &target, &config, &|_, _| {}).unwrap();
     let got = |name: &str| report.params.iter().find(|p| p.name == name).unwrap().value;
     let (s_fit, c_fit) = (got("speed-error"), got("compliance"));
-    assert!((s_fit - sigma).abs() < 0.05 * sigma, "speed error {s_fit} vs {sigma}");
+    assert!(
+        (s_fit - sigma).abs() < 0.05 * sigma,
+        "speed error {s_fit} vs {sigma}"
+    );
     assert!((c_fit - c).abs() < 0.05 * c, "compliance {c_fit} vs {c}");
     let mape = report.mape_held_out_pct.unwrap();
-    assert!(mape < 5.0, "held-out MAPE {mape} % on the plant's own table");
+    assert!(
+        mape < 5.0,
+        "held-out MAPE {mape} % on the plant's own table"
+    );
     assert!(report.objective < 1e-3);
 }

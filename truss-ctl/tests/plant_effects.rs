@@ -24,8 +24,14 @@ fn command(rng: &mut ChaCha8Rng, d: &DVector<f64>) -> DVector<f64> {
 fn hardware_like(effects: HardwareEffects) -> SimulatedPlantConfig {
     SimulatedPlantConfig {
         speed_factors: vec![
-            SpeedFactor { roller: 1, factor: 0.93 },
-            SpeedFactor { roller: 4, factor: 1.06 },
+            SpeedFactor {
+                roller: 1,
+                factor: 0.93,
+            },
+            SpeedFactor {
+                roller: 4,
+                factor: 1.06,
+            },
         ],
         motor_time_constant: 0.1,
         encoder_step: 1e-4,
@@ -90,10 +96,13 @@ fn compliance_stretches_tubes_by_c_l_t_of_the_balancing_tensions() {
         loads: target_load(&truss, fy),
         ..HardwareEffects::default()
     };
-    let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig {
-        effects,
-        ..SimulatedPlantConfig::default()
-    })
+    let mut plant = SimulatedPlant::new(
+        &truss,
+        SimulatedPlantConfig {
+            effects,
+            ..SimulatedPlantConfig::default()
+        },
+    )
     .unwrap();
     let m = truss.num_rollers();
     // Settle: each period re-evaluates the tensions at the latest pose (a fixed point).
@@ -108,25 +117,44 @@ fn compliance_stretches_tubes_by_c_l_t_of_the_balancing_tensions() {
     let mut f = DVector::zeros(truss.num_coords());
     f[truss.coord(truss.target(), 1)] = fy;
     let residual = r.transpose() * &t - &f;
-    let fixed: Vec<usize> = truss.fixed().iter().map(|fc| truss.coord(fc.vertex, fc.axis)).collect();
+    let fixed: Vec<usize> = truss
+        .fixed()
+        .iter()
+        .map(|fc| truss.coord(fc.vertex, fc.axis))
+        .collect();
     for i in (0..truss.num_coords()).filter(|i| !fixed.contains(i)) {
-        assert!(residual[i].abs() < 1e-9, "coordinate {i}: residual {}", residual[i]);
+        assert!(
+            residual[i].abs() < 1e-9,
+            "coordinate {i}: residual {}",
+            residual[i]
+        );
     }
     // A downward load on the top vertex compresses the two tubes under it.
-    assert!(t[7] < 0.0 && t[8] < 0.0, "E8, E9 tensions {} {}", t[7], t[8]);
+    assert!(
+        t[7] < 0.0 && t[8] < 0.0,
+        "E8, E9 tensions {} {}",
+        t[7],
+        t[8]
+    );
     let l = truss.edge_lengths(&x).unwrap();
     let expected = &tube + (c * &tube).component_mul(&t);
     // Fixed point: the tensions of the previous substep differ from these by O(c²).
     let err = (&l - &expected).amax();
     let stretch = (c * &tube).component_mul(&t).amax();
     assert!(stretch > 1e-4, "deflection too small to test: {stretch}");
-    assert!(err < 1e-3 * stretch, "lengths off by {err} (stretch {stretch})");
+    assert!(
+        err < 1e-3 * stretch,
+        "lengths off by {err} (stretch {stretch})"
+    );
     // Work: f·Δx = Σ c ℓ t² to first order (relative error O(c·t/ℓ)).
     let rigid = truss.nominal_pose();
     let work = f.dot(&(&x - rigid));
     let energy: f64 = (0..t.len()).map(|e| c * tube[e] * t[e] * t[e]).sum();
     assert!(work > 0.0);
-    assert!((work - energy).abs() < 0.05 * energy, "work {work} vs Σcℓt² {energy}");
+    assert!(
+        (work - energy).abs() < 0.05 * energy,
+        "work {work} vs Σcℓt² {energy}"
+    );
     // The encoders see none of it.
     assert!(plant.encoders().amax() == 0.0);
 }
@@ -137,22 +165,30 @@ fn compliance_stretches_tubes_by_c_l_t_of_the_balancing_tensions() {
 fn a_failed_roller_is_back_driven_at_s_times_its_tube_mate() {
     let truss = testbed_2d();
     for s in [0.0, 0.3, 1.0] {
-        let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig {
-            failed: vec![0],
-            motor_time_constant: 0.1,
-            effects: HardwareEffects {
-                failed_slip: s,
-                ..HardwareEffects::default()
+        let mut plant = SimulatedPlant::new(
+            &truss,
+            SimulatedPlantConfig {
+                failed: vec![0],
+                motor_time_constant: 0.1,
+                effects: HardwareEffects {
+                    failed_slip: s,
+                    ..HardwareEffects::default()
+                },
+                ..SimulatedPlantConfig::default()
             },
-            ..SimulatedPlantConfig::default()
-        })
+        )
         .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for _ in 0..40 {
             let u = command(&mut rng, plant.roller_displacements());
             plant.apply(&u, DT).unwrap();
             let d = plant.roller_displacements();
-            assert!((d[0] - s * d[1]).abs() < 1e-14, "s = {s}: d1 {} vs s·d2 {}", d[0], s * d[1]);
+            assert!(
+                (d[0] - s * d[1]).abs() < 1e-14,
+                "s = {s}: d1 {} vs s·d2 {}",
+                d[0],
+                s * d[1]
+            );
             // The shaft turns with the tube: the (noise-free) encoder reads it.
             assert_eq!(plant.encoders()[0], d[0]);
         }
@@ -169,15 +205,21 @@ fn dead_band_and_droop_shape_the_steady_speed() {
     let truss = testbed_2d();
     let (delta, eta) = (0.004, 2.0);
     let u = DVector::from_vec(vec![0.03, -0.02, 0.003, -0.05, 0.0, 0.01]);
-    let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig {
-        speed_factors: vec![SpeedFactor { roller: 5, factor: 0.66 }],
-        effects: HardwareEffects {
-            dead_band: delta,
-            speed_droop: eta,
-            ..HardwareEffects::default()
+    let mut plant = SimulatedPlant::new(
+        &truss,
+        SimulatedPlantConfig {
+            speed_factors: vec![SpeedFactor {
+                roller: 5,
+                factor: 0.66,
+            }],
+            effects: HardwareEffects {
+                dead_band: delta,
+                speed_droop: eta,
+                ..HardwareEffects::default()
+            },
+            ..SimulatedPlantConfig::default()
         },
-        ..SimulatedPlantConfig::default()
-    })
+    )
     .unwrap();
     plant.apply(&u, DT).unwrap();
     for i in 0..6 {
@@ -185,7 +227,11 @@ fn dead_band_and_droop_shape_the_steady_speed() {
         let a: f64 = u[i].abs();
         let expected = f * u[i].signum() * (a - delta).max(0.0) * (1.0 - eta * a) * DT;
         let got = plant.roller_displacements()[i];
-        assert!((got - expected).abs() < 1e-15, "R{}: {got} vs {expected}", i + 1);
+        assert!(
+            (got - expected).abs() < 1e-15,
+            "R{}: {got} vs {expected}",
+            i + 1
+        );
     }
     assert_eq!(plant.roller_displacements()[2], 0.0, "inside the dead band");
 }
@@ -196,13 +242,16 @@ fn dead_band_and_droop_shape_the_steady_speed() {
 fn backlash_is_taken_up_at_reversals_and_invisible_to_encoders() {
     let truss = testbed_2d();
     let b = 0.01;
-    let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig {
-        effects: HardwareEffects {
-            backlash: b,
-            ..HardwareEffects::default()
+    let mut plant = SimulatedPlant::new(
+        &truss,
+        SimulatedPlantConfig {
+            effects: HardwareEffects {
+                backlash: b,
+                ..HardwareEffects::default()
+            },
+            ..SimulatedPlantConfig::default()
         },
-        ..SimulatedPlantConfig::default()
-    })
+    )
     .unwrap();
     let m = truss.num_rollers();
     let mut u = DVector::zeros(m);
@@ -232,13 +281,16 @@ fn bowing_grows_with_the_tube_length_change_of_each_edge() {
     let growth: Vec<BowingGrowth> = (0..truss.num_edges())
         .map(|edge| BowingGrowth { edge, rate: gamma })
         .collect();
-    let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig {
-        effects: HardwareEffects {
-            bowing_growth: growth,
-            ..HardwareEffects::default()
+    let mut plant = SimulatedPlant::new(
+        &truss,
+        SimulatedPlantConfig {
+            effects: HardwareEffects {
+                bowing_growth: growth,
+                ..HardwareEffects::default()
+            },
+            ..SimulatedPlantConfig::default()
         },
-        ..SimulatedPlantConfig::default()
-    })
+    )
     .unwrap();
     let u = DVector::from_vec(vec![0.02, -0.01, 0.015, 0.0, -0.02, 0.01]);
     plant.apply(&u, DT).unwrap();
@@ -256,37 +308,79 @@ fn bowing_grows_with_the_tube_length_change_of_each_edge() {
 fn invalid_effects_name_their_field() {
     let truss = testbed_2d();
     let bad = |effects: HardwareEffects| -> String {
-        match SimulatedPlant::new(&truss, SimulatedPlantConfig {
-            effects,
-            ..SimulatedPlantConfig::default()
-        }) {
+        match SimulatedPlant::new(
+            &truss,
+            SimulatedPlantConfig {
+                effects,
+                ..SimulatedPlantConfig::default()
+            },
+        ) {
             Err(PlantError::InvalidConfig { field, .. }) => field.to_string(),
             other => panic!("expected InvalidConfig, got {other:?}"),
         }
     };
     let d = HardwareEffects::default;
-    assert_eq!(bad(HardwareEffects { compliance: -1.0, ..d() }), "effects.compliance");
-    assert_eq!(bad(HardwareEffects { failed_slip: 1.5, ..d() }), "effects.failed_slip");
-    assert_eq!(bad(HardwareEffects { dead_band: f64::NAN, ..d() }), "effects.dead_band");
-    assert_eq!(bad(HardwareEffects { speed_droop: -0.1, ..d() }), "effects.speed_droop");
-    assert_eq!(bad(HardwareEffects { backlash: -0.1, ..d() }), "effects.backlash");
     assert_eq!(
         bad(HardwareEffects {
-            loads: vec![VertexLoad { vertex: 9, force: vec![0.0, 1.0] }],
+            compliance: -1.0,
+            ..d()
+        }),
+        "effects.compliance"
+    );
+    assert_eq!(
+        bad(HardwareEffects {
+            failed_slip: 1.5,
+            ..d()
+        }),
+        "effects.failed_slip"
+    );
+    assert_eq!(
+        bad(HardwareEffects {
+            dead_band: f64::NAN,
+            ..d()
+        }),
+        "effects.dead_band"
+    );
+    assert_eq!(
+        bad(HardwareEffects {
+            speed_droop: -0.1,
+            ..d()
+        }),
+        "effects.speed_droop"
+    );
+    assert_eq!(
+        bad(HardwareEffects {
+            backlash: -0.1,
+            ..d()
+        }),
+        "effects.backlash"
+    );
+    assert_eq!(
+        bad(HardwareEffects {
+            loads: vec![VertexLoad {
+                vertex: 9,
+                force: vec![0.0, 1.0]
+            }],
             ..d()
         }),
         "effects.loads"
     );
     assert_eq!(
         bad(HardwareEffects {
-            loads: vec![VertexLoad { vertex: 5, force: vec![1.0] }],
+            loads: vec![VertexLoad {
+                vertex: 5,
+                force: vec![1.0]
+            }],
             ..d()
         }),
         "effects.loads"
     );
     assert_eq!(
         bad(HardwareEffects {
-            bowing_growth: vec![BowingGrowth { edge: 0, rate: -1.0 }],
+            bowing_growth: vec![BowingGrowth {
+                edge: 0,
+                rate: -1.0
+            }],
             ..d()
         }),
         "effects.bowing_growth"

@@ -181,7 +181,11 @@ pub fn text(report: &CalibrationReport) -> String {
     for p in &report.params {
         t.row(vec![
             p.name.clone(),
-            format!("{:.4e}{}", p.value, if p.at_bound { " (at bound)" } else { "" }),
+            format!(
+                "{:.4e}{}",
+                p.value,
+                if p.at_bound { " (at bound)" } else { "" }
+            ),
             p.unit.clone(),
             format!("{:.3e}", p.start),
             format!("[{}, {}]", p.lower, p.upper),
@@ -190,7 +194,17 @@ pub fn text(report: &CalibrationReport) -> String {
     }
     s += &t.render(2);
     let mut t = Table::new(
-        &["condition", "variant", "cell", "paper (mm)", "calibrated (mm)", "error (%)", "default (mm)", "error (%)", "completed"],
+        &[
+            "condition",
+            "variant",
+            "cell",
+            "paper (mm)",
+            "calibrated (mm)",
+            "error (%)",
+            "default (mm)",
+            "error (%)",
+            "completed",
+        ],
         &[false, false, false, true, true, true, true, true, true],
     );
     for c in &report.cells {

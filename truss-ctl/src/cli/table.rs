@@ -10,9 +10,9 @@ use super::track::DisturbanceArgs;
 use super::{CommonArgs, ControlArgs, Table};
 use crate::analysis::calibrate::PlantProfile;
 use crate::analysis::table_one::{run_table, ScenarioSummary, TableConfig};
-use crate::control::plant::HardwareEffects;
 use crate::cli::CliError;
 use crate::control::detector::DetectorConfig;
+use crate::control::plant::HardwareEffects;
 use crate::control::tracking::TrackConfig;
 
 /// Arguments of `truss table`.

@@ -200,9 +200,11 @@ pub fn parse_fail_at(
 pub fn track_config(args: &TrackArgs, truss: &truss_model::Truss) -> Result<TrackConfig, CliError> {
     let broken = args.control.broken(truss)?;
     let profile = match &args.plant_config {
-        Some(path) => Some(PlantProfile::from_file(path, truss).map_err(|e| CliError::Input {
-            message: format!("--plant-config: {e}"),
-        })?),
+        Some(path) => Some(
+            PlantProfile::from_file(path, truss).map_err(|e| CliError::Input {
+                message: format!("--plant-config: {e}"),
+            })?,
+        ),
         None => None,
     };
     let disturbance = match &profile {

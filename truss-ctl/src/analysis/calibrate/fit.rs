@@ -210,8 +210,10 @@ pub fn evaluate_cells(
                 0.0
             };
             let d = truss.dim();
-            let ends: Vec<DVector<f64>> =
-                ok.iter().map(|r| DVector::from_column_slice(&r.1)).collect();
+            let ends: Vec<DVector<f64>> = ok
+                .iter()
+                .map(|r| DVector::from_column_slice(&r.1))
+                .collect();
             let centre = ends.iter().fold(DVector::zeros(d), |a, e| a + e) / n;
             let spread = ends
                 .iter()
@@ -364,7 +366,10 @@ pub fn calibrate(
         let run = scenario_config(truss, &table, condition, variant, config.first_seed);
         run_track(truss, &run, &config.solver)?;
     }
-    let goal: Vec<f64> = cells.iter().map(|&c| target.cells[c].rmse_mean_mm).collect();
+    let goal: Vec<f64> = cells
+        .iter()
+        .map(|&c| target.cells[c].rmse_mean_mm)
+        .collect();
     let n = config.params.len();
     let z0: Vec<f64> = config
         .params

@@ -77,7 +77,10 @@ impl TargetTable {
             if !(cell.rmse_mean_mm.is_finite() && cell.rmse_mean_mm > 0.0) {
                 return Err(CalibrationError::config(
                     "target table",
-                    format!("{} / {}: RMSE mean must be positive", cell.condition, cell.variant),
+                    format!(
+                        "{} / {}: RMSE mean must be positive",
+                        cell.condition, cell.variant
+                    ),
                 ));
             }
         }

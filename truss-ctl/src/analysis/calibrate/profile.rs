@@ -231,13 +231,23 @@ impl Param {
     /// What the parameter stands for on the hardware.
     pub fn meaning(self) -> &'static str {
         match self {
-            Param::SpeedError => "per-roller steady speed error of the velocity loops (std of the factor)",
+            Param::SpeedError => {
+                "per-roller steady speed error of the velocity loops (std of the factor)"
+            }
             Param::MotorLag => "time constant of the motor velocity loops",
-            Param::Compliance => "axial compliance 1/(EA) of the inflated tubes under the target's load",
-            Param::DeadBand => "static friction of the drives: commands below it do not move the tube",
-            Param::SpeedDroop => "relative speed lost per m/s of command (loop saturating at speed)",
+            Param::Compliance => {
+                "axial compliance 1/(EA) of the inflated tubes under the target's load"
+            }
+            Param::DeadBand => {
+                "static friction of the drives: commands below it do not move the tube"
+            }
+            Param::SpeedDroop => {
+                "relative speed lost per m/s of command (loop saturating at speed)"
+            }
             Param::Backlash => "play between motor (encoder) and tube, taken up at every reversal",
-            Param::BowingGrowth => "bowing fraction gained per metre of tube length change (plastic deformation)",
+            Param::BowingGrowth => {
+                "bowing fraction gained per metre of tube length change (plastic deformation)"
+            }
             Param::FailedSlip => "fraction of its tube's motion a failed roller is back-driven by",
         }
     }

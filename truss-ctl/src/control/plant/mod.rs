@@ -275,7 +275,11 @@ impl SimulatedPlant {
 
     /// Elastic elongation of each tube segment c·ℓ_e·t_e (m) at pose `x` with tube lengths
     /// `tube` under the configured loads (zeros when the plant is not compliant).
-    pub fn deflection(&self, x: &DVector<f64>, tube: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
+    pub fn deflection(
+        &self,
+        x: &DVector<f64>,
+        tube: &DVector<f64>,
+    ) -> Result<DVector<f64>, PlantError> {
         let ne = self.truss.num_edges();
         if !self.config.effects.compliant() {
             return Ok(DVector::zeros(ne));
@@ -416,7 +420,8 @@ impl SimulatedPlant {
                 if mates.is_empty() {
                     continue;
                 }
-                let mean = mates.iter().map(|&j| d[j] - before[j]).sum::<f64>() / mates.len() as f64;
+                let mean =
+                    mates.iter().map(|&j| d[j] - before[j]).sum::<f64>() / mates.len() as f64;
                 d[i] += slip * mean;
                 motor[i] += slip * mean;
             }
