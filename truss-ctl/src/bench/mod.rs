@@ -19,6 +19,7 @@ pub mod measure;
 pub mod report;
 pub mod scaling;
 pub mod stats;
+pub mod suite;
 
 pub use cases::{
     barrier_slack, near_boundary_case, nominal_case, PoseKind, StepCase, ACTIVE_SLACK,

@@ -16,6 +16,11 @@ use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
     ScalingOptions, ScalingReport, TimeSummary, PAPER,
 };
+use crate::bench::suite::stats::profile_at;
+use crate::bench::suite::{
+    run_suite, write_suite_files, BackendSummary, RolloutOptions, RunOptions, SuiteError,
+    SuiteOptions, SuiteReport, SUBSETS,
+};
 use crate::cli::CliError;
 use solvers::truss_opt::{defaults, Prediction};
 
@@ -95,6 +100,36 @@ pub struct BenchArgs {
         allow_negative_numbers = true
     )]
     pub budget_ms: f64,
+    /// Run the solver benchmark suite instead (docs/benchmarks.md): the problem library,
+    /// success at three accuracies, performance profiles, closed-loop rollouts; --preset and
+    /// --truss are then ignored
+    #[arg(long)]
+    pub suite: bool,
+    /// Suite: subsets to build and run (paper, boundary, scale, hs), comma-separated
+    #[arg(long, value_delimiter = ',', value_name = "NAME", default_value = "paper,boundary,scale,hs")]
+    pub subset: Vec<String>,
+    /// Suite: load these problem files (JSON, as written by --write-problems) instead of
+    /// building the subsets
+    #[arg(long, value_delimiter = ',', value_name = "FILE")]
+    pub problems: Vec<PathBuf>,
+    /// Suite: write the problem files, best known objectives included, into this directory
+    #[arg(long = "write-problems", value_name = "DIR")]
+    pub write_problems: Option<PathBuf>,
+    /// Suite: problems on trusses with more triangles are skipped (reported)
+    #[arg(long = "size-cap", default_value_t = 100, allow_negative_numbers = true)]
+    pub size_cap: usize,
+    /// Suite: a solve slower than this (ms) is a failure, charged this time
+    #[arg(long = "time-limit-ms", default_value_t = 1000.0, allow_negative_numbers = true)]
+    pub time_limit_ms: f64,
+    /// Suite: timed solves per backend and problem (their median is recorded)
+    #[arg(long = "suite-repeats", default_value_t = 3, allow_negative_numbers = true)]
+    pub suite_repeats: usize,
+    /// Suite: extra seeded starts per backend for the best known objectives
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
+    pub multistart: usize,
+    /// Suite: leave out the closed-loop rollouts
+    #[arg(long = "no-rollouts")]
+    pub no_rollouts: bool,
 }
 
 impl BenchArgs {
@@ -137,6 +172,9 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
         return Err(CliError::Input {
             message: "--budget-ms must be positive".into(),
         });
+    }
+    if args.suite {
+        return run_suite_cli(args, solvers, out);
     }
     if args.scaling {
         return run_scaling_study(args, solvers, out);
@@ -505,3 +543,148 @@ pub fn scaling_text(j: &ScalingJson) -> String {
     }
     s
 }
+
+fn suite_error(e: SuiteError) -> CliError {
+    match e {
+        SuiteError::Opt(o) => o.into(),
+        SuiteError::Model(m) => CliError::Model(m),
+        SuiteError::Solver(s) => CliError::UnknownSolver(s),
+        SuiteError::Track(t) => CliError::Track(t),
+        SuiteError::Bench(b) => bench_error(b),
+        other => CliError::Input {
+            message: other.to_string(),
+        },
+    }
+}
+
+fn run_suite_cli(
+    args: &BenchArgs,
+    solvers: Vec<String>,
+    out: &mut dyn Write,
+) -> Result<(), CliError> {
+    if !(args.time_limit_ms.is_finite() && args.time_limit_ms > 0.0) {
+        return Err(CliError::Input {
+            message: "--time-limit-ms must be positive".into(),
+        });
+    }
+    if args.suite_repeats == 0 {
+        return Err(CliError::Input {
+            message: "--suite-repeats must be at least 1".into(),
+        });
+    }
+    if let Some(bad) = args.subset.iter().find(|s| !SUBSETS.contains(&s.as_str())) {
+        return Err(suite_error(SuiteError::UnknownSubset { name: bad.clone() }));
+    }
+    let options = SuiteOptions {
+        subsets: args.subset.clone(),
+        problem_files: args.problems.clone(),
+        run: RunOptions {
+            repeats: args.suite_repeats,
+            time_limit: Duration::from_secs_f64(args.time_limit_ms / 1e3),
+            size_cap: args.size_cap,
+            multistart: args.multistart,
+            ..RunOptions::default()
+        },
+        solvers,
+        rollouts: (!args.no_rollouts).then(RolloutOptions::default),
+        write_problems: args.write_problems.clone(),
+        ..SuiteOptions::default()
+    };
+    let mut report = run_suite(&options).map_err(suite_error)?;
+    if let Some(dir) = &args.common.out {
+        let files = write_suite_files(&report, dir).map_err(suite_error)?;
+        report.files.extend(files);
+    }
+    args.common.print(out, &report, || suite_text(&report))
+}
+
+fn cell(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
+}
+
+/// The human-readable report.
+pub fn suite_text(r: &SuiteReport) -> String {
+    let mut s = format!(
+        "truss bench --suite (library version {}): {} problems in {}; time limit {} ms per \
+         solve, size cap {} triangles, median of {} timed solves\n\
+         success = every constraint within tol and objective within tol (relative) of the best \
+         known; time = shifted geometric mean (shift {} µs), failures charged the limit\n",
+        r.suite_version,
+        r.problems,
+        r.subsets.join(", "),
+        r.time_limit_ms,
+        r.size_cap,
+        r.repeats,
+        r.time_shift_us
+    );
+    let mut sections: Vec<(String, &Vec<BackendSummary>)> = vec![("all subsets".into(), &r.backends)];
+    for sub in &r.by_subset {
+        sections.push((
+            format!(
+                "{} ({} problems, {} skipped, {} without reference)",
+                sub.subset, sub.problems, sub.skipped, sub.no_reference
+            ),
+            &sub.backends,
+        ));
+    }
+    for (title, backends) in sections {
+        s += &format!("\n{title}:\n");
+        let mut t = Table::new(
+            &[
+                "solver", "problems", "unsup", "accuracy", "success", "claimed≠ok", "sgm µs",
+                "wins", "ρ(1)", "iters med",
+            ],
+            &[false, true, true, false, true, true, true, true, true, true],
+        );
+        for b in backends {
+            for a in &b.accuracies {
+                t.row(vec![
+                    b.solver.clone(),
+                    b.problems.to_string(),
+                    b.unsupported.to_string(),
+                    format!("{} {:.0e}", a.accuracy, a.tol),
+                    format!("{:.1}%", 100.0 * a.success_rate),
+                    a.claimed_unverified.to_string(),
+                    cell(a.shifted_geomean_us, 1),
+                    a.wins.to_string(),
+                    format!("{:.2}", profile_at(
+                        &a.profile.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+                        1.0,
+                    )),
+                    b.iterations.map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+                ]);
+            }
+        }
+        s += &t.render(2);
+    }
+    if let Some(rollouts) = &r.rollouts {
+        s += "\nclosed-loop rollouts (failures injected mid-run):\n";
+        let mut t = Table::new(
+            &[
+                "solver", "square", "completed", "halted", "RMSE mm", "σ<σmin runs", "radial",
+                "halted", "σ<σmin steps", "min σ",
+            ],
+            &[false, true, true, true, true, true, true, true, true, true],
+        );
+        for o in rollouts {
+            t.row(vec![
+                o.solver.clone(),
+                o.square_runs.to_string(),
+                o.completed_runs.to_string(),
+                o.square_halted_steps.to_string(),
+                cell(o.rmse_mm, 2),
+                o.square_barrier_violations.to_string(),
+                o.radial_runs.to_string(),
+                o.radial_halted_steps.to_string(),
+                o.radial_barrier_violations.to_string(),
+                format!("{:.4}", o.sigma_min_seen),
+            ]);
+        }
+        s += &t.render(2);
+    }
+    for f in &r.files {
+        s += &format!("wrote {}\n", f.display());
+    }
+    s
+}
+

@@ -1,0 +1,389 @@
+//! One backend on one problem, and the success rule.
+//!
+//! A **solve** is one call of the backend from the problem's start (zero for a step
+//! problem, the standard start for an HS problem). Its point z is then measured by
+//! truss-opt, never taken from the backend: for a step problem [`NlpSolver::solve`]'s
+//! verification ([`solvers::truss_opt::Solution::verified`]: every piece's worst violation,
+//! the barrier by a fresh SVD at x⁺), for an HS problem
+//! [`solvers::truss_opt::NlpProblem::max_violation`] over every row.
+//!
+//! **Success at tolerance tol**: the measured violation is at most tol and the objective is
+//! at most f* + tol · max(|f*|, floor), with f* the best known objective (a lower objective
+//! only comes with a violation, which the first test bounds), and the backend's call took
+//! at most the time limit. The backend's own status is recorded beside it; a backend that
+//! claimed a success that fails the rule is counted as *claimed but unverified*.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::DVector;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, Status};
+
+use super::hs::HsProblem;
+use super::problem::{load_hs, step_problem, BestKnown, ProblemSpec, SuiteProblem, TrussCache};
+use super::{SuiteError, ACCURACIES};
+
+/// How each problem is run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOptions {
+    /// Timed solves per backend and problem (after one untimed one); the recorded time is
+    /// their median. Default 3.
+    pub repeats: usize,
+    /// A solve slower than this is a failure, charged this time. Default 1 s.
+    pub time_limit: Duration,
+    /// Problems on trusses with more triangles are skipped (reported, not run). Default 100.
+    pub size_cap: usize,
+    /// Extra starts per backend for the best known objective. Default 3.
+    pub multistart: usize,
+    /// Seed of the multistart draws. Default 1.
+    pub seed: u64,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            repeats: 3,
+            time_limit: Duration::from_secs(1),
+            size_cap: 100,
+            multistart: 3,
+            seed: 1,
+        }
+    }
+}
+
+/// One solve, measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attempt {
+    /// What the backend claimed.
+    pub claimed: Status,
+    /// After truss-opt's verification at the backend's own tolerance.
+    pub status: Status,
+    /// Objective at z (HS: with the collection's constant).
+    pub objective: f64,
+    /// Largest violation at z, measured by truss-opt.
+    pub max_violation: f64,
+    /// Iterations.
+    pub iterations: usize,
+    /// The backend call.
+    pub time: Duration,
+}
+
+/// A problem built once, solved many times.
+pub enum Instance<'a> {
+    /// A step problem, assembled.
+    Step(Box<Problem<'a>>),
+    /// An HS problem.
+    Hs(Box<HsProblem>),
+}
+
+impl Instance<'_> {
+    /// Number of variables.
+    pub fn num_vars(&self) -> usize {
+        match self {
+            Instance::Step(p) => p.num_vars(),
+            Instance::Hs(h) => h.nlp.num_vars(),
+        }
+    }
+
+    /// The default start: zero, or the HS standard start.
+    pub fn start(&self) -> DVector<f64> {
+        match self {
+            Instance::Step(p) => DVector::zeros(p.num_vars()),
+            Instance::Hs(h) => h.start.clone(),
+        }
+    }
+
+    /// Solve once from `start` (None: the default start) and measure the point.
+    pub fn solve(
+        &self,
+        solver: &mut dyn NlpSolver,
+        start: Option<&DVector<f64>>,
+    ) -> Result<Attempt, OptError> {
+        match self {
+            Instance::Step(p) => {
+                let sol = solver.solve(p, start)?;
+                Ok(Attempt {
+                    claimed: sol.claimed_status,
+                    status: sol.status,
+                    objective: sol.objective,
+                    max_violation: sol.max_violation,
+                    iterations: sol.iterations,
+                    time: sol.solve_time,
+                })
+            }
+            Instance::Hs(h) => {
+                let start = start.cloned().unwrap_or_else(|| h.start.clone());
+                let t0 = Instant::now();
+                let raw = solver.solve_raw(&h.nlp, &start)?;
+                let time = t0.elapsed();
+                let v = h.nlp.max_violation(&raw.z)?;
+                let v = if v.is_nan() { f64::INFINITY } else { v };
+                let status = if raw.status.is_solved() && v > solver.settings().verify_tol {
+                    Status::ConstraintViolation
+                } else {
+                    raw.status
+                };
+                let f = h.nlp.total_objective(&raw.z)? + h.constant;
+                Ok(Attempt {
+                    claimed: raw.status,
+                    status,
+                    objective: if f.is_nan() { f64::INFINITY } else { f },
+                    max_violation: v,
+                    iterations: raw.iterations,
+                    time,
+                })
+            }
+        }
+    }
+}
+
+/// Build the instance of a problem (the truss from `trusses`).
+pub fn instance<'a>(
+    problem: &SuiteProblem,
+    trusses: &'a TrussCache,
+) -> Result<Instance<'a>, SuiteError> {
+    match &problem.spec {
+        ProblemSpec::Hs(h) => Ok(Instance::Hs(Box::new(load_hs(h)?))),
+        ProblemSpec::Step(s) => {
+            let truss = trusses.built(&s.truss).ok_or_else(|| SuiteError::BadProblem {
+                id: problem.id.clone(),
+                reason: format!("truss {} not loaded", s.truss),
+            })?;
+            let p = step_problem(truss, s)?;
+            let names: Vec<&str> = p.pieces().iter().map(|x| x.name()).collect();
+            if names != s.pieces.iter().map(String::as_str).collect::<Vec<_>>() {
+                return Err(SuiteError::BadProblem {
+                    id: problem.id.clone(),
+                    reason: format!(
+                        "the settings give pieces {names:?}, the file says {:?}",
+                        s.pieces
+                    ),
+                });
+            }
+            Ok(Instance::Step(Box::new(p)))
+        }
+    }
+}
+
+/// Whether a measured point meets tolerance `tol` against the best known objective.
+pub fn meets(
+    objective: f64,
+    max_violation: f64,
+    best: &BestKnown,
+    floor: f64,
+    tol: f64,
+) -> bool {
+    let scale = best.objective.abs().max(floor);
+    max_violation <= tol && objective <= best.objective + tol * scale
+}
+
+/// One backend on one problem.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Record {
+    /// Problem id.
+    pub problem: String,
+    /// Its subset.
+    pub subset: String,
+    /// Backend name.
+    pub solver: String,
+    /// "ran", "unsupported" (the backend cannot express the problem), "error" (the backend
+    /// refused it otherwise: counted as a failure), "skipped" (above the size cap) or
+    /// "no-reference" (no best known objective: not counted).
+    pub outcome: String,
+    /// Why, for an outcome other than "ran".
+    pub reason: Option<String>,
+    /// The backend's own status.
+    pub claimed_status: Option<String>,
+    /// The status after truss-opt's verification at the backend's tolerance.
+    pub status: Option<String>,
+    /// Objective of the first timed solve.
+    pub objective: Option<f64>,
+    /// Best known objective used.
+    pub best_known: Option<f64>,
+    /// Its largest violation, measured by truss-opt.
+    pub max_violation: Option<f64>,
+    /// Iterations.
+    pub iterations: Option<usize>,
+    /// Median time of the timed backend calls (µs).
+    pub time_us: Option<f64>,
+    /// Slower than the time limit (a failure at every accuracy).
+    pub over_time_limit: bool,
+    /// Success at each accuracy of [`ACCURACIES`], in order.
+    pub success: Vec<bool>,
+    /// Claimed solved, and failed the rule, at each accuracy.
+    pub claimed_unverified: Vec<bool>,
+}
+
+impl Record {
+    fn empty(problem: &SuiteProblem, solver: &str, outcome: &str, reason: String) -> Self {
+        Self {
+            problem: problem.id.clone(),
+            subset: problem.subset.clone(),
+            solver: solver.to_string(),
+            outcome: outcome.to_string(),
+            reason: Some(reason),
+            claimed_status: None,
+            status: None,
+            objective: None,
+            best_known: problem.best_known.as_ref().map(|b| b.objective),
+            max_violation: None,
+            iterations: None,
+            time_us: None,
+            over_time_limit: false,
+            success: vec![false; ACCURACIES.len()],
+            claimed_unverified: vec![false; ACCURACIES.len()],
+        }
+    }
+
+    /// Whether the problem counts for this backend (ran or errored: not unsupported,
+    /// skipped or without reference).
+    pub fn counted(&self) -> bool {
+        self.outcome == "ran" || self.outcome == "error"
+    }
+}
+
+/// Run `solver` on `instance` of `problem`: one untimed solve, `repeats` timed ones.
+pub fn run_problem(
+    problem: &SuiteProblem,
+    instance: &Instance<'_>,
+    solver: &mut dyn NlpSolver,
+    options: &RunOptions,
+) -> Record {
+    let name = solver.name().to_string();
+    let Some(best) = &problem.best_known else {
+        return Record::empty(
+            problem,
+            &name,
+            "no-reference",
+            "no backend found a verified solution".into(),
+        );
+    };
+    let mut attempts = Vec::with_capacity(options.repeats + 1);
+    for _ in 0..=options.repeats.max(1) {
+        match instance.solve(solver, None) {
+            Ok(a) => attempts.push(a),
+            Err(OptError::Unsupported { reason, .. }) => {
+                return Record::empty(problem, &name, "unsupported", reason)
+            }
+            Err(e) => return Record::empty(problem, &name, "error", e.to_string()),
+        }
+        // A solve over the limit is not repeated.
+        if attempts.last().is_some_and(|a| a.time > options.time_limit) {
+            break;
+        }
+    }
+    let timed = if attempts.len() > 1 {
+        &attempts[1..]
+    } else {
+        &attempts[..]
+    };
+    let mut times: Vec<f64> = timed.iter().map(|a| a.time.as_secs_f64() * 1e6).collect();
+    times.sort_by(f64::total_cmp);
+    let time_us = crate::bench::median_sorted(&times);
+    let first = &timed[0];
+    let over = time_us > options.time_limit.as_secs_f64() * 1e6;
+    let success: Vec<bool> = ACCURACIES
+        .iter()
+        .map(|&(_, tol)| {
+            !over
+                && meets(
+                    first.objective,
+                    first.max_violation,
+                    best,
+                    problem.objective_floor,
+                    tol,
+                )
+        })
+        .collect();
+    let claimed = first.claimed.is_solved();
+    Record {
+        problem: problem.id.clone(),
+        subset: problem.subset.clone(),
+        solver: name,
+        outcome: "ran".into(),
+        reason: over.then(|| "over the time limit".to_string()),
+        claimed_status: Some(first.claimed.to_string()),
+        status: Some(first.status.to_string()),
+        objective: Some(first.objective),
+        best_known: Some(best.objective),
+        max_violation: Some(first.max_violation),
+        iterations: Some(first.iterations),
+        time_us: Some(time_us),
+        over_time_limit: over,
+        claimed_unverified: success.iter().map(|s| claimed && !s).collect(),
+        success,
+    }
+}
+
+/// Largest violation of a best known candidate, by preference: 1e-9, else 1e-6.
+const BEST_TIERS: [f64; 2] = [1e-9, 1e-6];
+
+/// Starts drawn for the multistart: step problems z ~ N(0, (0.05 m/s)²) per variable (the
+/// scale of the commanded speeds), HS problems the standard start plus a uniform draw of
+/// half its magnitude (at least ±0.5) per coordinate.
+fn starts(instance: &Instance<'_>, count: usize, seed: u64) -> Vec<DVector<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let base = instance.start();
+    let hs = matches!(instance, Instance::Hs(_));
+    (0..count)
+        .map(|_| {
+            base.map(|b| {
+                let u: f64 = rng.gen_range(-1.0..1.0);
+                if hs {
+                    b + u * 0.5 * (1.0 + b.abs())
+                } else {
+                    0.05 * u
+                }
+            })
+        })
+        .collect()
+}
+
+/// Compute the best known objective of every problem that has none (and is within the size
+/// cap): the lowest objective over every backend's solve from the default start and from
+/// `options.multistart` seeded starts, among the points whose measured violation is at most
+/// 1e-9 (else 1e-6, else none). `trusses` must hold every step problem's truss.
+pub fn fill_best_known(
+    problems: &mut [SuiteProblem],
+    trusses: &TrussCache,
+    backends: &mut [Box<dyn NlpSolver>],
+    options: &RunOptions,
+) -> Result<(), SuiteError> {
+    for (k, problem) in problems.iter_mut().enumerate() {
+        if problem.best_known.is_some() || problem.triangles() > options.size_cap {
+            continue;
+        }
+        let inst = instance(problem, trusses)?;
+        let draws = starts(&inst, options.multistart, options.seed.wrapping_add(k as u64));
+        let mut candidates: Vec<(f64, f64, String)> = Vec::new();
+        for backend in backends.iter_mut() {
+            for (i, start) in std::iter::once(None).chain(draws.iter().map(Some)).enumerate() {
+                let Ok(a) = inst.solve(backend.as_mut(), start) else {
+                    continue;
+                };
+                if a.objective.is_finite() && a.max_violation.is_finite() {
+                    let by = if i == 0 {
+                        backend.name().to_string()
+                    } else {
+                        format!("{} start {i}", backend.name())
+                    };
+                    candidates.push((a.objective, a.max_violation, by));
+                }
+            }
+        }
+        problem.best_known = BEST_TIERS.iter().find_map(|&tier| {
+            candidates
+                .iter()
+                .filter(|c| c.1 <= tier)
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(f, v, by)| BestKnown {
+                    objective: *f,
+                    found_by: by.clone(),
+                    max_violation: *v,
+                })
+        });
+    }
+    Ok(())
+}
