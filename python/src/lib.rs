@@ -6,11 +6,12 @@
 //! `truss`, `pieces`, `problem` (Problem, solve, Solution), `control` (controller,
 //! estimators, detector), `plant` (SimulatedPlant and the Python plant adaptor),
 //! `closed_loop` (run_loop), `reports` (the `truss` subcommands' JSON reports), `studies`
-//! (one workspace sweep job, and many in parallel).
+//! (one workspace sweep job, and many in parallel), `bench` (the benchmark suite's problems).
 
 use pyo3::prelude::*;
 
 mod arrays;
+mod bench;
 mod closed_loop;
 mod control;
 mod errors;
@@ -32,6 +33,7 @@ fn _isotruss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(closed_loop::run_loop, m)?)?;
     m.add_function(wrap_pyfunction!(reports::cli_json, m)?)?;
     studies::register(m)?;
+    bench::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

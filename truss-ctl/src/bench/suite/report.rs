@@ -10,7 +10,7 @@ use solvers::truss_opt::NlpSolver;
 use super::library::{build_subset, LibraryOptions, SUBSETS};
 use super::problem::{ProblemFile, SuiteProblem, TrussCache};
 use super::rollout::{run_rollouts, RolloutOptions, RolloutSummary};
-use super::run::{fill_best_known, instance, run_problem, Record, RunOptions};
+use super::run::{build, fill_best_known, run_problem, Record, RunOptions};
 use super::stats::{performance_profile, shifted_geometric_mean, wins, Cell};
 use super::{SuiteError, ACCURACIES, SUITE_VERSION, TIME_SHIFT_US};
 use crate::bench::IterationSummary;
@@ -171,9 +171,9 @@ pub fn evaluate(
             }
             continue;
         }
-        let inst = instance(problem, trusses)?;
+        let built = build(problem, trusses)?;
         for b in backends.iter_mut() {
-            records.push(run_problem(problem, &inst, b.as_mut(), run));
+            records.push(run_problem(problem, built.instance(), b.as_mut(), run));
         }
     }
     Ok(records)

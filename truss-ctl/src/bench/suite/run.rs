@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use truss_model::Truss;
 use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, Status};
 
 use super::hs::HsProblem;
@@ -70,15 +71,34 @@ pub struct Attempt {
     pub time: Duration,
 }
 
-/// A problem built once, solved many times.
-pub enum Instance<'a> {
+/// A problem built once ([`Built::instance`] borrows it to solve it many times).
+pub enum Built<'a> {
     /// A step problem, assembled.
     Step(Box<Problem<'a>>),
     /// An HS problem.
     Hs(Box<HsProblem>),
 }
 
-impl Instance<'_> {
+impl<'a> Built<'a> {
+    /// The problem to solve.
+    pub fn instance(&self) -> Instance<'_, 'a> {
+        match self {
+            Built::Step(p) => Instance::Step(p),
+            Built::Hs(h) => Instance::Hs(h),
+        }
+    }
+}
+
+/// A problem to solve, borrowed.
+#[derive(Clone, Copy)]
+pub enum Instance<'b, 'a> {
+    /// A step problem, assembled.
+    Step(&'b Problem<'a>),
+    /// An HS problem.
+    Hs(&'b HsProblem),
+}
+
+impl Instance<'_, '_> {
     /// Number of variables.
     pub fn num_vars(&self) -> usize {
         match self {
@@ -139,18 +159,32 @@ impl Instance<'_> {
     }
 }
 
-/// Build the instance of a problem (the truss from `trusses`).
-pub fn instance<'a>(
-    problem: &SuiteProblem,
-    trusses: &'a TrussCache,
-) -> Result<Instance<'a>, SuiteError> {
+/// Build a problem (the truss from `trusses`).
+pub fn build<'a>(problem: &SuiteProblem, trusses: &'a TrussCache) -> Result<Built<'a>, SuiteError> {
     match &problem.spec {
-        ProblemSpec::Hs(h) => Ok(Instance::Hs(Box::new(load_hs(h)?))),
+        ProblemSpec::Hs(h) => Ok(Built::Hs(Box::new(load_hs(h)?))),
         ProblemSpec::Step(s) => {
             let truss = trusses.built(&s.truss).ok_or_else(|| SuiteError::BadProblem {
                 id: problem.id.clone(),
                 reason: format!("truss {} not loaded", s.truss),
             })?;
+            let p = checked_step_problem(problem, truss)?;
+            Ok(Built::Step(Box::new(p)))
+        }
+    }
+}
+
+/// The step problem of `problem` on `truss`, its pieces checked against the file's.
+pub fn checked_step_problem<'a>(
+    problem: &SuiteProblem,
+    truss: &'a Truss,
+) -> Result<Problem<'a>, SuiteError> {
+    match &problem.spec {
+        ProblemSpec::Hs(_) => Err(SuiteError::BadProblem {
+            id: problem.id.clone(),
+            reason: "not a step problem".into(),
+        }),
+        ProblemSpec::Step(s) => {
             let p = step_problem(truss, s)?;
             let names: Vec<&str> = p.pieces().iter().map(|x| x.name()).collect();
             if names != s.pieces.iter().map(String::as_str).collect::<Vec<_>>() {
@@ -162,7 +196,7 @@ pub fn instance<'a>(
                     ),
                 });
             }
-            Ok(Instance::Step(Box::new(p)))
+            Ok(p)
         }
     }
 }
@@ -180,7 +214,8 @@ pub fn meets(
 }
 
 /// One backend on one problem.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Record {
     /// Problem id.
     pub problem: String,
@@ -247,7 +282,7 @@ impl Record {
 /// Run `solver` on `instance` of `problem`: one untimed solve, `repeats` timed ones.
 pub fn run_problem(
     problem: &SuiteProblem,
-    instance: &Instance<'_>,
+    instance: Instance<'_, '_>,
     solver: &mut dyn NlpSolver,
     options: &RunOptions,
 ) -> Record {
@@ -323,7 +358,7 @@ const BEST_TIERS: [f64; 2] = [1e-9, 1e-6];
 /// Starts drawn for the multistart: step problems z ~ N(0, (0.05 m/s)²) per variable (the
 /// scale of the commanded speeds), HS problems the standard start plus a uniform draw of
 /// half its magnitude (at least ±0.5) per coordinate.
-fn starts(instance: &Instance<'_>, count: usize, seed: u64) -> Vec<DVector<f64>> {
+fn starts(instance: Instance<'_, '_>, count: usize, seed: u64) -> Vec<DVector<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let base = instance.start();
     let hs = matches!(instance, Instance::Hs(_));
@@ -355,8 +390,9 @@ pub fn fill_best_known(
         if problem.best_known.is_some() || problem.triangles() > options.size_cap {
             continue;
         }
-        let inst = instance(problem, trusses)?;
-        let draws = starts(&inst, options.multistart, options.seed.wrapping_add(k as u64));
+        let built = build(problem, trusses)?;
+        let inst = built.instance();
+        let draws = starts(inst, options.multistart, options.seed.wrapping_add(k as u64));
         let mut candidates: Vec<(f64, f64, String)> = Vec::new();
         for backend in backends.iter_mut() {
             for (i, start) in std::iter::once(None).chain(draws.iter().map(Some)).enumerate() {
