@@ -11,6 +11,8 @@
 //!   and to the paper's SciPy timing (median 27 ms, mean 33 ms, p99 120 ms).
 //! - [`scaling`]: time against truss size for strips, lattices and octahedron chains, with
 //!   fitted growth exponents and log–log figures ([`run_scaling`]).
+//! - [`suite`]: the solver benchmark suite (`truss bench --suite`): a versioned problem
+//!   library, verified success at three accuracies, performance profiles, rollouts.
 //!
 //! Nothing here asserts a time: the numbers are data for the reader (the machine is shared).
 

@@ -10,7 +10,8 @@
 //!   verified active there (as for `truss bench`'s near-boundary case: the barrier-free
 //!   optimum breaks the DTCBF and the reference backend's solution has slack within 1e-6).
 //! - **scale**: the nominal-pose step of strips, lattices and octahedron chains from 3 to
-//!   1001 triangles. Trusses above [`LibraryOptions::build_cap`] are recorded without
+//!   1001 triangles, σ_min lowered to ½ σ_crit(x_nominal) where that is smaller
+//!   ([`scale_sigma_min`]). Trusses above [`LibraryOptions::build_cap`] are recorded without
 //!   building them (their construction alone takes long) and rebuilt when run.
 //! - **hs**: the Hock–Schittkowski problems of [`super::hs`].
 
@@ -28,6 +29,15 @@ use crate::bench::cases::{barrier_of, barrier_slack, ACTIVE_SLACK};
 use crate::control::controller::{build_problem, Controller, ControllerConfig};
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};
+
+/// σ_min of a scale problem: min(σ_min, ½ σ_crit(x_nominal)), as in the scaling study. A
+/// long strip's nominal pose has σ_crit below the default σ_min (0.011 on strip-51), so with
+/// it the step would be a recovery from inside the forbidden region, not the routine step
+/// the subset measures; with this margin the barrier is present and evaluated but does not
+/// bind.
+pub fn scale_sigma_min(sigma_min: f64, sigma_crit: f64) -> f64 {
+    sigma_min.min(0.5 * sigma_crit)
+}
 
 /// Subset names, in the order `--suite` runs them.
 pub const SUBSETS: [&str; 4] = ["paper", "boundary", "scale", "hs"];
@@ -452,8 +462,12 @@ fn scale(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
             let truss = truss_model::named(name)?;
             let x = truss.nominal_pose().clone();
             let v = first_corner_velocity(&truss);
-            let sigma = truss.sigma_crit(&x).ok();
-            problems.push(step("scale", id, &truss, &config, &x, &v, &[], sigma)?);
+            let sigma = truss.sigma_crit(&x)?;
+            let config = ControllerConfig {
+                sigma_min: scale_sigma_min(config.sigma_min, sigma),
+                ..config.clone()
+            };
+            problems.push(step("scale", id, &truss, &config, &x, &v, &[], Some(sigma))?);
         } else {
             problems.push(SuiteProblem {
                 id,

@@ -29,7 +29,8 @@ pub struct StepSpec {
     /// The pose is the truss's nominal pose and the velocity heads for the square path's
     /// first corner at the default target speed, both computed when the problem is built
     /// (the scale subset's largest trusses, whose construction alone takes long, are
-    /// recorded so).
+    /// recorded so). σ_min is then lowered to ½ σ_crit(x_nominal) where that is smaller, as
+    /// for the scale subset's built problems ([`super::library::scale_sigma_min`]).
     #[serde(default)]
     pub nominal_pose: bool,
     /// Failed rollers, 1-based labels (R1 is 1), entered into A_broken.
@@ -267,10 +268,14 @@ pub fn step_problem<'a>(truss: &'a Truss, spec: &StepSpec) -> Result<Problem<'a>
             ),
         });
     }
-    let mut p = build_problem(truss, &spec.controller, &failures)?;
+    let mut config = spec.controller.clone();
+    if spec.nominal_pose {
+        config.sigma_min = super::library::scale_sigma_min(config.sigma_min, truss.sigma_crit(&x)?);
+    }
+    let mut p = build_problem(truss, &config, &failures)?;
     p.set_state(&StepInput {
         x,
-        dt: spec.controller.dt,
+        dt: config.dt,
         target_velocity: velocity,
     })?;
     Ok(p)
