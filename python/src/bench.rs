@@ -13,7 +13,9 @@ use solvers::truss_opt::{NlpProblem, Problem};
 use truss_ctl::bench::suite::hs::HsProblem;
 use truss_ctl::bench::suite::problem::{load_hs, ProblemFile, ProblemSpec, SuiteProblem};
 use truss_ctl::bench::suite::report::summarise;
-use truss_ctl::bench::suite::run::{checked_step_problem, meets, run_problem, Instance, Record, RunOptions};
+use truss_ctl::bench::suite::run::{
+    checked_step_problem, meets, run_problem, Instance, Record, RunOptions,
+};
 use truss_ctl::bench::suite::ACCURACIES;
 use truss_model::Truss;
 
@@ -161,7 +163,10 @@ impl PyBenchProblem {
         &self,
         py: Python<'py>,
         z: &Bound<'_, PyAny>,
-    ) -> PyResult<(Bound<'py, numpy::PyArray1<f64>>, Bound<'py, numpy::PyArray2<f64>>)> {
+    ) -> PyResult<(
+        Bound<'py, numpy::PyArray1<f64>>,
+        Bound<'py, numpy::PyArray2<f64>>,
+    )> {
         let z = self.point(z)?;
         let p = self.nlp();
         let (m, n) = (p.num_nonlinear(), p.num_vars());
@@ -174,7 +179,10 @@ impl PyBenchProblem {
         &self,
         py: Python<'py>,
         z: &Bound<'_, PyAny>,
-    ) -> PyResult<(Bound<'py, numpy::PyArray1<f64>>, Bound<'py, numpy::PyArray2<f64>>)> {
+    ) -> PyResult<(
+        Bound<'py, numpy::PyArray1<f64>>,
+        Bound<'py, numpy::PyArray2<f64>>,
+    )> {
         let z = self.point(z)?;
         let p = self.nlp();
         let (m, n) = (p.num_nonlinear_eq(), p.num_vars());
@@ -197,12 +205,21 @@ impl PyBenchProblem {
                 .verify(&z)
                 .py()?
                 .iter()
-                .map(|v| if v.worst.is_nan() { f64::INFINITY } else { v.worst })
+                .map(|v| {
+                    if v.worst.is_nan() {
+                        f64::INFINITY
+                    } else {
+                        v.worst
+                    }
+                })
                 .fold(0.0, f64::max),
             Inner::Hs(h) => h.nlp.max_violation(&z).py()?,
         };
         let f = p.total_objective(&z).py()? + self.constant();
-        Ok((if f.is_nan() { f64::INFINITY } else { f }, if v.is_nan() { f64::INFINITY } else { v }))
+        Ok((
+            if f.is_nan() { f64::INFINITY } else { f },
+            if v.is_nan() { f64::INFINITY } else { v },
+        ))
     }
     /// The success rule at each accuracy (low 1e-3, medium 1e-6, high 1e-9) for a point
     /// measured as ``(objective, max_violation)``; all False without a best known objective.
@@ -236,7 +253,11 @@ impl PyBenchProblem {
         pythonize::pythonize(py, &record).map_err(suite_err)
     }
     fn __repr__(&self) -> String {
-        format!("BenchProblem({}, n={})", self.spec.id, self.nlp().num_vars())
+        format!(
+            "BenchProblem({}, n={})",
+            self.spec.id,
+            self.nlp().num_vars()
+        )
     }
 }
 
@@ -245,7 +266,11 @@ impl PyBenchProblem {
 /// ``BenchProblem.run_backend`` and of ``truss bench --suite --json``'s ``records``.
 #[pyfunction]
 #[pyo3(signature = (records_json, solvers, time_limit = 1.0))]
-pub fn bench_summary(records_json: &str, solvers: Vec<String>, time_limit: f64) -> PyResult<String> {
+pub fn bench_summary(
+    records_json: &str,
+    solvers: Vec<String>,
+    time_limit: f64,
+) -> PyResult<String> {
     let records: Vec<Record> = serde_json::from_str(records_json).map_err(suite_err)?;
     let options = RunOptions {
         time_limit: Duration::from_secs_f64(time_limit.max(0.0)),

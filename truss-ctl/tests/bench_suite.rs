@@ -31,8 +31,8 @@ fn small_library() -> LibraryOptions {
         radial_steps: 8,
         max_failures: 1,
         hs: [
-            "HS3", "HS11", "HS12", "HS14", "HS18", "HS21", "HS22", "HS28", "HS35", "HS43",
-            "HS48", "HS51", "HS65", "HS76",
+            "HS3", "HS11", "HS12", "HS14", "HS18", "HS21", "HS22", "HS28", "HS35", "HS43", "HS48",
+            "HS51", "HS65", "HS76",
         ]
         .iter()
         .map(|s| s.to_string())
@@ -80,7 +80,9 @@ fn files() -> &'static (Vec<ProblemFile>, TrussCache) {
 /// Basis of the null space of `a` (n columns), by SVD.
 fn null_space(a: &DMatrix<f64>, n: usize) -> Vec<DVector<f64>> {
     if a.nrows() == 0 {
-        return (0..n).map(|i| DVector::from_fn(n, |j, _| f64::from(u8::from(i == j)))).collect();
+        return (0..n)
+            .map(|i| DVector::from_fn(n, |j, _| f64::from(u8::from(i == j))))
+            .collect();
     }
     let mut padded = DMatrix::zeros(a.nrows().max(n), n);
     padded.view_mut((0, 0), (a.nrows(), n)).copy_from(a);
@@ -108,12 +110,19 @@ impl NlpSolver for Suboptimal {
     fn settings(&self) -> &SolverSettings {
         self.inner.settings()
     }
-    fn solve_raw(&mut self, p: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution, OptError> {
+    fn solve_raw(
+        &mut self,
+        p: &dyn NlpProblem,
+        start: &DVector<f64>,
+    ) -> Result<RawSolution, OptError> {
         let mut raw = self.inner.solve_raw(p, start)?;
         let f0 = p.total_objective(&raw.z)?;
         let target = f0 + 0.01 * f0.abs().max(self.floor);
         let n = p.num_vars();
-        for d in null_space(p.a_eq(), n).into_iter().flat_map(|d| [d.clone(), -d]) {
+        for d in null_space(p.a_eq(), n)
+            .into_iter()
+            .flat_map(|d| [d.clone(), -d])
+        {
             let f = |t: f64| p.total_objective(&(&raw.z + &d * t));
             let mut hi = 1e-3;
             while f(hi)? < target && hi < 1e6 {
@@ -156,7 +165,11 @@ impl NlpSolver for Liar {
     fn settings(&self) -> &SolverSettings {
         self.inner.settings()
     }
-    fn solve_raw(&mut self, p: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution, OptError> {
+    fn solve_raw(
+        &mut self,
+        p: &dyn NlpProblem,
+        start: &DVector<f64>,
+    ) -> Result<RawSolution, OptError> {
         let mut raw = self.inner.solve_raw(p, start)?;
         if p.a_eq().nrows() > 0 {
             let a = p.a_eq().row(0).transpose();
@@ -209,13 +222,21 @@ fn a_one_percent_suboptimal_feasible_point_fails_at_every_accuracy() -> TestResu
             // above the best known (the inner backend's optimum is within 1e-6 of it).
             if v <= 1e-9 && f >= best + 0.009 * scale {
                 checked += 1;
-                assert!(r.success.iter().all(|s| !s), "{}: {:?}", r.problem, r.success);
+                assert!(
+                    r.success.iter().all(|s| !s),
+                    "{}: {:?}",
+                    r.problem,
+                    r.success
+                );
                 assert!(r.claimed_unverified.iter().all(|c| *c), "{}", r.problem);
             }
         }
     }
     // Most problems admit such a point (the rest have no feasible null-space move).
-    assert!(checked * 10 >= total * 7, "only {checked} of {total} perturbed");
+    assert!(
+        checked * 10 >= total * 7,
+        "only {checked} of {total} perturbed"
+    );
     Ok(())
 }
 
@@ -229,7 +250,12 @@ fn a_claimed_success_with_a_violated_constraint_fails_and_is_counted() -> TestRe
     for r in &ran {
         assert_eq!(r.claimed_status.as_deref(), Some("solved"));
         // truss-opt's own verification refuses it.
-        assert_eq!(r.status.as_deref(), Some("constraint_violation"), "{}", r.problem);
+        assert_eq!(
+            r.status.as_deref(),
+            Some("constraint_violation"),
+            "{}",
+            r.problem
+        );
         assert!(r.max_violation.ok_or("v")? >= 0.005, "{}", r.problem);
         assert!(r.success.iter().all(|s| !s), "{}", r.problem);
     }
@@ -252,7 +278,10 @@ fn real_backends_agree_with_the_published_hs_optima() -> TestResult {
         let truss_ctl::bench::suite::ProblemSpec::Hs(spec) = &p.spec else {
             continue;
         };
-        let best = p.best_known.as_ref().ok_or("every HS problem is solved by some backend")?;
+        let best = p
+            .best_known
+            .as_ref()
+            .ok_or("every HS problem is solved by some backend")?;
         // The published optima carry about 10 significant digits.
         let tol = 1e-8 * spec.published_optimum.abs().max(1.0);
         assert!(
@@ -295,7 +324,11 @@ fn profiles_are_non_decreasing_and_reach_the_success_rate() {
             }
             let supported = row.iter().filter(|c| **c != Cell::Unsupported).count();
             let solved = row.iter().filter(|c| matches!(c, Cell::Solved(_))).count();
-            let rate = if supported == 0 { 0.0 } else { solved as f64 / supported as f64 };
+            let rate = if supported == 0 {
+                0.0
+            } else {
+                solved as f64 / supported as f64
+            };
             assert!((profile_at(&prof, f64::INFINITY) - rate).abs() <= 1e-12);
             // ρ(1) is the share of supported problems this backend was fastest on.
             let fastest = (0..p)
@@ -308,7 +341,9 @@ fn profiles_are_non_decreasing_and_reach_the_success_rate() {
                 })
                 .count();
             if supported > 0 {
-                assert!((profile_at(&prof, 1.0) - fastest as f64 / supported as f64).abs() <= 1e-12);
+                assert!(
+                    (profile_at(&prof, 1.0) - fastest as f64 / supported as f64).abs() <= 1e-12
+                );
             }
         }
     }
@@ -322,7 +357,13 @@ fn a_backend_fastest_everywhere_has_rho_one_at_tau_one() {
         let fast: Vec<f64> = (0..p).map(|_| rng.gen_range(1.0..100.0)).collect();
         let slow: Vec<Cell> = fast
             .iter()
-            .map(|t| if rng.gen_bool(0.2) { Cell::Failed } else { Cell::Solved(t * rng.gen_range(1.01..50.0)) })
+            .map(|t| {
+                if rng.gen_bool(0.2) {
+                    Cell::Failed
+                } else {
+                    Cell::Solved(t * rng.gen_range(1.01..50.0))
+                }
+            })
             .collect();
         let cells = vec![slow, fast.iter().map(|&t| Cell::Solved(t)).collect()];
         let prof = performance_profile(&cells);
@@ -362,7 +403,14 @@ fn two_runs_give_the_same_success_table() -> TestResult {
     let table = |records: &[Record]| -> Vec<(String, String, String, Vec<bool>)> {
         records
             .iter()
-            .map(|r| (r.problem.clone(), r.solver.clone(), r.outcome.clone(), r.success.clone()))
+            .map(|r| {
+                (
+                    r.problem.clone(),
+                    r.solver.clone(),
+                    r.outcome.clone(),
+                    r.success.clone(),
+                )
+            })
             .collect()
     };
     let a = evaluate(files, trusses, &mut backends(), &run_options())?;
@@ -398,7 +446,10 @@ fn rollouts_count_runs_and_keep_the_plant_rigid() -> TestResult {
     // true σ_crit of the plant above σ_min throughout.
     assert_eq!(r[0].completed_runs, 1);
     assert!(r[0].rmse_mm.is_some_and(|e| e.is_finite() && e > 0.0));
-    assert_eq!(r[0].square_barrier_violations + r[0].radial_barrier_violations, 0);
+    assert_eq!(
+        r[0].square_barrier_violations + r[0].radial_barrier_violations,
+        0
+    );
     assert!(r[0].sigma_min_seen >= 0.05);
     Ok(())
 }
@@ -406,8 +457,19 @@ fn rollouts_count_runs_and_keep_the_plant_rigid() -> TestResult {
 #[test]
 fn the_cli_json_has_every_summary_and_profile() -> TestResult {
     let args = [
-        "truss", "bench", "--suite", "--subset", "hs", "--no-rollouts", "--json",
-        "--suite-repeats", "1", "--multistart", "1", "--time-limit-ms", "60000",
+        "truss",
+        "bench",
+        "--suite",
+        "--subset",
+        "hs",
+        "--no-rollouts",
+        "--json",
+        "--suite-repeats",
+        "1",
+        "--multistart",
+        "1",
+        "--time-limit-ms",
+        "60000",
     ];
     let mut out = Vec::new();
     execute(&parse_from(args)?, &mut out)?;
@@ -425,9 +487,17 @@ fn the_cli_json_has_every_summary_and_profile() -> TestResult {
             let prof = a["profile"].as_array().ok_or("profile")?;
             let pts: Vec<(f64, f64)> = prof
                 .iter()
-                .map(|p| (p[0].as_f64().unwrap_or(f64::NAN), p[1].as_f64().unwrap_or(f64::NAN)))
+                .map(|p| {
+                    (
+                        p[0].as_f64().unwrap_or(f64::NAN),
+                        p[1].as_f64().unwrap_or(f64::NAN),
+                    )
+                })
                 .collect();
-            assert!(pts.windows(2).all(|w| w[1].0 > w[0].0 && w[1].1 >= w[0].1), "{pts:?}");
+            assert!(
+                pts.windows(2).all(|w| w[1].0 > w[0].0 && w[1].1 >= w[0].1),
+                "{pts:?}"
+            );
             assert!((profile_at(&pts, f64::INFINITY) - rate).abs() <= 1e-12);
         }
     }
@@ -436,8 +506,11 @@ fn the_cli_json_has_every_summary_and_profile() -> TestResult {
         assert!(osqp["unsupported"].as_u64().ok_or("unsupported")? >= 1);
     }
     // A bad subset is a one-line error.
-    let e = execute(&parse_from(["truss", "bench", "--suite", "--subset", "nope"])?, &mut Vec::new())
-        .map_err(|e| e.to_string());
+    let e = execute(
+        &parse_from(["truss", "bench", "--suite", "--subset", "nope"])?,
+        &mut Vec::new(),
+    )
+    .map_err(|e| e.to_string());
     let msg = e.err().ok_or("accepted an unknown subset")?;
     assert!(msg.contains("nope") && !msg.contains('\n'), "{msg}");
     Ok(())

@@ -12,14 +12,14 @@ use super::control_args::{
     prediction_parser, solver_help, BROKEN_HELP, PREDICTION_HELP, SIGMA_MIN_HELP,
 };
 use super::{write_output_file, CommonArgs, Table};
+use crate::bench::suite::stats::profile_at;
+use crate::bench::suite::{
+    run_suite, write_suite_files, BackendSummary, LibraryOptions, RolloutOptions, RunOptions,
+    SuiteError, SuiteOptions, SuiteReport, SUBSETS,
+};
 use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
     ScalingOptions, ScalingReport, TimeSummary, PAPER,
-};
-use crate::bench::suite::stats::profile_at;
-use crate::bench::suite::{
-    run_suite, write_suite_files, BackendSummary, LibraryOptions, RolloutOptions, RunOptions, SuiteError,
-    SuiteOptions, SuiteReport, SUBSETS,
 };
 use crate::cli::CliError;
 use solvers::truss_opt::{defaults, Prediction};
@@ -106,7 +106,12 @@ pub struct BenchArgs {
     #[arg(long)]
     pub suite: bool,
     /// Suite: subsets to build and run (paper, boundary, scale, hs), comma-separated
-    #[arg(long, value_delimiter = ',', value_name = "NAME", default_value = "paper,boundary,scale,hs")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "NAME",
+        default_value = "paper,boundary,scale,hs"
+    )]
     pub subset: Vec<String>,
     /// Suite: load these problem files (JSON, as written by --write-problems) instead of
     /// building the subsets
@@ -116,13 +121,25 @@ pub struct BenchArgs {
     #[arg(long = "write-problems", value_name = "DIR")]
     pub write_problems: Option<PathBuf>,
     /// Suite: problems on trusses with more triangles are skipped (reported)
-    #[arg(long = "size-cap", default_value_t = 100, allow_negative_numbers = true)]
+    #[arg(
+        long = "size-cap",
+        default_value_t = 100,
+        allow_negative_numbers = true
+    )]
     pub size_cap: usize,
     /// Suite: a solve slower than this (ms) is a failure, charged this time
-    #[arg(long = "time-limit-ms", default_value_t = 1000.0, allow_negative_numbers = true)]
+    #[arg(
+        long = "time-limit-ms",
+        default_value_t = 1000.0,
+        allow_negative_numbers = true
+    )]
     pub time_limit_ms: f64,
     /// Suite: timed solves per backend and problem (their median is recorded)
-    #[arg(long = "suite-repeats", default_value_t = 3, allow_negative_numbers = true)]
+    #[arg(
+        long = "suite-repeats",
+        default_value_t = 3,
+        allow_negative_numbers = true
+    )]
     pub suite_repeats: usize,
     /// Suite: extra seeded starts per backend for the best known objectives
     #[arg(long, default_value_t = 3, allow_negative_numbers = true)]
@@ -132,7 +149,11 @@ pub struct BenchArgs {
     #[arg(long = "suite-trusses", value_delimiter = ',', value_name = "NAME")]
     pub suite_trusses: Vec<String>,
     /// Suite: largest failure set of the paper subset (rollers)
-    #[arg(long = "max-failures", default_value_t = 2, allow_negative_numbers = true)]
+    #[arg(
+        long = "max-failures",
+        default_value_t = 2,
+        allow_negative_numbers = true
+    )]
     pub max_failures: usize,
     /// Suite: replace the generated part of this Markdown file (between the lines
     /// `<!-- suite:begin -->` and `<!-- suite:end -->`) with the run's tables
@@ -639,11 +660,7 @@ fn update_doc(path: &std::path::Path, generated: &str) -> Result<(), CliError> {
     if b < a {
         return Err(bad(format!("{DOC_END} before {DOC_BEGIN}")));
     }
-    let new = format!(
-        "{}{DOC_BEGIN}\n{generated}{}",
-        &text[..a],
-        &text[b..]
-    );
+    let new = format!("{}{DOC_BEGIN}\n{generated}{}", &text[..a], &text[b..]);
     std::fs::write(path, new).map_err(|e| bad(e.to_string()))
 }
 
@@ -743,7 +760,8 @@ pub fn suite_text(r: &SuiteReport) -> String {
         r.repeats,
         r.time_shift_us
     );
-    let mut sections: Vec<(String, &Vec<BackendSummary>)> = vec![("all subsets".into(), &r.backends)];
+    let mut sections: Vec<(String, &Vec<BackendSummary>)> =
+        vec![("all subsets".into(), &r.backends)];
     for sub in &r.by_subset {
         sections.push((
             format!(
@@ -757,8 +775,16 @@ pub fn suite_text(r: &SuiteReport) -> String {
         s += &format!("\n{title}:\n");
         let mut t = Table::new(
             &[
-                "solver", "problems", "unsup", "accuracy", "success", "claimed≠ok", "sgm µs",
-                "wins", "ρ(1)", "iters med",
+                "solver",
+                "problems",
+                "unsup",
+                "accuracy",
+                "success",
+                "claimed≠ok",
+                "sgm µs",
+                "wins",
+                "ρ(1)",
+                "iters med",
             ],
             &[false, true, true, false, true, true, true, true, true, true],
         );
@@ -773,11 +799,15 @@ pub fn suite_text(r: &SuiteReport) -> String {
                     a.claimed_unverified.to_string(),
                     cell(a.shifted_geomean_us, 1),
                     a.wins.to_string(),
-                    format!("{:.2}", profile_at(
-                        &a.profile.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
-                        1.0,
-                    )),
-                    b.iterations.map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+                    format!(
+                        "{:.2}",
+                        profile_at(
+                            &a.profile.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+                            1.0,
+                        )
+                    ),
+                    b.iterations
+                        .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
                 ]);
             }
         }
@@ -787,8 +817,16 @@ pub fn suite_text(r: &SuiteReport) -> String {
         s += "\nclosed-loop rollouts (failures injected mid-run):\n";
         let mut t = Table::new(
             &[
-                "solver", "square", "completed", "halted", "RMSE mm", "σ<σmin runs", "radial",
-                "halted", "σ<σmin steps", "min σ",
+                "solver",
+                "square",
+                "completed",
+                "halted",
+                "RMSE mm",
+                "σ<σmin runs",
+                "radial",
+                "halted",
+                "σ<σmin steps",
+                "min σ",
             ],
             &[false, true, true, true, true, true, true, true, true, true],
         );
@@ -813,4 +851,3 @@ pub fn suite_text(r: &SuiteReport) -> String {
     }
     s
 }
-

@@ -36,8 +36,7 @@ impl std::fmt::Debug for HsProblem {
 /// Names of the problems [`hs_problem`] builds, in collection order.
 pub const HS_NAMES: [&str; 24] = [
     "HS1", "HS3", "HS4", "HS5", "HS6", "HS7", "HS10", "HS11", "HS12", "HS14", "HS18", "HS21",
-    "HS22", "HS23", "HS28", "HS35", "HS39", "HS40", "HS43", "HS48", "HS51", "HS65", "HS71",
-    "HS76",
+    "HS22", "HS23", "HS28", "HS35", "HS39", "HS40", "HS43", "HS48", "HS51", "HS65", "HS71", "HS76",
 ];
 
 fn v(x: &[f64]) -> DVector<f64> {
@@ -376,9 +375,8 @@ fn hs43() -> Result<HsProblem, OptError> {
         j[(0, 1)] = -2.0 * x[1] + 1.0;
         j[(0, 2)] = -2.0 * x[2] - 1.0;
         j[(0, 3)] = -2.0 * x[3] + 1.0;
-        g[1] = 10.0 - x[0] * x[0] - 2.0 * x[1] * x[1] - x[2] * x[2] - 2.0 * x[3] * x[3]
-            + x[0]
-            + x[3];
+        g[1] =
+            10.0 - x[0] * x[0] - 2.0 * x[1] * x[1] - x[2] * x[2] - 2.0 * x[3] * x[3] + x[0] + x[3];
         j[(1, 0)] = -2.0 * x[0] + 1.0;
         j[(1, 1)] = -4.0 * x[1];
         j[(1, 2)] = -2.0 * x[2];
@@ -455,7 +453,13 @@ fn hs65() -> Result<HsProblem, OptError> {
         )?
         .bounds(&[-4.5, -4.5, -5.0], &[4.5, 4.5, 5.0])?
         .nonlinear_inequalities(1, g);
-    problem("HS65", nlp, &[-5.0, 5.0, 0.0], 100.0 / 9.0 + 25.0, 0.953_528_856_7)
+    problem(
+        "HS65",
+        nlp,
+        &[-5.0, 5.0, 0.0],
+        100.0 / 9.0 + 25.0,
+        0.953_528_856_7,
+    )
 }
 
 /// x₁x₄(x₁ + x₂ + x₃) + x₃ s.t. x₁x₂x₃x₄ ≥ 25, ‖x‖² = 40, 1 ≤ xᵢ ≤ 5.
@@ -542,7 +546,11 @@ mod tests {
                         - p.nlp.total_objective(&b).expect("f"))
                         / (2.0 * step);
                     let tol = 1e-5 * (1.0 + grad[i].abs());
-                    assert!((fd - grad[i]).abs() <= tol, "{name} ∂f/∂x{i}: {fd} vs {}", grad[i]);
+                    assert!(
+                        (fd - grad[i]).abs() <= tol,
+                        "{name} ∂f/∂x{i}: {fd} vs {}",
+                        grad[i]
+                    );
                     let (mut ga, mut gb) = (DVector::zeros(mg), DVector::zeros(mg));
                     let mut tmp = DMatrix::zeros(mg, n);
                     p.nlp.nonlinear(&a, &mut ga, &mut tmp).expect("g");
@@ -597,8 +605,14 @@ mod tests {
             let p = hs_problem(name).expect("known").expect("builds");
             let z = DVector::from_vec(x);
             let f = p.nlp.total_objective(&z).expect("f") + p.constant;
-            assert!((f - p.optimum).abs() <= 1e-9 * (1.0 + p.optimum.abs()), "{name}: {f}");
-            assert!(p.nlp.max_violation(&z).expect("v") <= 1e-9, "{name} infeasible");
+            assert!(
+                (f - p.optimum).abs() <= 1e-9 * (1.0 + p.optimum.abs()),
+                "{name}: {f}"
+            );
+            assert!(
+                p.nlp.max_violation(&z).expect("v") <= 1e-9,
+                "{name} infeasible"
+            );
         }
     }
 }

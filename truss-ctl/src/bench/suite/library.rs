@@ -416,14 +416,8 @@ fn boundary(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
             }
             for (mi, &margin) in options.boundary_margins.iter().enumerate() {
                 let seed = 1000 * t as u64 + 100 * fi as u64 + mi as u64 + 17;
-                let Some((x, v, sigma)) = boundary_pose(
-                    &truss,
-                    failures,
-                    &config,
-                    margin,
-                    seed,
-                    reference.as_mut(),
-                )?
+                let Some((x, v, sigma)) =
+                    boundary_pose(&truss, failures, &config, margin, seed, reference.as_mut())?
                 else {
                     continue;
                 };
@@ -467,7 +461,16 @@ fn scale(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
                 sigma_min: scale_sigma_min(config.sigma_min, sigma),
                 ..config.clone()
             };
-            problems.push(step("scale", id, &truss, &config, &x, &v, &[], Some(sigma))?);
+            problems.push(step(
+                "scale",
+                id,
+                &truss,
+                &config,
+                &x,
+                &v,
+                &[],
+                Some(sigma),
+            )?);
         } else {
             problems.push(SuiteProblem {
                 id,
@@ -495,8 +498,7 @@ fn scale(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
 fn hs(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
     let mut problems = Vec::new();
     for name in &options.hs {
-        let p = hs_problem(name)
-            .ok_or_else(|| SuiteError::UnknownHs { name: name.clone() })??;
+        let p = hs_problem(name).ok_or_else(|| SuiteError::UnknownHs { name: name.clone() })??;
         problems.push(SuiteProblem {
             id: format!("hs/{}", p.name),
             subset: "hs".into(),

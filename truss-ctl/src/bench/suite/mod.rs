@@ -26,8 +26,8 @@ pub use hs::{hs_problem, HsProblem, HS_NAMES};
 pub use library::{build_subset, LibraryOptions, SUBSETS};
 pub use problem::{BestKnown, HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
 pub use report::{
-    run_suite, write_suite_files, AccuracySummary, BackendSummary, SubsetSummary,
-    SuiteOptions, SuiteReport,
+    run_suite, write_suite_files, AccuracySummary, BackendSummary, SubsetSummary, SuiteOptions,
+    SuiteReport,
 };
 pub use rollout::{run_rollouts, RolloutOptions, RolloutSummary};
 pub use run::{fill_best_known, run_problem, Record, RunOptions};

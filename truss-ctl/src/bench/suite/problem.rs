@@ -177,7 +177,10 @@ fn check_problem(p: &SuiteProblem, trusses: &mut TrussCache) -> Result<(), Suite
         reason,
     };
     if !(p.objective_floor.is_finite() && p.objective_floor > 0.0) {
-        return Err(bad(format!("objective_floor {} must be positive", p.objective_floor)));
+        return Err(bad(format!(
+            "objective_floor {} must be positive",
+            p.objective_floor
+        )));
     }
     match &p.spec {
         ProblemSpec::Hs(h) => {
@@ -191,7 +194,9 @@ fn check_problem(p: &SuiteProblem, trusses: &mut TrussCache) -> Result<(), Suite
         }
         ProblemSpec::Step(s) if s.nominal_pose => {
             if !(s.x.is_empty() && s.velocity.is_empty()) {
-                return Err(bad("a nominal-pose problem records no pose or velocity".into()));
+                return Err(bad(
+                    "a nominal-pose problem records no pose or velocity".into()
+                ));
             }
         }
         ProblemSpec::Step(s) => {
@@ -319,4 +324,3 @@ impl TrussCache {
         Ok(())
     }
 }
-

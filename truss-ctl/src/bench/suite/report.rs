@@ -212,8 +212,7 @@ pub fn summarise(
     // Problems counted: some record of them ran or errored.
     let mut problems: Vec<&str> = Vec::new();
     for r in records.iter().filter(|r| keep(r)) {
-        if (r.counted() || r.outcome == "unsupported") && !problems.contains(&r.problem.as_str())
-        {
+        if (r.counted() || r.outcome == "unsupported") && !problems.contains(&r.problem.as_str()) {
             problems.push(&r.problem);
         }
     }
@@ -236,7 +235,8 @@ pub fn summarise(
                 .collect()
         })
         .collect();
-    let profiles: Vec<Vec<Vec<(f64, f64)>>> = cells.iter().map(|c| performance_profile(c)).collect();
+    let profiles: Vec<Vec<Vec<(f64, f64)>>> =
+        cells.iter().map(|c| performance_profile(c)).collect();
     let won: Vec<Vec<usize>> = cells.iter().map(|c| wins(c)).collect();
     solvers
         .iter()
@@ -410,10 +410,22 @@ pub fn write_suite_files(r: &SuiteReport, dir: &Path) -> Result<Vec<PathBuf>, Su
         .collect();
     let path = dir.join("suite-records.csv");
     let mut header = vec![
-        "problem", "subset", "solver", "outcome", "claimed_status", "status", "objective",
-        "best_known", "max_violation", "iterations", "time_us",
+        "problem",
+        "subset",
+        "solver",
+        "outcome",
+        "claimed_status",
+        "status",
+        "objective",
+        "best_known",
+        "max_violation",
+        "iterations",
+        "time_us",
     ];
-    let names: Vec<String> = ACCURACIES.iter().map(|(n, _)| format!("success_{n}")).collect();
+    let names: Vec<String> = ACCURACIES
+        .iter()
+        .map(|(n, _)| format!("success_{n}"))
+        .collect();
     header.extend(names.iter().map(String::as_str));
     write_csv(&path, &header, &rows)?;
     files.push(path);
@@ -463,8 +475,11 @@ pub fn write_suite_files(r: &SuiteReport, dir: &Path) -> Result<Vec<PathBuf>, Su
             &format!("performance profile, {name} accuracy (tol {tol:.0e})"),
             &series,
             &[],
-            &Axes::new("log₂ τ (time ratio to the fastest)", "ρ(τ): fraction of problems")
-                .with_legend(LegendPosition::LowerRight),
+            &Axes::new(
+                "log₂ τ (time ratio to the fastest)",
+                "ρ(τ): fraction of problems",
+            )
+            .with_legend(LegendPosition::LowerRight),
             false,
         )?;
         files.extend([fig.svg, fig.png, fig.csv]);

@@ -19,8 +19,8 @@ use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use truss_model::Truss;
 use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, Status};
+use truss_model::Truss;
 
 use super::hs::HsProblem;
 use super::problem::{load_hs, step_problem, BestKnown, ProblemSpec, SuiteProblem, TrussCache};
@@ -164,10 +164,12 @@ pub fn build<'a>(problem: &SuiteProblem, trusses: &'a TrussCache) -> Result<Buil
     match &problem.spec {
         ProblemSpec::Hs(h) => Ok(Built::Hs(Box::new(load_hs(h)?))),
         ProblemSpec::Step(s) => {
-            let truss = trusses.built(&s.truss).ok_or_else(|| SuiteError::BadProblem {
-                id: problem.id.clone(),
-                reason: format!("truss {} not loaded", s.truss),
-            })?;
+            let truss = trusses
+                .built(&s.truss)
+                .ok_or_else(|| SuiteError::BadProblem {
+                    id: problem.id.clone(),
+                    reason: format!("truss {} not loaded", s.truss),
+                })?;
             let p = checked_step_problem(problem, truss)?;
             Ok(Built::Step(Box::new(p)))
         }
@@ -202,13 +204,7 @@ pub fn checked_step_problem<'a>(
 }
 
 /// Whether a measured point meets tolerance `tol` against the best known objective.
-pub fn meets(
-    objective: f64,
-    max_violation: f64,
-    best: &BestKnown,
-    floor: f64,
-    tol: f64,
-) -> bool {
+pub fn meets(objective: f64, max_violation: f64, best: &BestKnown, floor: f64, tol: f64) -> bool {
     let scale = best.objective.abs().max(floor);
     max_violation <= tol && objective <= best.objective + tol * scale
 }
@@ -392,10 +388,17 @@ pub fn fill_best_known(
         }
         let built = build(problem, trusses)?;
         let inst = built.instance();
-        let draws = starts(inst, options.multistart, options.seed.wrapping_add(k as u64));
+        let draws = starts(
+            inst,
+            options.multistart,
+            options.seed.wrapping_add(k as u64),
+        );
         let mut candidates: Vec<(f64, f64, String)> = Vec::new();
         for backend in backends.iter_mut() {
-            for (i, start) in std::iter::once(None).chain(draws.iter().map(Some)).enumerate() {
+            for (i, start) in std::iter::once(None)
+                .chain(draws.iter().map(Some))
+                .enumerate()
+            {
                 let Ok(a) = inst.solve(backend.as_mut(), start) else {
                     continue;
                 };
