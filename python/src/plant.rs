@@ -206,11 +206,11 @@ impl Plant for PyPlant {
     fn encoders(&self) -> &DVector<f64> {
         &self.encoders
     }
-    fn pose(&self) -> &DVector<f64> {
-        &self.pose
+    fn pose(&self) -> Option<&DVector<f64>> {
+        self.has_positions.then_some(&self.pose)
     }
-    fn roller_displacements(&self) -> &DVector<f64> {
-        &self.displacements
+    fn roller_displacements(&self) -> Option<&DVector<f64>> {
+        None
     }
     fn time(&self) -> f64 {
         self.time

@@ -51,6 +51,8 @@ pub mod bench;
 pub mod cli;
 #[cfg(feature = "figures")]
 pub mod figures;
+#[cfg(feature = "hardware")]
+pub mod hardware;
 
 pub use control::{
     Controller, ControllerConfig, DetectorConfig, DetectorError, EdgeBowing, Error, Estimator,

@@ -535,9 +535,10 @@ fn the_plant_is_usable_as_a_trait_object() {
     let truss = testbed_2d();
     let mut plant: Box<dyn Plant> =
         Box::new(SimulatedPlant::new(&truss, SimulatedPlantConfig::default()).unwrap());
-    assert_eq!(plant.pose(), truss.nominal_pose());
+    assert_eq!(plant.pose(), Some(truss.nominal_pose()));
     assert_eq!(plant.encoders().len(), 6);
     plant.apply(&DVector::from_element(6, 0.01), DT).unwrap();
     assert!((plant.time() - DT).abs() < 1e-15);
-    assert!(plant.pose() != truss.nominal_pose());
+    assert!(plant.pose().is_some_and(|x| x != truss.nominal_pose()));
+    assert!(plant.roller_displacements().is_some());
 }

@@ -44,6 +44,9 @@ pub enum CliError {
         /// OS message.
         message: String,
     },
+    /// The link to a robot or the emulator failed (endpoint, handshake, roller map, I/O).
+    #[error(transparent)]
+    Hardware(#[from] crate::hardware::HardwareError),
     /// A report could not be encoded as JSON.
     #[error("cannot encode JSON output: {0}")]
     Json(#[from] serde_json::Error),

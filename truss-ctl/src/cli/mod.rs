@@ -9,10 +9,12 @@
 
 mod bench;
 mod control_args;
+mod emulate;
 mod error;
 mod figures_out;
 mod inspect;
 mod manipulability;
+mod run;
 mod step;
 mod table;
 mod text_table;
@@ -28,7 +30,9 @@ pub use error::CliError;
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
+pub use emulate::{emulator_config, EmulateArgs};
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
+pub use run::{interrupt_flag, run_with as run_on_robot, RunArgs, RunReport};
 pub use step::{StepArgs, StepReport};
 pub use table::{TableArgs, TableReport};
 pub use text_table::Table;
@@ -72,6 +76,11 @@ pub enum Command {
     /// Workspace of the target by radial sweeps and the reachability program, per roller
     /// failure, and the DTCBF against the fixed threshold
     Workspace(WorkspaceArgs),
+    /// The square path on a robot over the wire protocol (serial or TCP), paced by the wall
+    /// clock, with halts, stop-all on every error and a JSON-lines log
+    Run(RunArgs),
+    /// The roller-firmware emulator: a simulated robot served over TCP, with faults
+    Emulate(EmulateArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -185,6 +194,8 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Manipulability(args) => manipulability::run(args, out),
         Command::Bench(args) => bench::run(args, out),
         Command::Workspace(args) => workspace::run(args, out),
+        Command::Run(args) => run::run(args, out),
+        Command::Emulate(args) => emulate::run(args, out),
     }
 }
 

@@ -35,7 +35,7 @@ pub struct LoopRecord {
     /// The period count when the first goal was reached (None if it never was).
     pub first_reached_at: Option<usize>,
     /// True target positions after each period (m); empty when the plant's pose is not
-    /// ground truth (`measure_truth` false).
+    /// ground truth (`measure_truth` false, or a plant without a pose).
     pub traced: Vec<DVector<f64>>,
     /// Estimated target positions after each period (m).
     pub estimated: Vec<DVector<f64>>,
@@ -54,8 +54,8 @@ pub struct LoopRecord {
 /// Run the loop from the nominal pose (the estimator and detector are reset to it and to the
 /// plant's first encoder readings) until every goal is reached, `limits.max_steps` periods
 /// have run, or the controller halted `limits.max_consecutive_halts` periods in a row. With
-/// `measure_truth`, the plant's pose is ground truth: the traced path and σ_crit are
-/// recorded from it.
+/// `measure_truth`, the traced path and σ_crit are recorded from the plant's true pose
+/// whenever it reports one ([`Plant::pose`] is `Some`); a period without one is not traced.
 #[allow(clippy::too_many_arguments)]
 pub fn visit_goals(
     truss: &Truss,
@@ -74,10 +74,9 @@ pub fn visit_goals(
     }
     let mut r = LoopRecord {
         encoders: vec![plant.encoders().clone()],
-        barrier_min: if measure_truth {
-            truss.sigma_crit(plant.pose())?
-        } else {
-            f64::NAN
+        barrier_min: match truth(plant, measure_truth) {
+            Some(x) => truss.sigma_crit(x)?,
+            None => f64::NAN,
         },
         ..LoopRecord::default()
     };
@@ -112,9 +111,9 @@ pub fn visit_goals(
         r.commands.push(out.command.clone());
         r.encoders.push(plant.encoders().clone());
         r.steps += 1;
-        if measure_truth {
-            r.barrier_min = r.barrier_min.min(truss.sigma_crit(plant.pose())?);
-            r.traced.push(truss.target_position(plant.pose()));
+        if let Some(x) = truth(plant, measure_truth) {
+            r.barrier_min = r.barrier_min.min(truss.sigma_crit(x)?);
+            r.traced.push(truss.target_position(x));
         }
         r.estimated
             .push(truss.target_position(estimator.estimate()));
@@ -123,4 +122,13 @@ pub fn visit_goals(
         }
     }
     Ok(r)
+}
+
+/// The plant's true pose when it is to be measured and the plant knows it.
+fn truth(plant: &dyn Plant, measure: bool) -> Option<&DVector<f64>> {
+    if measure {
+        plant.pose()
+    } else {
+        None
+    }
 }

@@ -306,6 +306,27 @@ impl FailureDetector {
         Ok(new)
     }
 
+    /// Flag roller `i` (0-based) failed from outside the statistics, e.g. because the
+    /// hardware reports it stalled or it stopped answering. Returns the detection (time and
+    /// period of the last update, gain and standard error NaN: nothing was estimated), or
+    /// `None` if it was already flagged or `i` is not a roller.
+    pub fn report_failed(&mut self, i: usize) -> Option<FailureDetection> {
+        let r = self.rollers.get_mut(i)?;
+        if r.failed {
+            return None;
+        }
+        r.failed = true;
+        let d = FailureDetection {
+            roller: i,
+            time: self.time,
+            period: self.periods.saturating_sub(1),
+            gain: f64::NAN,
+            standard_error: f64::NAN,
+        };
+        self.detections.push(d);
+        Some(d)
+    }
+
     /// Every detection since the reset, in order.
     pub fn detections(&self) -> &[FailureDetection] {
         &self.detections

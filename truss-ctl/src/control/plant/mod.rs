@@ -83,6 +83,12 @@ pub enum PlantError {
         /// The period given (s).
         dt: f64,
     },
+    /// The link to a real (or emulated) robot failed: closed, silent, or unusable.
+    #[error("hardware link: {reason}")]
+    Link {
+        /// What went wrong, one line.
+        reason: String,
+    },
     /// A configuration field is out of range.
     #[error("plant configuration {field}: {reason}")]
     InvalidConfig {
@@ -96,19 +102,22 @@ pub enum PlantError {
 /// A robot that takes roller velocity commands and reports encoder readings.
 ///
 /// Object safe: a controller holds a `Box<dyn Plant>` so the same loop drives the simulation
-/// and (behind another implementation) hardware. Only the encoders are a measurement; the
-/// pose, true displacements and time are ground truth for evaluation.
+/// and (behind another implementation, e.g. the hardware bridge) a real robot. Only the
+/// encoders are a measurement; the pose and the true displacements are ground truth for
+/// evaluation, which a simulation has and a robot does not: they are `Option`s, `None` when
+/// the plant cannot know them.
 pub trait Plant {
     /// Apply roller velocities `roller_velocity` (m/s, one per active roller) for a period
     /// `dt` (s), held constant over it. On error the plant state is unchanged.
     fn apply(&mut self, roller_velocity: &DVector<f64>, dt: f64) -> Result<(), PlantError>;
     /// Latest encoder readings (roller displacements as measured, m, one per active roller).
     fn encoders(&self) -> &DVector<f64>;
-    /// True joint positions x (ground truth, D·N, m).
-    fn pose(&self) -> &DVector<f64>;
-    /// True roller displacements d since the start (m, one per active roller).
-    fn roller_displacements(&self) -> &DVector<f64>;
-    /// Simulated time since the start (s).
+    /// True joint positions x (ground truth, D·N, m), if the plant knows them.
+    fn pose(&self) -> Option<&DVector<f64>>;
+    /// True roller displacements d since the start (m, one per active roller), if the plant
+    /// knows them.
+    fn roller_displacements(&self) -> Option<&DVector<f64>>;
+    /// Time since the start (s): simulated time, or the robot's clock.
     fn time(&self) -> f64;
 }
 
@@ -185,6 +194,18 @@ impl SimulatedPlant {
     /// The configuration the plant was built with.
     pub fn config(&self) -> &SimulatedPlantConfig {
         &self.config
+    }
+
+    /// True joint positions x (D·N, m). A simulation always knows its pose: this inherent
+    /// method returns it directly; [`Plant::pose`] returns the same inside `Some`.
+    pub fn pose(&self) -> &DVector<f64> {
+        &self.x
+    }
+
+    /// True roller displacements d since the start (m, one per active roller); also
+    /// [`Plant::roller_displacements`] inside `Some`.
+    pub fn roller_displacements(&self) -> &DVector<f64> {
+        &self.d
     }
 
     /// Tube segment lengths ℓ = L_0 + Bᵀ d (N_L, m), before bowing.
@@ -322,12 +343,12 @@ impl Plant for SimulatedPlant {
         &self.encoders
     }
 
-    fn pose(&self) -> &DVector<f64> {
-        &self.x
+    fn pose(&self) -> Option<&DVector<f64>> {
+        Some(&self.x)
     }
 
-    fn roller_displacements(&self) -> &DVector<f64> {
-        &self.d
+    fn roller_displacements(&self) -> Option<&DVector<f64>> {
+        Some(&self.d)
     }
 
     fn time(&self) -> f64 {
