@@ -50,7 +50,7 @@ fn track(
     periods: usize,
 ) -> Vec<f64> {
     for est in estimators.iter_mut() {
-        est.reset(plant.pose(), plant.encoders()).unwrap();
+        est.reset(plant.pose().unwrap(), plant.encoders()).unwrap();
     }
     let m = truss.num_rollers();
     for k in 0..periods {
@@ -63,7 +63,7 @@ fn track(
     }
     estimators
         .iter()
-        .map(|e| (e.estimate() - plant.pose()).amax())
+        .map(|e| (e.estimate() - plant.pose().unwrap()).amax())
         .collect()
 }
 

@@ -21,7 +21,8 @@ pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
-    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
+    closest_parameters, edge_distance, non_adjacent_pairs, Barrier, BrokenRollers, Clearance,
+    DEFAULT_CLEARANCE, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
     RollerSpeedLimit, SoftMotion, UnknownPrediction,
 };
 pub use problem::{PieceRows, Problem};

@@ -53,6 +53,9 @@ pub struct ControlArgs {
     /// Use soft motion (penalised slack) instead of the hard motion constraint
     #[arg(long = "soft-motion")]
     pub soft_motion: bool,
+    /// Keep non-adjacent tubes at least this far apart (m): the clearance piece
+    #[arg(long, value_name = "M", allow_negative_numbers = true)]
+    pub clearance: Option<f64>,
     /// Broken rollers, 1-based ([`BROKEN_HELP`]).
     #[arg(long, value_delimiter = ',', value_name = "R,..", allow_hyphen_values = true, help = BROKEN_HELP)]
     pub broken: Vec<usize>,
@@ -70,6 +73,7 @@ impl ControlArgs {
             prediction: self.prediction,
             speed_limit: self.speed_limit,
             soft_motion: self.soft_motion,
+            clearance: self.clearance,
             ..ControllerConfig::default()
         }
     }

@@ -21,6 +21,8 @@ use crate::control::goal_loop::LoopLimits;
 use crate::control::path::SquarePath;
 use crate::control::tracking::{LoopMode, TrackConfig};
 use crate::control::Controller;
+use solvers::truss_opt::DEFAULT_CLEARANCE;
+
 use crate::hardware::{
     run_realtime, Endpoint, HardwareConfig, HardwarePlant, LinkCounters, RealtimeHalt,
     RealtimeSettings, RollerMapFile,
@@ -83,6 +85,10 @@ pub struct RunArgs {
     /// No telemetry from one roller for this long (s): it is failed
     #[arg(long = "roller-timeout", default_value_t = HardwareConfig::default().roller_timeout, allow_negative_numbers = true)]
     pub roller_timeout: f64,
+    /// Leave out the clearance piece (on by default in `truss run` at
+    /// [`DEFAULT_CLEARANCE`] unless --clearance gives another distance)
+    #[arg(long = "no-clearance", conflicts_with = "clearance")]
+    pub no_clearance: bool,
     /// Wait at most this long (s) for the handshake and the first telemetry
     #[arg(long = "handshake-timeout", default_value_t = HardwareConfig::default().handshake_timeout, allow_negative_numbers = true)]
     pub handshake_timeout: f64,
@@ -155,6 +161,11 @@ pub fn run(args: &RunArgs, out: &mut dyn Write) -> Result<(), CliError> {
 pub fn run_with(args: &RunArgs, out: &mut dyn Write, interrupt: &AtomicBool) -> Result<(), CliError> {
     let truss = args.common.truss.load()?;
     let mut control = args.control.config();
+    if args.no_clearance {
+        control.clearance = None;
+    } else if control.clearance.is_none() {
+        control.clearance = Some(DEFAULT_CLEARANCE);
+    }
     if let Some(rate) = args.rate {
         positive("--rate", rate)?;
         control.dt = 1.0 / rate;

@@ -92,6 +92,10 @@ pub struct WorkspaceArgs {
     /// Add the roller speed limit |ḋ| ≤ ḋ_max to every sweep step
     #[arg(long = "speed-limit")]
     pub speed_limit: bool,
+    /// Keep non-adjacent tubes at least this far apart (m) in every sweep step (the
+    /// clearance piece; the reachability program does not model it)
+    #[arg(long, value_name = "M", allow_negative_numbers = true)]
+    pub clearance: Option<f64>,
     /// Stop a direction at this distance (m) [default: a bound no configuration exceeds:
     /// the half-perimeter path length from a fully fixed vertex to the target, plus their
     /// nominal distance]
@@ -154,6 +158,7 @@ impl WorkspaceArgs {
                 alpha: self.alpha,
                 length_bounds: !self.no_length_bounds,
                 speed_limit: self.speed_limit,
+                clearance: self.clearance,
                 max_distance: self.max_distance,
                 deviation: self.deviation,
                 solver: self.solver.clone(),

@@ -27,6 +27,9 @@ pub struct ControllerConfig {
     pub speed_limit: bool,
     /// Use soft motion (penalised slack) instead of the hard motion constraint. Default false.
     pub soft_motion: bool,
+    /// Keep non-adjacent tubes at least this far apart (m) with the clearance piece, at the
+    /// barrier's rate α. Default `None` (no clearance piece).
+    pub clearance: Option<f64>,
 }
 
 impl Default for ControllerConfig {
@@ -41,6 +44,7 @@ impl Default for ControllerConfig {
             prediction: Prediction::default(),
             speed_limit: false,
             soft_motion: false,
+            clearance: None,
         }
     }
 }

@@ -14,7 +14,7 @@
 use nalgebra::DVector;
 use serde::Serialize;
 use solvers::truss_opt::{
-    Barrier, BrokenRollers, ConstraintSet, LengthRateObjective, LinearRowsMut, LoopClosure, Motion,
+    Barrier, BrokenRollers, Clearance, ConstraintSet, LengthRateObjective, LinearRowsMut, LoopClosure, Motion,
     NlpSolver, OptError, Problem, RigidBody, RollerSpeedLimit, RowCounts, SoftMotion, Solution,
     StepContext, StepInput, VarLayout,
 };
@@ -147,6 +147,9 @@ fn problem_with_factors<'a>(
         .with(BrokenRollers::new(failures.to_vec()));
     if c.barrier {
         p = p.with(Barrier::new(c.sigma_min, c.alpha)?.with_prediction(c.prediction));
+    }
+    if let Some(distance) = c.clearance {
+        p = p.with(Clearance::new(distance, c.alpha)?);
     }
     if c.speed_limit {
         p = match factors {

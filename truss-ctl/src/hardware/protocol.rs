@@ -221,6 +221,12 @@ fn field<T: std::str::FromStr>(kind: &'static str, s: Option<&str>, what: &str) 
         kind,
         reason: format!("missing {what}"),
     })?;
+    if !canonical(s) {
+        return Err(FrameError::Field {
+            kind,
+            reason: format!("{what} {s:?} is not a decimal integer"),
+        });
+    }
     s.parse().map_err(|_| FrameError::Field {
         kind,
         reason: format!("{what} {s:?} is not a valid number"),
@@ -235,6 +241,22 @@ fn no_more<'a>(kind: &'static str, mut rest: impl Iterator<Item = &'a str>) -> R
             reason: format!("unexpected extra field {x:?}"),
         }),
     }
+}
+
+/// Upper-case hex digit (the only spelling the protocol accepts, so that a damaged checksum
+/// or flag field never decodes to the same value).
+fn upper_hex(b: u8) -> bool {
+    b.is_ascii_digit() || (b'A'..=b'F').contains(&b)
+}
+
+/// Whether `s` is a canonical decimal integer: an optional '-' then digits, no leading zero
+/// (the only spelling [`encode`] produces; "+5" or "05" would decode to the value of "5").
+fn canonical(s: &str) -> bool {
+    let digits = s.strip_prefix('-').unwrap_or(s);
+    !digits.is_empty()
+        && digits.bytes().all(|b| b.is_ascii_digit())
+        && (digits == "0" || !digits.starts_with('0'))
+        && s != "-0"
 }
 
 /// Decode one line (without its newline; a trailing `\r` is ignored).
@@ -253,8 +275,10 @@ pub fn decode(line: &[u8]) -> Result<Frame, FrameError> {
     let (body, crc) = text
         .rsplit_once('*')
         .ok_or(FrameError::Malformed("no '*' before the checksum"))?;
-    if crc.len() != 4 {
-        return Err(FrameError::Malformed("checksum is not four hex digits"));
+    if crc.len() != 4 || !crc.bytes().all(upper_hex) {
+        return Err(FrameError::Malformed(
+            "checksum is not four upper-case hex digits",
+        ));
     }
     let claimed =
         u16::from_str_radix(crc, 16).map_err(|_| FrameError::Malformed("checksum is not hex"))?;
@@ -269,6 +293,7 @@ pub fn decode(line: &[u8]) -> Result<Frame, FrameError> {
     }
     let seq: u16 = parts
         .next()
+        .filter(|s| canonical(s))
         .and_then(|s| s.parse().ok())
         .ok_or(FrameError::Malformed("sequence number is not 0–65535"))?;
     let kind = parts.next().ok_or(FrameError::Malformed("no frame type"))?;
@@ -332,10 +357,10 @@ pub fn decode(line: &[u8]) -> Result<Frame, FrameError> {
                 kind: "TEL",
                 reason: "missing flags".into(),
             })?;
-            if flags.len() != 2 {
+            if flags.len() != 2 || !flags.bytes().all(upper_hex) {
                 return Err(FrameError::Field {
                     kind: "TEL",
-                    reason: format!("flags {flags:?} are not two hex digits"),
+                    reason: format!("flags {flags:?} are not two upper-case hex digits"),
                 });
             }
             let flags = u8::from_str_radix(flags, 16).map_err(|_| FrameError::Field {

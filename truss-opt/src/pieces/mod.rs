@@ -2,6 +2,7 @@
 
 mod barrier;
 mod broken;
+mod clearance;
 mod length_bounds;
 mod loop_closure;
 mod motion;
@@ -11,6 +12,9 @@ mod speed_limit;
 
 pub use barrier::{Barrier, Prediction, UnknownPrediction};
 pub use broken::BrokenRollers;
+pub use clearance::{
+    closest_parameters, edge_distance, non_adjacent_pairs, Clearance, DEFAULT_CLEARANCE,
+};
 pub use length_bounds::EdgeLengthBounds;
 pub use loop_closure::LoopClosure;
 pub use motion::Motion;

@@ -71,6 +71,8 @@ pub struct SweepConfig {
     pub length_bounds: bool,
     /// Add the roller speed limit |ḋ_i| ≤ ḋ_max (0.1 m/s for the presets). Default false.
     pub speed_limit: bool,
+    /// Keep non-adjacent tubes this far apart (m) with the clearance piece. Default `None`.
+    pub clearance: Option<f64>,
     /// Stop when the target is this far from its nominal position (m); `None`:
     /// [`displacement_bound`], which no configuration exceeds.
     pub max_distance: Option<f64>,
@@ -127,6 +129,7 @@ impl Default for SweepConfig {
             alpha: c.alpha,
             length_bounds: true,
             speed_limit: false,
+            clearance: None,
             max_distance: None,
             max_steps: None,
             deviation: 0.5,
@@ -200,6 +203,7 @@ impl SweepConfig {
             alpha: self.alpha,
             prediction: self.prediction,
             speed_limit: self.speed_limit,
+            clearance: self.clearance,
             ..ControllerConfig::default()
         }
     }

@@ -1,0 +1,366 @@
+//! The hardware bridge end to end on 127.0.0.1: the emulator (in-process on a thread, or the
+//! built binary) against `truss run`, compared with the in-process `truss track`.
+//!
+//! Runs are time-scaled (device time = 2 × wall time): every test stops by itself (the
+//! emulator has an accept time-out and ends with its session, the run has a step limit).
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use truss_ctl::cli::{self, Command};
+use truss_ctl::hardware::{serve, EmulatorReport, HardwareError};
+
+/// Device seconds per wall second in these tests: slow enough that the wall-clock jitter of
+/// a loaded machine (a few ms) stays a small fraction of the 0.5 s period.
+const SCALE: &str = "2";
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("isotruss-hw-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Start an in-process emulator with the given `truss emulate` options; returns its port.
+fn emulator(options: &[&str]) -> (u16, JoinHandle<Result<EmulatorReport, HardwareError>>) {
+    let mut argv = vec!["truss", "emulate", "--time-scale", SCALE, "--accept-timeout", "20"];
+    argv.extend_from_slice(options);
+    let Command::Emulate(args) = cli::parse_from(argv).unwrap().command else {
+        unreachable!()
+    };
+    let truss = args.common.truss.load().unwrap();
+    let config = cli::emulator_config(&args, &truss).unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let handle = std::thread::spawn(move || {
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        serve(&listener, &truss, &config, &NEVER)
+    });
+    (port, handle)
+}
+
+/// `truss run --json` against `port` with the given options; the report or the error line.
+fn run(port: u16, log: &Path, options: &[&str]) -> Result<Value, String> {
+    let plant = format!("tcp:127.0.0.1:{port}");
+    let log = log.display().to_string();
+    let mut argv = vec![
+        "truss", "run", "--json", "--plant", &plant, "--time-scale", SCALE, "--log", &log,
+    ];
+    argv.extend_from_slice(options);
+    let Command::Run(args) = cli::parse_from(argv).unwrap().command else {
+        unreachable!()
+    };
+    let never = AtomicBool::new(false);
+    let mut out = Vec::new();
+    cli::run_on_robot(&args, &mut out, &never).map_err(|e| e.to_string())?;
+    Ok(serde_json::from_slice(&out).unwrap())
+}
+
+fn track(options: &[&str]) -> Value {
+    let mut argv = vec!["truss", "track", "--json"];
+    argv.extend_from_slice(options);
+    let mut out = Vec::new();
+    cli::execute(&cli::parse_from(argv).unwrap(), &mut out).unwrap();
+    serde_json::from_slice(&out).unwrap()
+}
+
+fn log_lines(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+/// Every period is logged once, in order, with a cause for every halt; returns the periods.
+fn check_log(lines: &[Value], halted_steps: usize) -> Vec<&Value> {
+    let steps: Vec<&Value> = lines.iter().filter(|l| l.get("event").is_none()).collect();
+    for (k, s) in steps.iter().enumerate() {
+        assert_eq!(s["step"].as_u64(), Some(k as u64), "periods logged in order");
+        if let Some(h) = s["halt"].as_object() {
+            let cause = h["cause"].as_str().unwrap();
+            assert!(
+                ["missed-period", "solve-failed", "late-telemetry"].contains(&cause),
+                "{cause}"
+            );
+            assert!(!h["detail"].as_str().unwrap().is_empty());
+            assert!(
+                s["setpoints"].as_array().unwrap().iter().all(|v| v == 0),
+                "a halted period commands stop-all"
+            );
+        }
+    }
+    let halts = steps.iter().filter(|s| !s["halt"].is_null()).count();
+    assert_eq!(halts, halted_steps, "every halt is in the log");
+    steps
+}
+
+/// The Table I scenarios as (`track` options, `emulate` options, `run` options).
+fn table_one() -> Vec<(&'static str, Vec<&'static str>, Vec<&'static str>, Vec<&'static str>)> {
+    let open = vec!["--mode", "open"];
+    let cat = |a: &[&'static str], b: &[&'static str]| [a, b].concat();
+    vec![
+        ("all on OL", open.clone(), vec![], open.clone()),
+        ("all on CL", vec![], vec![], vec![]),
+        ("R1 OL-U", cat(&open, &["--unaware", "--broken", "1"]), vec!["--broken", "1"], cat(&open, &["--unaware", "--broken", "1"])),
+        ("R1 OL-A", cat(&open, &["--broken", "1"]), vec!["--broken", "1"], cat(&open, &["--broken", "1"])),
+        ("R1 CL", vec!["--broken", "1"], vec!["--broken", "1"], vec!["--broken", "1"]),
+        ("R1,R4 OL-U", cat(&open, &["--unaware", "--broken", "1,4"]), vec!["--broken", "1,4"], cat(&open, &["--unaware", "--broken", "1,4"])),
+        ("R1,R4 OL-A", cat(&open, &["--broken", "1,4"]), vec!["--broken", "1,4"], cat(&open, &["--broken", "1,4"])),
+        ("R1,R4 CL", vec!["--broken", "1,4"], vec!["--broken", "1,4"], vec!["--broken", "1,4"]),
+        ("R6 66 % OL", cat(&open, &["--degrade", "6:0.66"]), vec!["--degrade", "6:0.66"], open.clone()),
+        ("R6 66 % CL", vec!["--degrade", "6:0.66"], vec!["--degrade", "6:0.66"], vec![]),
+    ]
+}
+
+/// Seeds of the simulated robot per scenario: the emulator draws its encoder noise in
+/// another order than the in-process plant (it samples at every tick and poll), so single
+/// runs differ by their noise realisation; the mean over seeds compares the loops.
+const SEEDS: [&str; 3] = ["1", "2", "3"];
+
+#[test]
+fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
+    // Every scenario and seed at once: each run sleeps most of its period. Both sides keep
+    // the same clearance (on by default in `truss run`).
+    let clearance = ["--clearance", "0.05"];
+    let mut jobs = Vec::new();
+    for (k, (name, t, e, r)) in table_one().into_iter().enumerate() {
+        for seed in SEEDS {
+            let (e, r, t) = (
+                [e.as_slice(), &["--seed", seed]].concat(),
+                [r.as_slice(), &clearance].concat(),
+                [t.as_slice(), &clearance, &["--seed", seed]].concat(),
+            );
+            jobs.push(std::thread::spawn(move || {
+                let (port, em) = emulator(&e);
+                let log = tmp(&format!("table-{k}-{seed}.jsonl"));
+                let got = run(port, &log, &r);
+                let report = em.join().unwrap().unwrap();
+                (name, t, got, report, log)
+            }));
+        }
+    }
+    let mut results: Vec<(&str, f64, f64)> = Vec::new();
+    for job in jobs {
+        let (name, t, got, report, log) = job.join().unwrap();
+        let got = got.unwrap_or_else(|e| panic!("{name}: {e}"));
+        let want = track(&t);
+        assert_eq!(got["rmse_source"], "truth");
+        assert_eq!(got["completed"], want["completed"], "{name}");
+        for key in ["rmse_mm", "endpoint_mm", "steps", "halted_steps", "barrier_min", "link"] {
+            assert!(got.get(key).is_some(), "{name}: --json lacks {key}");
+        }
+        assert_eq!(got["link"]["corrupt"], 0, "{name}: a clean link");
+        assert!(report.ended.contains("closed"), "{name}: {}", report.ended);
+        check_log(&log_lines(&log), got["halted_steps"].as_u64().unwrap() as usize);
+        results.push((name, f(&got, "rmse_mm"), f(&want, "rmse_mm")));
+    }
+    let mut report = String::new();
+    let mut worst: f64 = 0.0;
+    for chunk in results.chunks(SEEDS.len()) {
+        let n = chunk.len() as f64;
+        let a = chunk.iter().map(|c| c.1).sum::<f64>() / n;
+        let b = chunk.iter().map(|c| c.2).sum::<f64>() / n;
+        worst = worst.max((a / b - 1.0).abs());
+        report += &format!("{}: TCP {a:.2} mm, in process {b:.2} mm; ", chunk[0].0);
+    }
+    assert!(worst <= 0.05, "mean RMSE differs by {:.1} %: {report}", worst * 100.0);
+    eprintln!("worst difference {:.1} %: {report}", worst * 100.0);
+}
+
+#[test]
+fn a_lossy_corrupting_link_completes_with_every_halt_explained() {
+    let clean = std::thread::spawn(|| {
+        let (port, em) = emulator(&[]);
+        let r = run(port, &tmp("clean.jsonl"), &[]).unwrap();
+        em.join().unwrap().unwrap();
+        r
+    });
+    let (port, em) = emulator(&["--loss", "0.1", "--corrupt", "0.01", "--fault-seed", "7"]);
+    let log = tmp("lossy.jsonl");
+    let got = run(port, &log, &[]).unwrap();
+    let report = em.join().unwrap().unwrap();
+    let clean = clean.join().unwrap();
+    assert_eq!(got["completed"], true, "{got}");
+    assert!(
+        f(&got, "rmse_mm") <= 2.0 * f(&clean, "rmse_mm"),
+        "lossy {} mm, clean {} mm",
+        got["rmse_mm"],
+        clean["rmse_mm"]
+    );
+    // The faults did happen, and the PC's reader saw them: corrupted frames counted and
+    // dropped, lost ones as sequence gaps.
+    assert!(report.dropped_out > 0 && report.corrupted_out > 0);
+    assert!(report.dropped_in > 0);
+    let link = &got["link"];
+    assert!(link["corrupt"].as_u64().unwrap() > 0, "{link}");
+    assert!(link["seq_gaps"].as_u64().unwrap() >= report.dropped_out / 2, "{link}");
+    let lines = log_lines(&log);
+    check_log(&lines, got["halted_steps"].as_u64().unwrap() as usize);
+    let halts = got["halts"].as_array().unwrap();
+    assert_eq!(halts.len(), got["halted_steps"].as_u64().unwrap() as usize);
+    assert!(halts.iter().all(|h| h["cause"].is_string() && h["detail"].is_string()));
+}
+
+#[test]
+fn a_stalled_roller_is_declared_failed_and_the_run_completes() {
+    let (port, em) = emulator(&["--stall", "1:10"]);
+    let log = tmp("stall.jsonl");
+    let got = run(port, &log, &[]).unwrap();
+    em.join().unwrap().unwrap();
+    assert_eq!(got["completed"], true, "{got}");
+    let d = got["detections"].as_array().unwrap();
+    assert_eq!(d.len(), 1, "{got}");
+    assert_eq!(d[0]["roller"], "R1");
+    assert!(f(&d[0], "time_s") >= 10.0, "not before the stall: {}", d[0]);
+    let lines = log_lines(&log);
+    let steps = check_log(&lines, got["halted_steps"].as_u64().unwrap() as usize);
+    // From the period after its detection R1 is in A_broken: never commanded again.
+    let k = d[0]["period"].as_u64().unwrap() as usize;
+    for s in &steps[k + 2..] {
+        let u = s["command_mps"][0].as_f64().unwrap();
+        assert!(u.abs() < 1e-9, "step {}: R1 commanded {u} m/s", s["step"]);
+    }
+}
+
+#[test]
+fn a_silent_roller_halts_for_late_telemetry_then_is_failed() {
+    let (port, em) = emulator(&["--silent", "1:10"]);
+    let log = tmp("silent.jsonl");
+    let got = run(port, &log, &[]).unwrap();
+    em.join().unwrap().unwrap();
+    assert_eq!(got["completed"], true, "{got}");
+    let d = got["detections"].as_array().unwrap();
+    assert_eq!(d.len(), 1, "{got}");
+    assert_eq!(d[0]["roller"], "R1");
+    let halts = got["halts"].as_array().unwrap();
+    assert!(!halts.is_empty() && halts.iter().all(|h| h["cause"] == "late-telemetry"), "{got}");
+    check_log(&log_lines(&log), halts.len());
+}
+
+#[test]
+fn a_solve_that_misses_its_budget_halts_and_the_robot_stays_put() {
+    // A budget no solve can meet: every period is a missed-period halt (stop-all), and the
+    // loop gives up after 20 in a row.
+    let (port, em) = emulator(&[]);
+    let log = tmp("budget.jsonl");
+    let got = run(port, &log, &["--solve-budget", "1e-9"]).unwrap();
+    em.join().unwrap().unwrap();
+    assert_eq!(got["steps"], 20);
+    assert_eq!(got["halted_steps"], 20);
+    assert!(got["halts"].as_array().unwrap().iter().all(|h| h["cause"] == "missed-period"));
+    let lines = log_lines(&log);
+    let steps = check_log(&lines, 20);
+    let first = &steps[0]["true_target_m"];
+    let last = &steps[19]["true_target_m"];
+    for i in 0..2 {
+        let moved = (first[i].as_f64().unwrap() - last[i].as_f64().unwrap()).abs();
+        assert!(moved < 1e-6, "the robot moved {moved} m while stopped");
+    }
+}
+
+#[test]
+fn a_disconnect_mid_run_stops_and_fails_within_two_periods() {
+    let (port, em) = emulator(&["--disconnect-at", "8"]);
+    let log = tmp("disconnect.jsonl");
+    let err = run(port, &log, &[]).unwrap_err();
+    em.join().unwrap().unwrap();
+    assert!(!err.contains('\n') && err.contains("closed"), "{err}");
+    let lines = log_lines(&log);
+    let last = lines.last().unwrap();
+    assert_eq!(last["event"], "error", "{last}");
+    let steps = check_log(&lines, 0);
+    let t_last = f(steps.last().unwrap(), "t_s");
+    let t_err = f(last, "t_s");
+    assert!(t_err - t_last <= 2.0 * 0.5, "error {t_err} s after the last step {t_last} s");
+    // The device clock of the run started after the handshake, a little after the emulator's.
+    assert!(t_err <= 8.0 + 2.0 * 0.5, "error at {t_err} s");
+}
+
+/// Wait until `path` holds at least `n` lines (or give up after 30 s).
+fn wait_for_lines(path: &Path, n: usize) {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(30) {
+        if std::fs::read_to_string(path).is_ok_and(|s| s.lines().count() >= n) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("{} never reached {n} lines", path.display());
+}
+
+#[test]
+fn the_emulator_process_killed_mid_run_makes_run_stop_and_exit_non_zero() {
+    let bin = env!("CARGO_BIN_EXE_truss");
+    let mut emu = Process::new(bin)
+        .args(["emulate", "--listen", "127.0.0.1:0", "--time-scale", SCALE, "--accept-timeout", "20"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(emu.stderr.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().strip_prefix("listening on ").unwrap().to_string();
+    let log = tmp("killed.jsonl");
+    let run = Process::new(bin)
+        .args(["run", "--plant", &format!("tcp:{addr}"), "--time-scale", SCALE, "--log"])
+        .arg(&log)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_lines(&log, 10);
+    emu.kill().unwrap();
+    emu.wait().unwrap();
+    let out = run.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    let lines = log_lines(&log);
+    let last = lines.last().unwrap();
+    assert_eq!(last["event"], "error", "{last}");
+    let steps = check_log(&lines, 0);
+    assert!(steps.len() >= 10);
+    assert!(f(last, "t_s") - f(steps.last().unwrap(), "t_s") <= 2.0 * 0.5, "{last}");
+}
+
+#[test]
+fn bad_endpoints_and_maps_are_one_line_errors() {
+    let log = tmp("bad.jsonl");
+    let log = log.display().to_string();
+    for (plant, want) in [
+        ("udp:1.2.3.4:5", "expected tcp:HOST:PORT"),
+        ("tcp:localhost", "expected tcp:HOST:PORT"),
+        ("serial:/nonexistent/tty@9600", "/nonexistent/tty"),
+    ] {
+        let argv = ["truss", "run", "--plant", plant, "--log", &log];
+        let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(want) && !msg.contains('\n'), "{plant}: {msg}");
+    }
+    let map = tmp("bad-map.toml");
+    std::fs::write(&map, "[[roller]]\nroller = 9\naddress = 1\n").unwrap();
+    let (port, em) = emulator(&[]);
+    let plant = format!("tcp:127.0.0.1:{port}");
+    let argv = ["truss", "run", "--plant", &plant, "--log", &log, "--time-scale", SCALE];
+    let mut argv: Vec<&str> = argv.to_vec();
+    let map_s = map.display().to_string();
+    argv.extend(["--map", &map_s]);
+    let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
+    assert!(e.to_string().contains("roller 9 does not exist"), "{e}");
+    em.join().unwrap().unwrap();
+}

@@ -1,0 +1,214 @@
+//! Clearance between tubes: every pair of edges that share no joint keeps a minimum distance.
+//!
+//! The model treats edges as lines that may pass through each other; a physical robot on a
+//! table cannot. For a pair (e, f) of non-adjacent edges let d_ef(x) be the distance between
+//! the two segments and h_ef(x) = d_ef(x) − c, with c the clearance. Like the rigidity barrier
+//! (docs/conventions.md §2) the piece asks h to decay at most geometrically, h(x⁺) ≥ (1 − γ) h(x_k),
+//! linearised at x_k with x⁺ ≈ x_k + Δt ẋ:
+//!
+//! −Δt ∇d_ef(x_k) · ẋ ≤ γ h_ef(x_k)      (one linear inequality row per pair).
+//!
+//! With closest points P = a + s(b − a) on e = (a, b) and Q = p + t(q − p) on f = (p, q) and
+//! n = (P − Q)/‖P − Q‖, the gradient is ∂d/∂a = (1 − s) n, ∂d/∂b = s n, ∂d/∂p = −(1 − t) n,
+//! ∂d/∂q = −t n (the closest-point parameters are stationary, so their own variation does not
+//! enter). At a pose where a pair already touches (d = 0) the row reads 0 ≤ −γ c and the step is
+//! infeasible: the controller halts rather than pass one tube through another.
+
+use nalgebra::{DVector, DVectorView};
+
+use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+
+/// Default clearance between non-adjacent tubes (m).
+pub const DEFAULT_CLEARANCE: f64 = 0.05;
+
+/// Non-adjacent edges keep at least `distance` (m) apart, with barrier-style rate γ ∈ (0, 1].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearance {
+    distance: f64,
+    rate: f64,
+}
+
+impl Clearance {
+    /// A clearance of `distance` > 0 (m) approached at rate `rate` ∈ (0, 1].
+    pub fn new(distance: f64, rate: f64) -> Result<Self> {
+        if !(distance.is_finite() && distance > 0.0) {
+            return Err(OptError::InvalidParameter {
+                name: "clearance".into(),
+                value: distance,
+                reason: "must be finite and > 0 (m)".into(),
+            });
+        }
+        if !(rate > 0.0 && rate <= 1.0) {
+            return Err(OptError::InvalidParameter {
+                name: "clearance rate".into(),
+                value: rate,
+                reason: "must lie in (0, 1]".into(),
+            });
+        }
+        Ok(Self { distance, rate })
+    }
+
+    /// The clearance (m).
+    pub fn distance(&self) -> f64 {
+        self.distance
+    }
+
+    /// The rate γ.
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+}
+
+/// The pairs of edges (by index, i < j) of `truss` that share no joint.
+pub fn non_adjacent_pairs(truss: &truss_model::Truss) -> Vec<(usize, usize)> {
+    let e = truss.edges();
+    let mut out = Vec::new();
+    for i in 0..e.len() {
+        for j in i + 1..e.len() {
+            let (a, b) = (e[i].a, e[i].b);
+            let (p, q) = (e[j].a, e[j].b);
+            if a != p && a != q && b != p && b != q {
+                out.push((i, j));
+            }
+        }
+    }
+    out
+}
+
+/// Closest points of segments a–b and p–q: (s, t) with P = a + s(b − a), Q = p + t(q − p).
+/// Handles degenerate (zero-length) and parallel segments.
+pub fn closest_parameters(
+    a: &DVector<f64>,
+    b: &DVector<f64>,
+    p: &DVector<f64>,
+    q: &DVector<f64>,
+) -> (f64, f64) {
+    let d1 = b - a;
+    let d2 = q - p;
+    let r = a - p;
+    let (aa, ee, ff) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
+    let eps = 1e-300;
+    if aa <= eps && ee <= eps {
+        return (0.0, 0.0);
+    }
+    if aa <= eps {
+        return (0.0, (ff / ee).clamp(0.0, 1.0));
+    }
+    let c = d1.dot(&r);
+    if ee <= eps {
+        return ((-c / aa).clamp(0.0, 1.0), 0.0);
+    }
+    let bb = d1.dot(&d2);
+    let denom = aa * ee - bb * bb;
+    let mut s = if denom > 1e-14 * aa * ee {
+        ((bb * ff - c * ee) / denom).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut t = (bb * s + ff) / ee;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / aa).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((bb - c) / aa).clamp(0.0, 1.0);
+    }
+    (s, t)
+}
+
+fn joint(x: &DVector<f64>, dim: usize, v: usize) -> DVector<f64> {
+    let view: DVectorView<'_, f64> = x.rows(v * dim, dim);
+    view.into_owned()
+}
+
+/// Distance between non-adjacent edges `i` and `j` at pose `x`, with the closest-point
+/// parameters and the unit vector n from Q to P (zero when the segments touch).
+pub fn edge_distance(
+    truss: &truss_model::Truss,
+    x: &DVector<f64>,
+    i: usize,
+    j: usize,
+) -> (f64, f64, f64, DVector<f64>) {
+    let dim = truss.dim();
+    let (e, f) = (truss.edges()[i], truss.edges()[j]);
+    let (a, b) = (joint(x, dim, e.a), joint(x, dim, e.b));
+    let (p, q) = (joint(x, dim, f.a), joint(x, dim, f.b));
+    let (s, t) = closest_parameters(&a, &b, &p, &q);
+    let pp = &a + (&b - &a) * s;
+    let qq = &p + (&q - &p) * t;
+    let diff = pp - qq;
+    let d = diff.norm();
+    let n = if d > 0.0 { diff / d } else { DVector::zeros(dim) };
+    (d, s, t, n)
+}
+
+impl ConstraintSet for Clearance {
+    fn name(&self) -> &str {
+        "clearance"
+    }
+
+    fn counts(&self, ctx: &StepContext) -> Result<RowCounts> {
+        Ok(RowCounts {
+            ineq: non_adjacent_pairs(ctx.truss).len(),
+            ..Default::default()
+        })
+    }
+
+    fn linear(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: LinearRowsMut<'_>,
+        mut ineq: LinearRowsMut<'_>,
+    ) -> Result<()> {
+        let truss = ctx.truss;
+        let dim = truss.dim();
+        let x0 = vars.xdot.start;
+        for (row, (i, j)) in non_adjacent_pairs(truss).into_iter().enumerate() {
+            let (d, s, t, n) = edge_distance(truss, &ctx.x, i, j);
+            let (e, f) = (truss.edges()[i], truss.edges()[j]);
+            for (v, w) in [(e.a, 1.0 - s), (e.b, s), (f.a, -(1.0 - t)), (f.b, -t)] {
+                for k in 0..dim {
+                    // −Δt ∂d/∂x_v · ẋ_v
+                    ineq.a[(row, x0 + v * dim + k)] -= ctx.dt * w * n[k];
+                }
+            }
+            ineq.b[row] = self.rate * (d - self.distance);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn v(x: &[f64]) -> DVector<f64> {
+        DVector::from_row_slice(x)
+    }
+
+    #[test]
+    fn closest_points_of_crossing_parallel_and_skew_segments() {
+        // Crossing in the plane: distance 0 at the middle of both.
+        let (s, t) = closest_parameters(&v(&[0., 0.]), &v(&[2., 2.]), &v(&[0., 2.]), &v(&[2., 0.]));
+        assert!((s - 0.5).abs() < 1e-15 && (t - 0.5).abs() < 1e-15);
+        // Parallel, offset by 1: any closest pair is at distance 1.
+        let (a, b, p, q) = (v(&[0., 0.]), v(&[1., 0.]), v(&[0.5, 1.]), v(&[3., 1.]));
+        let (s, t) = closest_parameters(&a, &b, &p, &q);
+        let d = ((&a + (&b - &a) * s) - (&p + (&q - &p) * t)).norm();
+        assert!((d - 1.0).abs() < 1e-15, "{d}");
+        // Endpoint to interior.
+        let (s, t) = closest_parameters(&v(&[0., 0.]), &v(&[1., 0.]), &v(&[2., -1.]), &v(&[2., 1.]));
+        assert_eq!((s, t), (1.0, 0.5));
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        assert!(Clearance::new(0.0, 0.2).is_err());
+        assert!(Clearance::new(f64::NAN, 0.2).is_err());
+        assert!(Clearance::new(0.05, 0.0).is_err());
+        assert!(Clearance::new(0.05, 1.5).is_err());
+        assert!(Clearance::new(0.05, 1.0).is_ok());
+    }
+}
