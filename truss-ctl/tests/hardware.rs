@@ -30,7 +30,14 @@ fn tmp(name: &str) -> PathBuf {
 
 /// Start an in-process emulator with the given `truss emulate` options; returns its port.
 fn emulator(options: &[&str]) -> (u16, JoinHandle<Result<EmulatorReport, HardwareError>>) {
-    let mut argv = vec!["truss", "emulate", "--time-scale", SCALE, "--accept-timeout", "20"];
+    let mut argv = vec![
+        "truss",
+        "emulate",
+        "--time-scale",
+        SCALE,
+        "--accept-timeout",
+        "20",
+    ];
     argv.extend_from_slice(options);
     let Command::Emulate(args) = cli::parse_from(argv).unwrap().command else {
         unreachable!()
@@ -51,7 +58,15 @@ fn run(port: u16, log: &Path, options: &[&str]) -> Result<Value, String> {
     let plant = format!("tcp:127.0.0.1:{port}");
     let log = log.display().to_string();
     let mut argv = vec![
-        "truss", "run", "--json", "--plant", &plant, "--time-scale", SCALE, "--log", &log,
+        "truss",
+        "run",
+        "--json",
+        "--plant",
+        &plant,
+        "--time-scale",
+        SCALE,
+        "--log",
+        &log,
     ];
     argv.extend_from_slice(options);
     let Command::Run(args) = cli::parse_from(argv).unwrap().command else {
@@ -80,14 +95,20 @@ fn log_lines(path: &Path) -> Vec<Value> {
 }
 
 fn f(v: &Value, key: &str) -> f64 {
-    v[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {v}"))
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
 }
 
 /// Every period is logged once, in order, with a cause for every halt; returns the periods.
 fn check_log(lines: &[Value], halted_steps: usize) -> Vec<&Value> {
     let steps: Vec<&Value> = lines.iter().filter(|l| l.get("event").is_none()).collect();
     for (k, s) in steps.iter().enumerate() {
-        assert_eq!(s["step"].as_u64(), Some(k as u64), "periods logged in order");
+        assert_eq!(
+            s["step"].as_u64(),
+            Some(k as u64),
+            "periods logged in order"
+        );
         if let Some(h) = s["halt"].as_object() {
             let cause = h["cause"].as_str().unwrap();
             assert!(
@@ -107,20 +128,65 @@ fn check_log(lines: &[Value], halted_steps: usize) -> Vec<&Value> {
 }
 
 /// The Table I scenarios as (`track` options, `emulate` options, `run` options).
-fn table_one() -> Vec<(&'static str, Vec<&'static str>, Vec<&'static str>, Vec<&'static str>)> {
+fn table_one() -> Vec<(
+    &'static str,
+    Vec<&'static str>,
+    Vec<&'static str>,
+    Vec<&'static str>,
+)> {
     let open = vec!["--mode", "open"];
     let cat = |a: &[&'static str], b: &[&'static str]| [a, b].concat();
     vec![
         ("all on OL", open.clone(), vec![], open.clone()),
         ("all on CL", vec![], vec![], vec![]),
-        ("R1 OL-U", cat(&open, &["--unaware", "--broken", "1"]), vec!["--broken", "1"], cat(&open, &["--unaware", "--broken", "1"])),
-        ("R1 OL-A", cat(&open, &["--broken", "1"]), vec!["--broken", "1"], cat(&open, &["--broken", "1"])),
-        ("R1 CL", vec!["--broken", "1"], vec!["--broken", "1"], vec!["--broken", "1"]),
-        ("R1,R4 OL-U", cat(&open, &["--unaware", "--broken", "1,4"]), vec!["--broken", "1,4"], cat(&open, &["--unaware", "--broken", "1,4"])),
-        ("R1,R4 OL-A", cat(&open, &["--broken", "1,4"]), vec!["--broken", "1,4"], cat(&open, &["--broken", "1,4"])),
-        ("R1,R4 CL", vec!["--broken", "1,4"], vec!["--broken", "1,4"], vec!["--broken", "1,4"]),
-        ("R6 66 % OL", cat(&open, &["--degrade", "6:0.66"]), vec!["--degrade", "6:0.66"], open.clone()),
-        ("R6 66 % CL", vec!["--degrade", "6:0.66"], vec!["--degrade", "6:0.66"], vec![]),
+        (
+            "R1 OL-U",
+            cat(&open, &["--unaware", "--broken", "1"]),
+            vec!["--broken", "1"],
+            cat(&open, &["--unaware", "--broken", "1"]),
+        ),
+        (
+            "R1 OL-A",
+            cat(&open, &["--broken", "1"]),
+            vec!["--broken", "1"],
+            cat(&open, &["--broken", "1"]),
+        ),
+        (
+            "R1 CL",
+            vec!["--broken", "1"],
+            vec!["--broken", "1"],
+            vec!["--broken", "1"],
+        ),
+        (
+            "R1,R4 OL-U",
+            cat(&open, &["--unaware", "--broken", "1,4"]),
+            vec!["--broken", "1,4"],
+            cat(&open, &["--unaware", "--broken", "1,4"]),
+        ),
+        (
+            "R1,R4 OL-A",
+            cat(&open, &["--broken", "1,4"]),
+            vec!["--broken", "1,4"],
+            cat(&open, &["--broken", "1,4"]),
+        ),
+        (
+            "R1,R4 CL",
+            vec!["--broken", "1,4"],
+            vec!["--broken", "1,4"],
+            vec!["--broken", "1,4"],
+        ),
+        (
+            "R6 66 % OL",
+            cat(&open, &["--degrade", "6:0.66"]),
+            vec!["--degrade", "6:0.66"],
+            open.clone(),
+        ),
+        (
+            "R6 66 % CL",
+            vec!["--degrade", "6:0.66"],
+            vec!["--degrade", "6:0.66"],
+            vec![],
+        ),
     ]
 }
 
@@ -158,12 +224,22 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
         let want = track(&t);
         assert_eq!(got["rmse_source"], "truth");
         assert_eq!(got["completed"], want["completed"], "{name}");
-        for key in ["rmse_mm", "endpoint_mm", "steps", "halted_steps", "barrier_min", "link"] {
+        for key in [
+            "rmse_mm",
+            "endpoint_mm",
+            "steps",
+            "halted_steps",
+            "barrier_min",
+            "link",
+        ] {
             assert!(got.get(key).is_some(), "{name}: --json lacks {key}");
         }
         assert_eq!(got["link"]["corrupt"], 0, "{name}: a clean link");
         assert!(report.ended.contains("closed"), "{name}: {}", report.ended);
-        check_log(&log_lines(&log), got["halted_steps"].as_u64().unwrap() as usize);
+        check_log(
+            &log_lines(&log),
+            got["halted_steps"].as_u64().unwrap() as usize,
+        );
         results.push((name, f(&got, "rmse_mm"), f(&want, "rmse_mm")));
     }
     let mut report = String::new();
@@ -175,7 +251,11 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
         worst = worst.max((a / b - 1.0).abs());
         report += &format!("{}: TCP {a:.2} mm, in process {b:.2} mm; ", chunk[0].0);
     }
-    assert!(worst <= 0.05, "mean RMSE differs by {:.1} %: {report}", worst * 100.0);
+    assert!(
+        worst <= 0.05,
+        "mean RMSE differs by {:.1} %: {report}",
+        worst * 100.0
+    );
     eprintln!("worst difference {:.1} %: {report}", worst * 100.0);
 }
 
@@ -205,12 +285,17 @@ fn a_lossy_corrupting_link_completes_with_every_halt_explained() {
     assert!(report.dropped_in > 0);
     let link = &got["link"];
     assert!(link["corrupt"].as_u64().unwrap() > 0, "{link}");
-    assert!(link["seq_gaps"].as_u64().unwrap() >= report.dropped_out / 2, "{link}");
+    assert!(
+        link["seq_gaps"].as_u64().unwrap() >= report.dropped_out / 2,
+        "{link}"
+    );
     let lines = log_lines(&log);
     check_log(&lines, got["halted_steps"].as_u64().unwrap() as usize);
     let halts = got["halts"].as_array().unwrap();
     assert_eq!(halts.len(), got["halted_steps"].as_u64().unwrap() as usize);
-    assert!(halts.iter().all(|h| h["cause"].is_string() && h["detail"].is_string()));
+    assert!(halts
+        .iter()
+        .all(|h| h["cause"].is_string() && h["detail"].is_string()));
 }
 
 #[test]
@@ -245,7 +330,10 @@ fn a_silent_roller_halts_for_late_telemetry_then_is_failed() {
     assert_eq!(d.len(), 1, "{got}");
     assert_eq!(d[0]["roller"], "R1");
     let halts = got["halts"].as_array().unwrap();
-    assert!(!halts.is_empty() && halts.iter().all(|h| h["cause"] == "late-telemetry"), "{got}");
+    assert!(
+        !halts.is_empty() && halts.iter().all(|h| h["cause"] == "late-telemetry"),
+        "{got}"
+    );
     check_log(&log_lines(&log), halts.len());
 }
 
@@ -259,7 +347,11 @@ fn a_solve_that_misses_its_budget_halts_and_the_robot_stays_put() {
     em.join().unwrap().unwrap();
     assert_eq!(got["steps"], 20);
     assert_eq!(got["halted_steps"], 20);
-    assert!(got["halts"].as_array().unwrap().iter().all(|h| h["cause"] == "missed-period"));
+    assert!(got["halts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|h| h["cause"] == "missed-period"));
     let lines = log_lines(&log);
     let steps = check_log(&lines, 20);
     let first = &steps[0]["true_target_m"];
@@ -283,7 +375,10 @@ fn a_disconnect_mid_run_stops_and_fails_within_two_periods() {
     let steps = check_log(&lines, 0);
     let t_last = f(steps.last().unwrap(), "t_s");
     let t_err = f(last, "t_s");
-    assert!(t_err - t_last <= 2.0 * 0.5, "error {t_err} s after the last step {t_last} s");
+    assert!(
+        t_err - t_last <= 2.0 * 0.5,
+        "error {t_err} s after the last step {t_last} s"
+    );
     // The device clock of the run started after the handshake, a little after the emulator's.
     assert!(t_err <= 8.0 + 2.0 * 0.5, "error at {t_err} s");
 }
@@ -304,7 +399,15 @@ fn wait_for_lines(path: &Path, n: usize) {
 fn the_emulator_process_killed_mid_run_makes_run_stop_and_exit_non_zero() {
     let bin = env!("CARGO_BIN_EXE_truss");
     let mut emu = Process::new(bin)
-        .args(["emulate", "--listen", "127.0.0.1:0", "--time-scale", SCALE, "--accept-timeout", "20"])
+        .args([
+            "emulate",
+            "--listen",
+            "127.0.0.1:0",
+            "--time-scale",
+            SCALE,
+            "--accept-timeout",
+            "20",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -313,10 +416,21 @@ fn the_emulator_process_killed_mid_run_makes_run_stop_and_exit_non_zero() {
     BufReader::new(emu.stderr.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let addr = line.trim().strip_prefix("listening on ").unwrap().to_string();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap()
+        .to_string();
     let log = tmp("killed.jsonl");
     let run = Process::new(bin)
-        .args(["run", "--plant", &format!("tcp:{addr}"), "--time-scale", SCALE, "--log"])
+        .args([
+            "run",
+            "--plant",
+            &format!("tcp:{addr}"),
+            "--time-scale",
+            SCALE,
+            "--log",
+        ])
         .arg(&log)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -335,7 +449,10 @@ fn the_emulator_process_killed_mid_run_makes_run_stop_and_exit_non_zero() {
     assert_eq!(last["event"], "error", "{last}");
     let steps = check_log(&lines, 0);
     assert!(steps.len() >= 10);
-    assert!(f(last, "t_s") - f(steps.last().unwrap(), "t_s") <= 2.0 * 0.5, "{last}");
+    assert!(
+        f(last, "t_s") - f(steps.last().unwrap(), "t_s") <= 2.0 * 0.5,
+        "{last}"
+    );
 }
 
 #[test]
@@ -356,7 +473,16 @@ fn bad_endpoints_and_maps_are_one_line_errors() {
     std::fs::write(&map, "[[roller]]\nroller = 9\naddress = 1\n").unwrap();
     let (port, em) = emulator(&[]);
     let plant = format!("tcp:127.0.0.1:{port}");
-    let argv = ["truss", "run", "--plant", &plant, "--log", &log, "--time-scale", SCALE];
+    let argv = [
+        "truss",
+        "run",
+        "--plant",
+        &plant,
+        "--log",
+        &log,
+        "--time-scale",
+        SCALE,
+    ];
     let mut argv: Vec<&str> = argv.to_vec();
     let map_s = map.display().to_string();
     argv.extend(["--map", &map_s]);

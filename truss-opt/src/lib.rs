@@ -22,8 +22,8 @@ pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
     closest_parameters, edge_distance, non_adjacent_pairs, Barrier, BrokenRollers, Clearance,
-    DEFAULT_CLEARANCE, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
-    RollerSpeedLimit, SoftMotion, UnknownPrediction,
+    EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody, RollerSpeedLimit, SoftMotion,
+    UnknownPrediction, DEFAULT_CLEARANCE,
 };
 pub use problem::{PieceRows, Problem};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};

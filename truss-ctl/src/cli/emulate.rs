@@ -26,7 +26,11 @@ pub struct EmulateArgs {
     #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7878")]
     pub listen: String,
     /// Device seconds per wall second (`truss run` must use the same)
-    #[arg(long = "time-scale", default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(
+        long = "time-scale",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
     pub time_scale: f64,
     /// Broken rollers of the robot ([`BROKEN_HELP`]).
     #[arg(long, value_delimiter = ',', value_name = "R,..", allow_hyphen_values = true, help = BROKEN_HELP)]
@@ -56,10 +60,18 @@ pub struct EmulateArgs {
     #[arg(long, value_name = "R:T")]
     pub silent: Vec<String>,
     /// Drop the connection at this time (s)
-    #[arg(long = "disconnect-at", value_name = "T", allow_negative_numbers = true)]
+    #[arg(
+        long = "disconnect-at",
+        value_name = "T",
+        allow_negative_numbers = true
+    )]
     pub disconnect_at: Option<f64>,
     /// Seed of the fault injection
-    #[arg(long = "fault-seed", default_value_t = 1, allow_negative_numbers = true)]
+    #[arg(
+        long = "fault-seed",
+        default_value_t = 1,
+        allow_negative_numbers = true
+    )]
     pub fault_seed: u64,
     /// Plant update and telemetry interval (s)
     #[arg(long, default_value_t = EmulatorConfig::default().tick, allow_negative_numbers = true)]
@@ -77,7 +89,11 @@ pub struct EmulateArgs {
     #[arg(long = "no-truth")]
     pub no_truth: bool,
     /// Give up if no client connects within this many wall seconds
-    #[arg(long = "accept-timeout", value_name = "S", allow_negative_numbers = true)]
+    #[arg(
+        long = "accept-timeout",
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
     pub accept_timeout: Option<f64>,
 }
 
@@ -97,7 +113,12 @@ pub fn emulator_config(
     args: &EmulateArgs,
     truss: &truss_model::Truss,
 ) -> Result<EmulatorConfig, CliError> {
-    let mut plant = scenario_plant(truss, Condition::AllOn, &args.disturbance.profile()?, args.seed);
+    let mut plant = scenario_plant(
+        truss,
+        Condition::AllOn,
+        &args.disturbance.profile()?,
+        args.seed,
+    );
     plant.failed = truss.roller_indices(&args.broken)?;
     for (roller, factor) in parse_degrade(&args.degrade, truss)? {
         match plant.speed_factors.iter_mut().find(|s| s.roller == roller) {

@@ -26,11 +26,11 @@ pub use control_args::{
     parse_degrade, prediction_parser, solver_help, ControlArgs, BROKEN_HELP, PREDICTION_HELP,
     SIGMA_MIN_HELP,
 };
+pub use emulate::{emulator_config, EmulateArgs};
 pub use error::CliError;
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
-pub use emulate::{emulator_config, EmulateArgs};
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
 pub use run::{interrupt_flag, run_with as run_on_robot, RunArgs, RunReport};
 pub use step::{StepArgs, StepReport};

@@ -47,7 +47,11 @@ pub struct RunArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub rate: Option<f64>,
     /// Device seconds per wall second (1 on a robot; the emulator must use the same)
-    #[arg(long = "time-scale", default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(
+        long = "time-scale",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
     pub time_scale: f64,
     /// Roller-address map (TOML, docs/hardware.md); without it the bus order is R1, R2, …
     #[arg(long, value_name = "FILE")]
@@ -71,7 +75,11 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0.45, allow_negative_numbers = true)]
     pub side: f64,
     /// Give up after this many periods
-    #[arg(long = "max-steps", default_value_t = 600, allow_negative_numbers = true)]
+    #[arg(
+        long = "max-steps",
+        default_value_t = 600,
+        allow_negative_numbers = true
+    )]
     pub max_steps: usize,
     /// A solve longer than this fraction of the period halts it (missed period)
     #[arg(long = "solve-budget", default_value_t = RealtimeSettings::default().solve_budget, allow_negative_numbers = true)]
@@ -158,7 +166,11 @@ pub fn run(args: &RunArgs, out: &mut dyn Write) -> Result<(), CliError> {
 }
 
 /// Run `truss run`, stopping when `interrupt` is set.
-pub fn run_with(args: &RunArgs, out: &mut dyn Write, interrupt: &AtomicBool) -> Result<(), CliError> {
+pub fn run_with(
+    args: &RunArgs,
+    out: &mut dyn Write,
+    interrupt: &AtomicBool,
+) -> Result<(), CliError> {
     let truss = args.common.truss.load()?;
     let mut control = args.control.config();
     if args.no_clearance {
@@ -185,11 +197,12 @@ pub fn run_with(args: &RunArgs, out: &mut dyn Write, interrupt: &AtomicBool) -> 
     hw.validate().map_err(|e| CliError::Input {
         message: e.to_string(),
     })?;
-    let endpoint: Endpoint = args.plant.parse().map_err(|e: crate::hardware::HardwareError| {
-        CliError::Input {
+    let endpoint: Endpoint = args
+        .plant
+        .parse()
+        .map_err(|e: crate::hardware::HardwareError| CliError::Input {
             message: format!("--plant: {e}"),
-        }
-    })?;
+        })?;
     let map = args
         .map
         .as_deref()
@@ -222,7 +235,8 @@ pub fn run_with(args: &RunArgs, out: &mut dyn Write, interrupt: &AtomicBool) -> 
     } else {
         None
     };
-    let file = File::create(&args.log).map_err(|e| CliError::write(args.log.display().to_string(), &e))?;
+    let file =
+        File::create(&args.log).map_err(|e| CliError::write(args.log.display().to_string(), &e))?;
     let mut log = BufWriter::new(file);
     let link = endpoint.open(Duration::from_secs_f64(
         (args.handshake_timeout / args.time_scale).max(0.01),

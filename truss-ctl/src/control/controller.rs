@@ -14,9 +14,9 @@
 use nalgebra::DVector;
 use serde::Serialize;
 use solvers::truss_opt::{
-    Barrier, BrokenRollers, Clearance, ConstraintSet, LengthRateObjective, LinearRowsMut, LoopClosure, Motion,
-    NlpSolver, OptError, Problem, RigidBody, RollerSpeedLimit, RowCounts, SoftMotion, Solution,
-    StepContext, StepInput, VarLayout,
+    Barrier, BrokenRollers, Clearance, ConstraintSet, LengthRateObjective, LinearRowsMut,
+    LoopClosure, Motion, NlpSolver, OptError, Problem, RigidBody, RollerSpeedLimit, RowCounts,
+    SoftMotion, Solution, StepContext, StepInput, VarLayout,
 };
 use truss_model::Truss;
 

@@ -254,16 +254,19 @@ pub fn serve(
     let mut plant_config = config.plant.clone();
     plant_config.substeps = 1;
     for s in &config.faults.stalls {
-        match plant_config.failures_at.iter_mut().find(|f| f.roller == s.roller) {
+        match plant_config
+            .failures_at
+            .iter_mut()
+            .find(|f| f.roller == s.roller)
+        {
             Some(f) => f.time = f.time.min(s.time),
             None => plant_config.failures_at.push(*s),
         }
     }
-    let plant = SimulatedPlant::new(truss, plant_config)
-        .map_err(|e| HardwareError::Config {
-            field: "emulated plant",
-            reason: e.to_string(),
-        })?;
+    let plant = SimulatedPlant::new(truss, plant_config).map_err(|e| HardwareError::Config {
+        field: "emulated plant",
+        reason: e.to_string(),
+    })?;
     let m = truss.num_rollers();
     let addresses = if config.addresses.is_empty() {
         // m ≤ 254 was checked.
@@ -445,7 +448,11 @@ impl Session<'_> {
                 .plant
                 .pose()
                 .iter()
-                .map(|x| (x / TRUTH_UNIT).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32)
+                .map(|x| {
+                    (x / TRUTH_UNIT)
+                        .round()
+                        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+                })
                 .collect();
             self.queue_out(
                 &Message::Truth {
@@ -472,7 +479,8 @@ impl Session<'_> {
                 self.report.corrupted_out += 1;
             }
         }
-        self.outbox.push_back((t + self.config.faults.latency, line));
+        self.outbox
+            .push_back((t + self.config.faults.latency, line));
     }
 
     /// Alter one byte of a frame (never its final newline), to a different printable one.

@@ -134,9 +134,7 @@ pub fn resolve(
                     e.roller, e.address
                 ))
             })?;
-        let cpm = e
-            .counts_per_metre
-            .unwrap_or(f64::from(id.counts_per_metre));
+        let cpm = e.counts_per_metre.unwrap_or(f64::from(id.counts_per_metre));
         if !(cpm.is_finite() && cpm > 0.0) {
             return Err(HardwareError::Map(format!(
                 "R{}: counts_per_metre {cpm} must be finite and > 0",

@@ -320,7 +320,11 @@ impl HardwarePlant {
     /// One period of `dt` device seconds: `command` (m/s per active roller) or, with `None`,
     /// stop-all, sent at once and repeated until the deadline while telemetry is collected.
     /// Fails when the device closes the link or stays silent past the link time-out.
-    pub fn run_period(&mut self, command: Option<&DVector<f64>>, dt: f64) -> Result<(), HardwareError> {
+    pub fn run_period(
+        &mut self,
+        command: Option<&DVector<f64>>,
+        dt: f64,
+    ) -> Result<(), HardwareError> {
         positive("period", dt)?;
         let message = match command {
             Some(u) => {
@@ -436,8 +440,9 @@ impl HardwarePlant {
         self.rollers
             .iter()
             .map(|r| {
-                r.seen
-                    .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64() * self.config.time_scale)
+                r.seen.map_or(f64::INFINITY, |t| {
+                    t.elapsed().as_secs_f64() * self.config.time_scale
+                })
             })
             .collect()
     }

@@ -216,7 +216,11 @@ pub fn encode(seq: u16, message: &Message) -> String {
     format!("${body}*{crc:04X}\n")
 }
 
-fn field<T: std::str::FromStr>(kind: &'static str, s: Option<&str>, what: &str) -> Result<T, FrameError> {
+fn field<T: std::str::FromStr>(
+    kind: &'static str,
+    s: Option<&str>,
+    what: &str,
+) -> Result<T, FrameError> {
     let s = s.ok_or_else(|| FrameError::Field {
         kind,
         reason: format!("missing {what}"),
@@ -233,7 +237,10 @@ fn field<T: std::str::FromStr>(kind: &'static str, s: Option<&str>, what: &str) 
     })
 }
 
-fn no_more<'a>(kind: &'static str, mut rest: impl Iterator<Item = &'a str>) -> Result<(), FrameError> {
+fn no_more<'a>(
+    kind: &'static str,
+    mut rest: impl Iterator<Item = &'a str>,
+) -> Result<(), FrameError> {
     match rest.next() {
         None => Ok(()),
         Some(x) => Err(FrameError::Field {

@@ -338,7 +338,11 @@ fn run_inner(
         }
         let est_target = truss.target_position(estimator.estimate());
         r.estimated.push(est_target.clone());
-        consecutive_halts = if halt.is_some() { consecutive_halts + 1 } else { 0 };
+        consecutive_halts = if halt.is_some() {
+            consecutive_halts + 1
+        } else {
+            0
+        };
         log_line(
             log,
             &json!({

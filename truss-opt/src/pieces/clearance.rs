@@ -8,6 +8,12 @@
 //!
 //! −Δt ∇d_ef(x_k) · ẋ ≤ γ h_ef(x_k)      (one linear inequality row per pair).
 //!
+//! **Margin.** The row holds on the linear prediction, not on the realised pose; with e the
+//! second-order error of one step, h settles at −e/γ rather than 0 when the motion presses
+//! the pair together. The piece therefore aims at c + m, m = [`DEFAULT_MARGIN`] (5 mm) unless
+//! set: on testbed-2d at the default speeds the measured undershoot of the aim is up to 2.4 mm
+//! (docs/results.md), so the tubes keep c. The margin is measured, not proven.
+//!
 //! With closest points P = a + s(b − a) on e = (a, b) and Q = p + t(q − p) on f = (p, q) and
 //! n = (P − Q)/‖P − Q‖, the gradient is ∂d/∂a = (1 − s) n, ∂d/∂b = s n, ∂d/∂p = −(1 − t) n,
 //! ∂d/∂q = −t n (the closest-point parameters are stationary, so their own variation does not
@@ -21,11 +27,15 @@ use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepConte
 /// Default clearance between non-adjacent tubes (m).
 pub const DEFAULT_CLEARANCE: f64 = 0.05;
 
+/// Default allowance for the linearisation error (m), added to the clearance the rows aim at.
+pub const DEFAULT_MARGIN: f64 = 0.005;
+
 /// Non-adjacent edges keep at least `distance` (m) apart, with barrier-style rate γ ∈ (0, 1].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Clearance {
     distance: f64,
     rate: f64,
+    margin: f64,
 }
 
 impl Clearance {
@@ -45,7 +55,28 @@ impl Clearance {
                 reason: "must lie in (0, 1]".into(),
             });
         }
-        Ok(Self { distance, rate })
+        Ok(Self {
+            distance,
+            rate,
+            margin: DEFAULT_MARGIN,
+        })
+    }
+
+    /// The same piece with another margin m ≥ 0 (m) (module documentation).
+    pub fn with_margin(self, margin: f64) -> Result<Self> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(OptError::InvalidParameter {
+                name: "clearance margin".into(),
+                value: margin,
+                reason: "must be finite and ≥ 0 (m)".into(),
+            });
+        }
+        Ok(Self { margin, ..self })
+    }
+
+    /// The margin (m).
+    pub fn margin(&self) -> f64 {
+        self.margin
     }
 
     /// The clearance (m).
@@ -138,7 +169,11 @@ pub fn edge_distance(
     let qq = &p + (&q - &p) * t;
     let diff = pp - qq;
     let d = diff.norm();
-    let n = if d > 0.0 { diff / d } else { DVector::zeros(dim) };
+    let n = if d > 0.0 {
+        diff / d
+    } else {
+        DVector::zeros(dim)
+    };
     (d, s, t, n)
 }
 
@@ -173,7 +208,7 @@ impl ConstraintSet for Clearance {
                     ineq.a[(row, x0 + v * dim + k)] -= ctx.dt * w * n[k];
                 }
             }
-            ineq.b[row] = self.rate * (d - self.distance);
+            ineq.b[row] = self.rate * (d - self.distance - self.margin);
         }
         Ok(())
     }
@@ -199,7 +234,8 @@ mod tests {
         let d = ((&a + (&b - &a) * s) - (&p + (&q - &p) * t)).norm();
         assert!((d - 1.0).abs() < 1e-15, "{d}");
         // Endpoint to interior.
-        let (s, t) = closest_parameters(&v(&[0., 0.]), &v(&[1., 0.]), &v(&[2., -1.]), &v(&[2., 1.]));
+        let (s, t) =
+            closest_parameters(&v(&[0., 0.]), &v(&[1., 0.]), &v(&[2., -1.]), &v(&[2., 1.]));
         assert_eq!((s, t), (1.0, 0.5));
     }
 
@@ -210,5 +246,9 @@ mod tests {
         assert!(Clearance::new(0.05, 0.0).is_err());
         assert!(Clearance::new(0.05, 1.5).is_err());
         assert!(Clearance::new(0.05, 1.0).is_ok());
+        assert!(Clearance::new(0.05, 0.2)
+            .unwrap()
+            .with_margin(-1e-3)
+            .is_err());
     }
 }
