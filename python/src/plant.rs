@@ -130,7 +130,6 @@ pub struct PyPlant {
     has_positions: bool,
     encoders: DVector<f64>,
     pose: DVector<f64>,
-    displacements: DVector<f64>,
     time: f64,
     /// The first Python exception raised by the plant.
     pub error: Option<PyErr>,
@@ -150,7 +149,6 @@ impl PyPlant {
             has_positions: obj.hasattr("positions")?,
             encoders: DVector::zeros(truss.num_rollers()),
             pose: x0,
-            displacements: DVector::from_element(truss.num_rollers(), f64::NAN),
             time: 0.0,
             error: None,
         };
