@@ -131,7 +131,6 @@ pub struct PyPlant {
     has_positions: bool,
     encoders: DVector<f64>,
     pose: DVector<f64>,
-    displacements: DVector<f64>,
     time: f64,
     /// The first Python exception raised by the plant.
     pub error: Option<PyErr>,
@@ -151,7 +150,6 @@ impl PyPlant {
             has_positions: obj.hasattr("positions")?,
             encoders: DVector::zeros(truss.num_rollers()),
             pose: x0,
-            displacements: DVector::from_element(truss.num_rollers(), f64::NAN),
             time: 0.0,
             error: None,
         };
@@ -207,11 +205,11 @@ impl Plant for PyPlant {
     fn encoders(&self) -> &DVector<f64> {
         &self.encoders
     }
-    fn pose(&self) -> &DVector<f64> {
-        &self.pose
+    fn pose(&self) -> Option<&DVector<f64>> {
+        self.has_positions.then_some(&self.pose)
     }
-    fn roller_displacements(&self) -> &DVector<f64> {
-        &self.displacements
+    fn roller_displacements(&self) -> Option<&DVector<f64>> {
+        None
     }
     fn time(&self) -> f64 {
         self.time

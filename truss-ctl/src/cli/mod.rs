@@ -10,10 +10,12 @@
 mod bench;
 mod calibrate;
 mod control_args;
+mod emulate;
 mod error;
 mod figures_out;
 mod inspect;
 mod manipulability;
+mod run;
 mod step;
 mod table;
 mod text_table;
@@ -26,11 +28,13 @@ pub use control_args::{
     parse_degrade, prediction_parser, solver_help, ControlArgs, BROKEN_HELP, PREDICTION_HELP,
     SIGMA_MIN_HELP,
 };
+pub use emulate::{emulator_config, EmulateArgs};
 pub use error::CliError;
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
+pub use run::{interrupt_flag, run_with as run_on_robot, RunArgs, RunReport};
 pub use step::{StepArgs, StepReport};
 pub use table::{TableArgs, TableReport};
 pub use text_table::Table;
@@ -77,6 +81,11 @@ pub enum Command {
     /// Fit the simulated plant's hardware effects to the paper's Table I and predict the
     /// cells not fitted
     Calibrate(CalibrateArgs),
+    /// The square path on a robot over the wire protocol (serial or TCP), paced by the wall
+    /// clock, with halts, stop-all on every error and a JSON-lines log
+    Run(RunArgs),
+    /// The roller-firmware emulator: a simulated robot served over TCP, with faults
+    Emulate(EmulateArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -191,6 +200,8 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Bench(args) => bench::run(args, out),
         Command::Workspace(args) => workspace::run(args, out),
         Command::Calibrate(args) => calibrate::run(args, out),
+        Command::Run(args) => run::run(args, out),
+        Command::Emulate(args) => emulate::run(args, out),
     }
 }
 
