@@ -96,7 +96,10 @@ fn calibration_recovers_a_known_compliance_from_a_table_the_plant_generated() {
     let c_fit = report.params[0].value;
     assert!((c_fit - c).abs() < 0.05 * c, "compliance {c_fit} vs {c}");
     let mape = report.mape_held_out_pct.unwrap();
-    assert!(mape < 5.0, "held-out MAPE {mape} % on the plant's own table");
+    assert!(
+        mape < 5.0,
+        "held-out MAPE {mape} % on the plant's own table"
+    );
     // The default plant (c = 0) is far from this table: the comparison is not vacuous.
     assert!(report.default_mape_held_out_pct.unwrap() > 20.0);
 }
