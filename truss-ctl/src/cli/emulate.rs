@@ -80,10 +80,19 @@ pub struct EmulateArgs {
     #[arg(long, default_value_t = EmulatorConfig::default().watchdog, allow_negative_numbers = true)]
     pub watchdog: f64,
     /// Encoder counts per metre announced and counted
-    #[arg(long = "counts-per-metre", default_value_t = EmulatorConfig::default().counts_per_metre)]
+    #[arg(
+        long = "counts-per-metre",
+        default_value_t = EmulatorConfig::default().counts_per_metre,
+        allow_negative_numbers = true
+    )]
     pub counts_per_metre: u32,
     /// Bus address of each roller, R1 first (default 1, 2, …)
-    #[arg(long, value_delimiter = ',', value_name = "A,..")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "A,..",
+        allow_hyphen_values = true
+    )]
     pub addresses: Vec<u8>,
     /// Do not send TRUTH frames (behave like real hardware)
     #[arg(long = "no-truth")]
@@ -171,6 +180,8 @@ pub fn emulator_config(
 pub fn run(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let truss = args.common.truss.load()?;
     let config = emulator_config(args, &truss)?;
+    // Bad settings are refused before a port is bound or anything is printed.
+    crate::hardware::emulator::validate(&truss, &config)?;
     let listener = TcpListener::bind(&args.listen).map_err(|e| CliError::Input {
         message: format!("--listen {}: {e}", args.listen),
     })?;

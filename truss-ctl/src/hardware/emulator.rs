@@ -142,8 +142,9 @@ struct Session<'a> {
     start: Instant,
 }
 
-/// Validate the configuration against `truss`.
-fn validate(truss: &Truss, c: &EmulatorConfig) -> Result<(), HardwareError> {
+/// Validate the configuration against `truss` (also done by [`serve`]; call it first to
+/// refuse bad settings before binding a port).
+pub fn validate(truss: &Truss, c: &EmulatorConfig) -> Result<(), HardwareError> {
     positive("time scale", c.time_scale)?;
     positive("tick", c.tick)?;
     positive("watchdog", c.watchdog)?;
