@@ -235,7 +235,13 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
             assert!(got.get(key).is_some(), "{name}: --json lacks {key}");
         }
         assert_eq!(got["link"]["corrupt"], 0, "{name}: a clean link");
-        assert!(report.ended.contains("closed"), "{name}: {}", report.ended);
+        // The client ends the session: an orderly close, or a reset when its socket still held
+        // unread telemetry as it closed (a race on a loaded machine; the run completed).
+        assert!(
+            report.ended.contains("closed") || report.ended.contains("reset"),
+            "{name}: {}",
+            report.ended
+        );
         check_log(
             &log_lines(&log),
             got["halted_steps"].as_u64().unwrap() as usize,
