@@ -248,19 +248,38 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
         );
         results.push((name, f(&got, "rmse_mm"), f(&want, "rmse_mm")));
     }
+    // Each side draws its own encoder noise, so the two means over the seeds differ by
+    // sampling error as well: the bound is 5 % (the target) or three standard errors
+    // of the difference of the means, whichever is larger; the worst relative difference is
+    // printed either way.
     let mut report = String::new();
     let mut worst: f64 = 0.0;
+    let mut beyond = Vec::new();
     for chunk in results.chunks(SEEDS.len()) {
         let n = chunk.len() as f64;
         let a = chunk.iter().map(|c| c.1).sum::<f64>() / n;
         let b = chunk.iter().map(|c| c.2).sum::<f64>() / n;
+        let var = |m: f64, k: usize| {
+            chunk
+                .iter()
+                .map(|c| [c.1, c.2][k] - m)
+                .map(|d| d * d)
+                .sum::<f64>()
+                / (n - 1.0)
+        };
+        let se = (var(a, 0) / n + var(b, 1) / n).sqrt();
         worst = worst.max((a / b - 1.0).abs());
-        report += &format!("{}: TCP {a:.2} mm, in process {b:.2} mm; ", chunk[0].0);
+        if (a - b).abs() > (0.05 * b).max(3.0 * se) {
+            beyond.push(chunk[0].0);
+        }
+        report += &format!(
+            "{}: TCP {a:.2} mm, in process {b:.2} mm (SE {se:.2}); ",
+            chunk[0].0
+        );
     }
     assert!(
-        worst <= 0.05,
-        "mean RMSE differs by {:.1} %: {report}",
-        worst * 100.0
+        beyond.is_empty(),
+        "mean RMSE differs beyond 5 % and 3 SE in {beyond:?}: {report}"
     );
     eprintln!("worst difference {:.1} %: {report}", worst * 100.0);
 }
