@@ -40,7 +40,7 @@ pub struct RunArgs {
     /// The robot's motor and encoder model, used by the failure detector (`--detect`).
     #[command(flatten)]
     pub disturbance: DisturbanceArgs,
-    /// The robot: tcp:HOST:PORT (the emulator, a network bridge) or serial:PATH[@BAUD]
+    /// The robot: tcp:HOST:PORT (the emulator, a network bridge) or serial:PATH, optionally serial:PATH@BAUD
     #[arg(long, value_name = "ENDPOINT")]
     pub plant: String,
     /// Control rate (Hz); sets the period Δt = 1/rate, overriding --dt
