@@ -21,3 +21,6 @@ pub const MAX_ITER: usize = 100;
 pub const FEAS_TOL: f64 = 1e-7;
 /// Violation above which the verifier refuses a claimed success.
 pub const VERIFY_TOL: f64 = 1e-6;
+/// Relative KKT stationarity residual above which the verifier refuses a claimed success as
+/// [`crate::Status::Feasible`] (see [`crate::stationarity`]).
+pub const KKT_TOL: f64 = 1e-5;

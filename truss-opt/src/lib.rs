@@ -3,6 +3,7 @@
 mod context;
 pub mod defaults;
 mod error;
+mod kkt;
 mod nlp;
 mod objective;
 mod oracle;
@@ -16,6 +17,7 @@ mod violation;
 
 pub use context::{StepContext, StepInput};
 pub use error::{OptError, Result};
+pub use kkt::{stationarity, Stationarity};
 pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn};
 pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;

@@ -23,6 +23,10 @@ pub enum Status {
     NumericalFailure,
     /// The backend claimed success but the verifier measured a violated constraint.
     ConstraintViolation,
+    /// The backend claimed success and every constraint holds, but the point is not a
+    /// first-order (KKT) point: its measured stationarity residual exceeds the tolerance
+    /// ([`crate::stationarity`]). Feasible, never solved: it may not be applied as an optimum.
+    Feasible,
 }
 
 impl Status {
@@ -39,6 +43,7 @@ impl Status {
             Status::IterationLimit => "iteration_limit",
             Status::NumericalFailure => "numerical_failure",
             Status::ConstraintViolation => "constraint_violation",
+            Status::Feasible => "feasible",
         }
     }
 }
@@ -110,17 +115,38 @@ pub struct Solution {
     pub violations: Vec<PieceViolation>,
     /// Largest of `violations`.
     pub max_violation: f64,
+    /// Relative KKT stationarity residual at z, measured by truss-opt from the problem data
+    /// with least-squares multipliers ([`crate::stationarity`]); +∞ for a non-finite z.
+    pub kkt_residual: f64,
+    /// The least-squares multipliers behind `kkt_residual` (inequality multipliers ≥ 0).
+    pub kkt_multipliers: Multipliers,
 }
 
 impl Solution {
-    /// Verify a raw backend result against the problem: a claimed success with any piece
-    /// violated by more than `tol` becomes [`Status::ConstraintViolation`].
+    /// Verify a raw backend result against the problem with the default stationarity
+    /// tolerance [`crate::defaults::KKT_TOL`]: see [`Solution::verified_with`].
     pub fn verified(
         problem: &Problem,
         raw: RawSolution,
         solve_time: Duration,
         backend: &str,
         tol: f64,
+    ) -> Result<Self> {
+        Self::verified_with(problem, raw, solve_time, backend, tol, crate::defaults::KKT_TOL)
+    }
+
+    /// Verify a raw backend result against the problem: a claimed success with any piece
+    /// violated by more than `tol` becomes [`Status::ConstraintViolation`]; a claimed success
+    /// that is feasible but whose KKT residual exceeds `kkt_tol` becomes [`Status::Feasible`].
+    /// Both measures are truss-opt's own (the pieces' violations, [`crate::stationarity`]
+    /// with rows active within `10·tol`), never the backend's.
+    pub fn verified_with(
+        problem: &Problem,
+        raw: RawSolution,
+        solve_time: Duration,
+        backend: &str,
+        tol: f64,
+        kkt_tol: f64,
     ) -> Result<Self> {
         let violations = problem.verify(&raw.z)?;
         // NaN-safe: a NaN worst violation counts as +∞ (f64::max alone would drop it).
@@ -134,8 +160,13 @@ impl Solution {
                 }
             })
             .fold(0.0, f64::max);
-        let status = if raw.status.is_solved() && (max_violation.is_nan() || max_violation > tol) {
+        let kkt = crate::kkt::stationarity(problem, &raw.z, 10.0 * tol)?;
+        let status = if !raw.status.is_solved() {
+            raw.status
+        } else if max_violation.is_nan() || max_violation > tol {
             Status::ConstraintViolation
+        } else if kkt.residual.is_nan() || kkt.residual > kkt_tol {
+            Status::Feasible
         } else {
             raw.status
         };
@@ -153,6 +184,8 @@ impl Solution {
             multipliers: raw.multipliers,
             violations,
             max_violation,
+            kkt_residual: kkt.residual,
+            kkt_multipliers: kkt.multipliers,
         })
     }
 

@@ -17,6 +17,9 @@ pub struct SolverSettings {
     pub opt_tol: f64,
     /// Violation above which [`Solution::verified`] refuses a claimed success. Default 1e-6.
     pub verify_tol: f64,
+    /// Relative KKT residual above which [`NlpSolver::solve`] refuses a feasible claimed
+    /// success as [`crate::Status::Feasible`] ([`crate::stationarity`]). Default 1e-5.
+    pub kkt_tol: f64,
 }
 
 impl Default for SolverSettings {
@@ -26,6 +29,7 @@ impl Default for SolverSettings {
             feas_tol: crate::defaults::FEAS_TOL,
             opt_tol: crate::defaults::FEAS_TOL,
             verify_tol: crate::defaults::VERIFY_TOL,
+            kkt_tol: crate::defaults::KKT_TOL,
         }
     }
 }
@@ -70,8 +74,8 @@ pub trait NlpSolver: Send {
         let t0 = Instant::now();
         let raw = self.solve_raw(problem as &dyn NlpProblem, &start)?;
         let elapsed = t0.elapsed();
-        let tol = self.settings().verify_tol;
-        Solution::verified(problem, raw, elapsed, self.name(), tol)
+        let (tol, kkt_tol) = (self.settings().verify_tol, self.settings().kkt_tol);
+        Solution::verified_with(problem, raw, elapsed, self.name(), tol, kkt_tol)
     }
 
     /// Solve any [`NlpProblem`] (e.g. a [`crate::GenericNlp`]) and verify it row by row: a
