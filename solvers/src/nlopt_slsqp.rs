@@ -29,11 +29,15 @@
 //!    does the same). Otherwise the whole problem is solved with the iterations left.
 //! 3. Starts on nonconvex problems: with nonlinear rows (the barrier) there are several local
 //!    optima, and a warm start from the previous step's z can land in a different one than
-//!    z = 0 (examples in docs/solvers/nlopt-slsqp.md). Steps 4–5 therefore run from z = 0
-//!    first, the documented default start (docs/conventions.md §6), and from the given start
-//!    only when that does not solve and no callback failed. The command is then a function of the state alone, and warm and cold solves
-//!    agree whenever the zero start solves. Problems without nonlinear rows are convex and
-//!    start from `start` as given.
+//!    z = 0 (examples in docs/solvers/nlopt-slsqp.md). Steps 4–5 run from two starts, the
+//!    given one and z = 0, in the order `SolverSettings::start` sets
+//!    ([`truss_opt::StartPolicy`]): by default the given start first (so that a caller's start
+//!    is used: HS39 from its standard start reaches the optimum, while from z = 0 SLSQP stops
+//!    at a feasible non-KKT point), z = 0 only when that does not solve and no callback
+//!    failed. With `StartPolicy::ZeroFirst` the order is reversed: the command is then a
+//!    function of the state alone and warm and cold solves agree whenever the zero start
+//!    solves. A zero start runs once. Problems without nonlinear rows are convex and start
+//!    from `start` as given.
 //! 4. SLSQP (start clamped into the bounds). Stopping: |Δf| < `FTOL_ABS` or relative
 //!    `FTOL_REL`, or every |Δx_i| < `XTOL_ABS` (or relative `XTOL_REL`), tested by NLopt after
 //!    each line search at points feasible within feas_tol per row; at most `max_iter` SQP
@@ -73,7 +77,8 @@ mod layout;
 use nalgebra::DVector;
 use nlopt::{Algorithm, FailState, Nlopt, SuccessState, Target};
 use truss_opt::{
-    NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, Status,
+    NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, StartPolicy,
+    Status,
 };
 
 use crate::catalogue::NLOPT_SLSQP;
@@ -431,18 +436,24 @@ impl NlpSolver for NloptSlsqp {
             let first = self.attempt(problem, start, budget)?;
             return Ok(answer(first.z, first.status, used + first.iterations));
         }
-        // Nonlinear rows and a warm start: zero first, the start only as the fallback.
-        let zero = self.attempt(problem, &DVector::zeros(n), budget)?;
-        used += zero.iterations;
-        if zero.status.is_solved() || zero.callback_failed || used >= max_iter {
-            return Ok(answer(zero.z, zero.status, used));
+        // Nonlinear rows and a non-zero start: the order of the two starts is the setting
+        // `SolverSettings::start` (the given start first by default), the other the fallback.
+        let zero = DVector::zeros(n);
+        let (a, b) = match self.settings.start {
+            StartPolicy::Given => (start, &zero),
+            StartPolicy::ZeroFirst => (&zero, start),
+        };
+        let first = self.attempt(problem, a, budget)?;
+        used += first.iterations;
+        if first.status.is_solved() || first.callback_failed || used >= max_iter {
+            return Ok(answer(first.z, first.status, used));
         }
-        let warm = self.attempt(problem, start, max_iter - used)?;
-        let total = used + warm.iterations;
-        if warm.status.is_solved() {
-            Ok(answer(warm.z, warm.status, total))
+        let second = self.attempt(problem, b, max_iter - used)?;
+        let total = used + second.iterations;
+        if second.status.is_solved() {
+            Ok(answer(second.z, second.status, total))
         } else {
-            Ok(answer(zero.z, zero.status, total))
+            Ok(answer(first.z, first.status, total))
         }
     }
 }

@@ -10,9 +10,11 @@
 //!
 //! **Starts.** Otherwise the problem is nonconvex (the barrier) and has several local optima; a
 //! warm start from the previous step's z can reach a different one than z = 0. The iteration
-//! therefore runs from z_0 = 0, the documented default start (docs/conventions.md §6), and from `start` only when that run does not
-//! solve (within the `max_iter` QPs left), as nlopt-slsqp and sqp-clarabel do: the command is a
-//! function of the state, so warm and cold solves agree; `start` still warm-starts OSQP.
+//! runs from two starts, the given one and z_0 = 0, in the order `SolverSettings::start` sets
+//! ([`truss_opt::StartPolicy`]; the given start first by default), the second only when the
+//! first run does not solve (within the `max_iter` QPs left). With `StartPolicy::ZeroFirst`
+//! the command is a function of the state and warm and cold solves agree whenever z = 0
+//! solves. `start` warm-starts OSQP either way.
 //! Problems without nonlinear rows are convex: one QP, warm-started from `start`.
 //!
 //! **Linearisation.** At iterate z_k the NLP
@@ -92,7 +94,7 @@ mod model;
 mod qp;
 
 use nalgebra::{DMatrix, DVector};
-use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, Status};
+use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, StartPolicy, Status};
 
 use crate::catalogue::OSQP_LINEARISED;
 use iteration::{raw, Relaxation};
@@ -237,13 +239,18 @@ impl NlpSolver for OsqpLinearised {
             Relaxation::Infeasible => return Ok(raw(start, Status::Infeasible, 1, None)),
             Relaxation::Violates | Relaxation::Unavailable => {}
         }
-        // Nonconvex: iterate from z = 0 (module docs, starts), from `start` only if that fails.
+        // Nonconvex: iterate from the start `SolverSettings::start` names first (the given
+        // one by default, module docs), from the other only if that fails.
         let budget = self.settings.max_iter - 1;
         let zero = DVector::zeros(s.n);
-        let mut result = self.iterate(problem, &zero, budget)?;
+        let (a, b) = match self.settings.start {
+            StartPolicy::Given => (start, &zero),
+            StartPolicy::ZeroFirst => (&zero, start),
+        };
+        let mut result = self.iterate(problem, a, budget)?;
         let used = result.iterations;
-        if !result.status.is_solved() && start != &zero && used < budget {
-            let retry = self.iterate(problem, start, budget - used)?;
+        if !result.status.is_solved() && a != b && used < budget {
+            let retry = self.iterate(problem, b, budget - used)?;
             if retry.status.is_solved() {
                 result = RawSolution {
                     iterations: used + retry.iterations,

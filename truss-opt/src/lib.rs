@@ -28,7 +28,7 @@ pub use pieces::{
 };
 pub use problem::{PieceRows, Problem};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};
-pub use solver::{NlpSolver, SolverSettings};
+pub use solver::{NlpSolver, SolverSettings, StartPolicy};
 pub use sparse::CscMatrix;
 pub use truss_model;
 pub use violation::{Rows, Violation};

@@ -6,6 +6,22 @@ use nalgebra::DVector;
 
 use crate::{NlpProblem, OptError, Problem, RawSolution, Result, Solution};
 
+/// Where a backend starts a nonlinear problem (one with nonlinear rows g or h), for the
+/// backends that run more than one start (nlopt-slsqp, osqp-linearised; the others always
+/// start from the given point). Problems without nonlinear rows are convex: every backend
+/// starts them from the given point whatever this says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum StartPolicy {
+    /// From the caller's start, and from z = 0 only when that run does not solve. The default:
+    /// a start the caller passes (a warm start, a classical problem's standard start) is used.
+    #[default]
+    Given,
+    /// From z = 0 first, and from the caller's start only when that run does not solve: warm
+    /// and cold solves of a step then reach the same local optimum whenever the zero start
+    /// solves (the documented default start, docs/conventions.md §6).
+    ZeroFirst,
+}
+
 /// Settings every backend honours (each backend may add its own).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
@@ -20,6 +36,8 @@ pub struct SolverSettings {
     /// Relative KKT residual above which [`NlpSolver::solve`] refuses a feasible claimed
     /// success as [`crate::Status::Feasible`] ([`crate::stationarity`]). Default 1e-5.
     pub kkt_tol: f64,
+    /// Where nonlinear problems start ([`StartPolicy`]). Default [`StartPolicy::Given`].
+    pub start: StartPolicy,
 }
 
 impl Default for SolverSettings {
@@ -30,6 +48,7 @@ impl Default for SolverSettings {
             opt_tol: crate::defaults::FEAS_TOL,
             verify_tol: crate::defaults::VERIFY_TOL,
             kkt_tol: crate::defaults::KKT_TOL,
+            start: StartPolicy::Given,
         }
     }
 }

@@ -1,0 +1,254 @@
+//! The conformance suite: properties every backend must satisfy, generic over
+//! [`NlpSolver`], with the proptest strategies that generate their cases. Enabled by the
+//! `conformance` cargo feature so that a third-party backend can be checked in its own crate:
+//!
+//! ```ignore
+//! solvers::conformance_suite!(my_backend, || Box::new(MyBackend::default()));
+//! ```
+//!
+//! expands to one `#[test]` per property. docs/solvers.md says how to read a failure.
+//!
+//! **The suite measures, it does not trust.** Every solve goes through [`measured_solve`]:
+//! the backend's [`NlpSolver::solve_raw`] (never its overridable `solve`), then truss-opt's
+//! verification with the suite's own tolerances ([`TOL`] on every piece, [`KKT_TOL`] on the
+//! first-order stationarity), never the backend's settings. Every property fails on any
+//! answer the backend claims solved that the verification refuses. All quantities are
+//! measured by truss-model and truss-opt (a fresh SVD, the inverse kinematics, exact
+//! realisation of the next lengths, the exact KKT oracle, least-squares multipliers).
+//!
+//! **Reproducible.** Cases come from a seeded generator ([`Suite::seed`], fixed by default,
+//! `ISOTRUSS_CONFORMANCE_SEED=<u64>` to change it); every failure prints the seed, and
+//! proptest persists failing cases to `proptest-regressions/conformance.txt` (relative to
+//! the crate running the suite), which is replayed first on the next run.
+//! Case counts: `PROPTEST_CASES` (default [`DEFAULT_CASES`] per property).
+
+mod classical;
+mod properties;
+mod scenario;
+
+pub use classical::{
+    bad_data_problems, check_bad_data, check_classical, classical_optima, classical_problems,
+    hs21, hs35, hs39, measure_classical,
+    hs71, BadProblem, ClassicalProblem,
+};
+pub use properties::*;
+pub use scenario::{
+    barrier_binds, build_scenario, paper_problem, scenarios, Scenario, ScenarioParams,
+    ACTIVE_WEIGHT, TRUSSES,
+};
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+use truss_opt::{defaults, NlpProblem, NlpSolver, Problem, Solution};
+
+/// Constructor of a fresh backend.
+pub type MakeSolver<'a> = &'a dyn Fn() -> Box<dyn NlpSolver>;
+
+/// Tolerance on every measured constraint property: the framework's verification tolerance.
+pub const TOL: f64 = defaults::VERIFY_TOL;
+
+/// Relative KKT stationarity residual a solved answer must reach ([`truss_opt::stationarity`]).
+pub const KKT_TOL: f64 = defaults::KKT_TOL;
+
+/// Cases per property when `PROPTEST_CASES` is not set.
+pub const DEFAULT_CASES: u32 = 10;
+
+/// Seed of the case generator when `ISOTRUSS_CONFORMANCE_SEED` is not set.
+pub const DEFAULT_SEED: u64 = 0x1507_2026;
+
+/// Where proptest records failing cases (relative to the running crate's directory).
+pub const REGRESSIONS: &str = "proptest-regressions/conformance.txt";
+
+/// How the suite runs: case count, generator seed, failure persistence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Suite {
+    /// Cases per property.
+    pub cases: u32,
+    /// Seed of the case generator.
+    pub seed: u64,
+    /// File of persisted failing cases (None: no persistence, e.g. for mutation tests).
+    pub persistence: Option<&'static str>,
+}
+
+impl Default for Suite {
+    /// `PROPTEST_CASES` (default [`DEFAULT_CASES`]) cases, `ISOTRUSS_CONFORMANCE_SEED` (default
+    /// [`DEFAULT_SEED`]) and persistence to [`REGRESSIONS`].
+    fn default() -> Self {
+        let env = |k: &str| std::env::var(k).ok();
+        Self {
+            cases: env("PROPTEST_CASES")
+                .and_then(|s| s.trim().parse::<u32>().ok())
+                .map_or(DEFAULT_CASES, |c| c.max(1)),
+            seed: env("ISOTRUSS_CONFORMANCE_SEED")
+                .and_then(|s| s.trim().parse::<u64>().ok())
+                .unwrap_or(DEFAULT_SEED),
+            persistence: Some(REGRESSIONS),
+        }
+    }
+}
+
+impl Suite {
+    /// The default suite without failure persistence (for running it against backends that
+    /// are wrong on purpose).
+    pub fn quiet() -> Self {
+        Self {
+            persistence: None,
+            ..Self::default()
+        }
+    }
+}
+
+/// A property that does not hold.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Failure {
+    /// The property's name (as in [`PROPERTIES`]).
+    pub property: &'static str,
+    /// The seed of the case generator.
+    pub seed: u64,
+    /// What was measured, with the case.
+    pub message: String,
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "conformance property `{}` failed (seed {}; replay with ISOTRUSS_CONFORMANCE_SEED={}): {}",
+            self.property, self.seed, self.seed, self.message
+        )
+    }
+}
+
+impl std::error::Error for Failure {}
+
+/// What a property measured when it held.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Report {
+    /// Cases run.
+    pub cases: usize,
+    /// Cases the backend solved (verified).
+    pub solved: usize,
+    /// Measurements worth reading (shares, misses, reported shortfalls).
+    pub notes: Vec<String>,
+}
+
+/// A property's outcome.
+pub type Outcome = Result<Report, Failure>;
+
+/// Solve `problem` with a fresh backend from `start` (zero when None) the way the suite
+/// trusts it: [`NlpSolver::solve_raw`], then [`Solution::verified_with`] at [`TOL`] and
+/// [`KKT_TOL`]. `Err` (a message) when the backend errs or returns an iterate of the wrong
+/// length.
+pub fn measured_solve(
+    make: MakeSolver,
+    problem: &Problem,
+    start: Option<&DVector<f64>>,
+) -> Result<Solution, String> {
+    let mut backend = make();
+    measured_solve_with(backend.as_mut(), problem, start)
+}
+
+/// [`measured_solve`] with a given backend instance.
+pub fn measured_solve_with(
+    backend: &mut dyn NlpSolver,
+    problem: &Problem,
+    start: Option<&DVector<f64>>,
+) -> Result<Solution, String> {
+    let n = problem.num_vars();
+    let start = start.cloned().unwrap_or_else(|| DVector::zeros(n));
+    let t0 = Instant::now();
+    let raw = backend
+        .solve_raw(problem as &dyn NlpProblem, &start)
+        .map_err(|e| format!("{}: solve_raw returned an error: {e}", backend.name()))?;
+    let elapsed = t0.elapsed();
+    if raw.z.len() != n {
+        return Err(format!(
+            "{}: returned {} variables, the problem has {n}",
+            backend.name(),
+            raw.z.len()
+        ));
+    }
+    Solution::verified_with(problem, raw, elapsed, backend.name(), TOL, KKT_TOL)
+        .map_err(|e| format!("verification failed: {e}"))
+}
+
+/// `Err` when the backend claimed a success the verification refused (the check every
+/// property applies to every answer).
+pub fn honest(sol: &Solution) -> Result<(), String> {
+    if sol.claimed_status.is_solved() && !sol.status.is_solved() {
+        return Err(format!(
+            "{} claimed {} but the verification says {} (worst violation {:.3e}, KKT residual {:.3e})",
+            sol.backend, sol.claimed_status, sol.status, sol.max_violation, sol.kkt_residual
+        ));
+    }
+    Ok(())
+}
+
+/// Instantiate the whole suite for one backend: one `#[test]` per property of
+/// [`PROPERTIES`], each panicking with the [`Failure`] (property, seed, case).
+#[macro_export]
+macro_rules! conformance_suite {
+    ($name:ident, $make:expr) => {
+        mod $name {
+            use $crate::conformance as c;
+            fn make() -> Box<dyn $crate::truss_opt::NlpSolver> {
+                ($make)()
+            }
+            fn check(o: c::Outcome) {
+                match o {
+                    Ok(r) => {
+                        for n in &r.notes {
+                            println!("{n}");
+                        }
+                    }
+                    Err(f) => panic!("{f}"),
+                }
+            }
+            #[test]
+            fn barrier_invariance() {
+                check(c::barrier_invariance(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn broken_rollers_still() {
+                check(c::broken_rollers_still(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn constraints_hold() {
+                check(c::constraints_hold(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn agrees_with_oracle() {
+                check(c::agrees_with_oracle(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn infeasible_reported() {
+                check(c::infeasible_reported(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn warm_equals_cold() {
+                check(c::warm_equals_cold(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn deterministic() {
+                check(c::deterministic(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn liveness() {
+                check(c::liveness(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn optimality_with_barrier() {
+                check(c::optimality_with_barrier(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn bad_data() {
+                check(c::check_bad_data(&make, &c::Suite::default()));
+            }
+            #[test]
+            fn classical_problems() {
+                check(c::classical_optima(&make, &c::Suite::default()));
+            }
+        }
+    };
+}
