@@ -77,8 +77,7 @@ mod layout;
 use nalgebra::DVector;
 use nlopt::{Algorithm, FailState, Nlopt, SuccessState, Target};
 use truss_opt::{
-    NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, StartPolicy,
-    Status,
+    NlpProblem, NlpSolver, OptError, RawSolution, Result, Rows, SolverSettings, StartPolicy, Status,
 };
 
 use crate::catalogue::NLOPT_SLSQP;

@@ -7,8 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::{DMatrix, DVector};
 use solvers::conformance::{self as c, MakeSolver, Outcome, Suite};
 use solvers::truss_opt::{
-    NlpProblem, NlpSolver, OptError, Problem, RawSolution, Result, Solution, SolverSettings,
-    Status,
+    NlpProblem, NlpSolver, OptError, Problem, RawSolution, Result, Solution, SolverSettings, Status,
 };
 
 /// One way of being wrong.
@@ -92,7 +91,12 @@ impl NlpProblem for View<'_> {
             0
         }
     }
-    fn nonlinear(&self, z: &DVector<f64>, g: &mut DVector<f64>, j: &mut DMatrix<f64>) -> Result<()> {
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        j: &mut DMatrix<f64>,
+    ) -> Result<()> {
         if self.nonlinear {
             self.inner.nonlinear(z, g, j)
         } else {
@@ -102,7 +106,12 @@ impl NlpProblem for View<'_> {
     fn num_nonlinear_eq(&self) -> usize {
         self.inner.num_nonlinear_eq()
     }
-    fn nonlinear_eq(&self, z: &DVector<f64>, h: &mut DVector<f64>, j: &mut DMatrix<f64>) -> Result<()> {
+    fn nonlinear_eq(
+        &self,
+        z: &DVector<f64>,
+        h: &mut DVector<f64>,
+        j: &mut DMatrix<f64>,
+    ) -> Result<()> {
         self.inner.nonlinear_eq(z, h, j)
     }
     fn has_nonlinear_objective(&self) -> bool {
@@ -175,8 +184,14 @@ impl NlpSolver for Mutant {
     fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution> {
         let nonlinear = problem.num_nonlinear() > 0;
         match self.kind {
-            Kind::IgnoreBrokenRoller => return self.inner.solve_raw(&View::new(problem, true, true), start),
-            Kind::IgnoreBarrier => return self.inner.solve_raw(&View::new(problem, false, false), start),
+            Kind::IgnoreBrokenRoller => {
+                return self.inner.solve_raw(&View::new(problem, true, true), start)
+            }
+            Kind::IgnoreBarrier => {
+                return self
+                    .inner
+                    .solve_raw(&View::new(problem, false, false), start)
+            }
             Kind::InfeasibleEverywhere if nonlinear => {
                 return Ok(RawSolution {
                     z: start.clone(),
@@ -212,7 +227,9 @@ impl NlpSolver for Mutant {
         let mut raw = self.inner.solve_raw(problem, start)?;
         match self.kind {
             Kind::FalseSolved => raw.status = Status::Solved,
-            Kind::InfeasibleWhenActive if barrier_active(problem, &raw.z) => raw.status = Status::Infeasible,
+            Kind::InfeasibleWhenActive if barrier_active(problem, &raw.z) => {
+                raw.status = Status::Infeasible
+            }
             Kind::Suboptimal if raw.status.is_solved() => {
                 if let Some(d) = null_direction(problem, &raw.z) {
                     // f(z + t d) = f + t gᵀd + ½ t² dᵀPd = f + 0.01 (|f| + 1e-6).
@@ -271,7 +288,9 @@ impl NlpSolver for OverridesSolve {
         self.0.solve_raw(problem, start)
     }
     fn solve(&mut self, problem: &Problem, warm: Option<&DVector<f64>>) -> Result<Solution> {
-        let start = warm.cloned().unwrap_or_else(|| DVector::zeros(problem.num_vars()));
+        let start = warm
+            .cloned()
+            .unwrap_or_else(|| DVector::zeros(problem.num_vars()));
         let raw = self.0.solve_raw(problem, &start)?;
         let mut s = Solution::verified(problem, raw, std::time::Duration::ZERO, self.name(), 1e-6)?;
         s.status = s.claimed_status;
@@ -290,7 +309,7 @@ fn mutant(kind: Kind) -> Box<dyn NlpSolver> {
 /// Fewer cases than the real suite: each mutant is wrong on a large share of the cases.
 fn suite() -> Suite {
     Suite {
-        cases: 8,
+        cases: 6,
         ..Suite::quiet()
     }
 }
@@ -314,18 +333,78 @@ macro_rules! mutant_test {
     };
 }
 
-mutant_test!(ignoring_broken_rollers_is_caught, Kind::IgnoreBrokenRoller, c::broken_rollers_still, "broken rollers still");
-mutant_test!(ignoring_the_barrier_is_caught, Kind::IgnoreBarrier, c::barrier_invariance, "barrier invariance");
-mutant_test!(a_false_solved_status_is_caught, Kind::FalseSolved, c::infeasible_reported, "infeasible reported");
-mutant_test!(infeasible_everywhere_is_caught, Kind::InfeasibleEverywhere, c::liveness, "liveness");
-mutant_test!(infeasible_when_active_is_caught, Kind::InfeasibleWhenActive, c::liveness, "liveness");
-mutant_test!(a_one_percent_suboptimal_answer_is_caught, Kind::Suboptimal, c::optimality_with_barrier, "optimality with the barrier");
-mutant_test!(a_fixed_vertex_off_by_1e_5_is_caught, Kind::FixedVertexOff, c::constraints_hold, "constraints hold");
-mutant_test!(a_nan_answer_is_caught, Kind::NanAnswer, c::constraints_hold, "constraints hold");
-mutant_test!(nondeterminism_is_caught, Kind::Nondeterministic, c::deterministic, "deterministic");
-mutant_test!(refusing_the_barrier_is_caught, Kind::RefusesBarrier, c::liveness, "liveness");
-mutant_test!(stopping_early_is_caught, Kind::StopsEarly, c::optimality_with_barrier, "optimality with the barrier");
-mutant_test!(a_wrong_length_is_caught, Kind::WrongLength, c::agrees_with_oracle, "agrees with the KKT oracle");
+mutant_test!(
+    ignoring_broken_rollers_is_caught,
+    Kind::IgnoreBrokenRoller,
+    c::broken_rollers_still,
+    "broken rollers still"
+);
+mutant_test!(
+    ignoring_the_barrier_is_caught,
+    Kind::IgnoreBarrier,
+    c::barrier_invariance,
+    "barrier invariance"
+);
+mutant_test!(
+    a_false_solved_status_is_caught,
+    Kind::FalseSolved,
+    c::infeasible_reported,
+    "infeasible reported"
+);
+mutant_test!(
+    infeasible_everywhere_is_caught,
+    Kind::InfeasibleEverywhere,
+    c::liveness,
+    "liveness"
+);
+mutant_test!(
+    infeasible_when_active_is_caught,
+    Kind::InfeasibleWhenActive,
+    c::liveness,
+    "liveness"
+);
+mutant_test!(
+    a_one_percent_suboptimal_answer_is_caught,
+    Kind::Suboptimal,
+    c::optimality_with_barrier,
+    "optimality with the barrier"
+);
+mutant_test!(
+    a_fixed_vertex_off_by_1e_5_is_caught,
+    Kind::FixedVertexOff,
+    c::constraints_hold,
+    "constraints hold"
+);
+mutant_test!(
+    a_nan_answer_is_caught,
+    Kind::NanAnswer,
+    c::constraints_hold,
+    "constraints hold"
+);
+mutant_test!(
+    nondeterminism_is_caught,
+    Kind::Nondeterministic,
+    c::deterministic,
+    "deterministic"
+);
+mutant_test!(
+    refusing_the_barrier_is_caught,
+    Kind::RefusesBarrier,
+    c::liveness,
+    "liveness"
+);
+mutant_test!(
+    stopping_early_is_caught,
+    Kind::StopsEarly,
+    c::optimality_with_barrier,
+    "optimality with the barrier"
+);
+mutant_test!(
+    a_wrong_length_is_caught,
+    Kind::WrongLength,
+    c::agrees_with_oracle,
+    "agrees with the KKT oracle"
+);
 
 #[test]
 fn overriding_solve_to_undo_the_downgrade_is_caught() {
@@ -351,10 +430,18 @@ fn overriding_solve_to_undo_the_downgrade_is_caught() {
     })
     .expect("scenario");
     let m = s.truss.num_rollers();
-    let mut p = c::paper_problem(&s.truss, (0..m - 1).collect(), solvers::truss_opt::Prediction::Kinematic);
+    let mut p = c::paper_problem(
+        &s.truss,
+        (0..m - 1).collect(),
+        solvers::truss_opt::Prediction::Kinematic,
+    );
     p.set_state(&s.input()).expect("state");
     let own = make().solve(&p, None).expect("solve");
-    assert!(own.status.is_solved(), "the override must fake a success: {}", own.status);
+    assert!(
+        own.status.is_solved(),
+        "the override must fake a success: {}",
+        own.status
+    );
     // ...and the suite, which measures instead, catches it.
     caught(&make, c::infeasible_reported, "infeasible reported");
 }

@@ -83,13 +83,18 @@ pub fn stationarity(
     if m_h > 0 {
         problem.nonlinear_eq(z, &mut h, &mut jh)?;
     }
-    if g.iter().chain(jg.iter()).chain(jh.iter()).any(|v| !v.is_finite()) {
+    if g.iter()
+        .chain(jg.iter())
+        .chain(jh.iter())
+        .any(|v| !v.is_finite())
+    {
         return Ok(Stationarity::not_finite(problem));
     }
     // Equality normals as columns: Eᵀ = [A_eqᵀ | J_hᵀ].
     let mut e = DMatrix::zeros(n, m_eq + m_h);
     if m_eq > 0 {
-        e.columns_mut(0, m_eq).copy_from(&problem.a_eq().transpose());
+        e.columns_mut(0, m_eq)
+            .copy_from(&problem.a_eq().transpose());
     }
     if m_h > 0 {
         e.columns_mut(m_eq, m_h).copy_from(&jh.transpose());

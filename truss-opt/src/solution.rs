@@ -132,7 +132,14 @@ impl Solution {
         backend: &str,
         tol: f64,
     ) -> Result<Self> {
-        Self::verified_with(problem, raw, solve_time, backend, tol, crate::defaults::KKT_TOL)
+        Self::verified_with(
+            problem,
+            raw,
+            solve_time,
+            backend,
+            tol,
+            crate::defaults::KKT_TOL,
+        )
     }
 
     /// Verify a raw backend result against the problem: a claimed success with any piece

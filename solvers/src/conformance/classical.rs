@@ -118,7 +118,10 @@ pub fn hs39() -> ClassicalProblem {
         j[(1, 3)] = -2.0 * x[3];
     });
     let nlp = GenericNlp::new(4)
-        .quadratic(DMatrix::zeros(4, 4), DVector::from_vec(vec![-1.0, 0.0, 0.0, 0.0]))
+        .quadratic(
+            DMatrix::zeros(4, 4),
+            DVector::from_vec(vec![-1.0, 0.0, 0.0, 0.0]),
+        )
         .map(|n| n.nonlinear_equalities(2, eq));
     ClassicalProblem {
         name: "HS39",
@@ -153,11 +156,18 @@ pub fn measure_classical(make: MakeSolver, cp: &ClassicalProblem) -> Result<bool
     if raw.z.len() != cp.nlp.num_vars() {
         return Err(format!("{who}: {} variables returned", raw.z.len()));
     }
-    let violation = cp.nlp.max_violation(&raw.z).map_err(|e| format!("{who}: {e}"))?;
+    let violation = cp
+        .nlp
+        .max_violation(&raw.z)
+        .map_err(|e| format!("{who}: {e}"))?;
     if !(violation <= TOL) {
-        return Err(format!("{who}: claimed {} with violation {violation:.3e}", raw.status));
+        return Err(format!(
+            "{who}: claimed {} with violation {violation:.3e}",
+            raw.status
+        ));
     }
-    let kkt = truss_opt::stationarity(&cp.nlp, &raw.z, 10.0 * TOL).map_err(|e| format!("{who}: {e}"))?;
+    let kkt =
+        truss_opt::stationarity(&cp.nlp, &raw.z, 10.0 * TOL).map_err(|e| format!("{who}: {e}"))?;
     if !(kkt.residual <= KKT_TOL) {
         return Err(format!(
             "{who}: claimed {} at a non-stationary point (KKT residual {:.3e}, z = {})",
@@ -298,7 +308,11 @@ pub fn check_bad_data(make: MakeSolver, suite: &Suite) -> Outcome {
                 return Err(Failure {
                     property: P,
                     seed: suite.seed,
-                    message: format!("{} ({}): error {e}, expected NonFinite", solver.name(), bp.what),
+                    message: format!(
+                        "{} ({}): error {e}, expected NonFinite",
+                        solver.name(),
+                        bp.what
+                    ),
                 })
             }
             Ok(raw) if raw.status.is_solved() => {

@@ -27,9 +27,8 @@ mod properties;
 mod scenario;
 
 pub use classical::{
-    bad_data_problems, check_bad_data, check_classical, classical_optima, classical_problems,
-    hs21, hs35, hs39, measure_classical,
-    hs71, BadProblem, ClassicalProblem,
+    bad_data_problems, check_bad_data, check_classical, classical_optima, classical_problems, hs21,
+    hs35, hs39, hs71, measure_classical, BadProblem, ClassicalProblem,
 };
 pub use properties::*;
 pub use scenario::{
@@ -69,6 +68,8 @@ pub struct Suite {
     pub seed: u64,
     /// File of persisted failing cases (None: no persistence, e.g. for mutation tests).
     pub persistence: Option<&'static str>,
+    /// Shrinking steps after a failing case (0: report the first failing case as drawn).
+    pub max_shrink_iters: u32,
 }
 
 impl Default for Suite {
@@ -84,16 +85,18 @@ impl Default for Suite {
                 .and_then(|s| s.trim().parse::<u64>().ok())
                 .unwrap_or(DEFAULT_SEED),
             persistence: Some(REGRESSIONS),
+            max_shrink_iters: 32,
         }
     }
 }
 
 impl Suite {
-    /// The default suite without failure persistence (for running it against backends that
-    /// are wrong on purpose).
+    /// The default suite without failure persistence or shrinking (for running it against
+    /// backends that are wrong on purpose).
     pub fn quiet() -> Self {
         Self {
             persistence: None,
+            max_shrink_iters: 0,
             ..Self::default()
         }
     }
@@ -187,13 +190,22 @@ pub fn honest(sol: &Solution) -> Result<(), String> {
 
 /// Instantiate the whole suite for one backend: one `#[test]` per property of
 /// [`PROPERTIES`], each panicking with the [`Failure`] (property, seed, case).
+///
+/// A third argument sets the [`Suite`] (e.g. fewer cases for a slow backend):
+/// `conformance_suite!(name, make, solvers::conformance::Suite { cases: 4, ..Default::default() })`.
 #[macro_export]
 macro_rules! conformance_suite {
     ($name:ident, $make:expr) => {
+        $crate::conformance_suite!($name, $make, $crate::conformance::Suite::default());
+    };
+    ($name:ident, $make:expr, $suite:expr) => {
         mod $name {
             use $crate::conformance as c;
             fn make() -> Box<dyn $crate::truss_opt::NlpSolver> {
                 ($make)()
+            }
+            fn suite() -> c::Suite {
+                $suite
             }
             fn check(o: c::Outcome) {
                 match o {
@@ -207,47 +219,47 @@ macro_rules! conformance_suite {
             }
             #[test]
             fn barrier_invariance() {
-                check(c::barrier_invariance(&make, &c::Suite::default()));
+                check(c::barrier_invariance(&make, &suite()));
             }
             #[test]
             fn broken_rollers_still() {
-                check(c::broken_rollers_still(&make, &c::Suite::default()));
+                check(c::broken_rollers_still(&make, &suite()));
             }
             #[test]
             fn constraints_hold() {
-                check(c::constraints_hold(&make, &c::Suite::default()));
+                check(c::constraints_hold(&make, &suite()));
             }
             #[test]
             fn agrees_with_oracle() {
-                check(c::agrees_with_oracle(&make, &c::Suite::default()));
+                check(c::agrees_with_oracle(&make, &suite()));
             }
             #[test]
             fn infeasible_reported() {
-                check(c::infeasible_reported(&make, &c::Suite::default()));
+                check(c::infeasible_reported(&make, &suite()));
             }
             #[test]
             fn warm_equals_cold() {
-                check(c::warm_equals_cold(&make, &c::Suite::default()));
+                check(c::warm_equals_cold(&make, &suite()));
             }
             #[test]
             fn deterministic() {
-                check(c::deterministic(&make, &c::Suite::default()));
+                check(c::deterministic(&make, &suite()));
             }
             #[test]
             fn liveness() {
-                check(c::liveness(&make, &c::Suite::default()));
+                check(c::liveness(&make, &suite()));
             }
             #[test]
             fn optimality_with_barrier() {
-                check(c::optimality_with_barrier(&make, &c::Suite::default()));
+                check(c::optimality_with_barrier(&make, &suite()));
             }
             #[test]
             fn bad_data() {
-                check(c::check_bad_data(&make, &c::Suite::default()));
+                check(c::check_bad_data(&make, &suite()));
             }
             #[test]
             fn classical_problems() {
-                check(c::classical_optima(&make, &c::Suite::default()));
+                check(c::classical_optima(&make, &suite()));
             }
         }
     };

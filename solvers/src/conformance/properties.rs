@@ -63,7 +63,7 @@ fn config(suite: &Suite) -> Config {
         }),
         rng_seed: RngSeed::Fixed(suite.seed),
         max_global_rejects: 10_000,
-        max_shrink_iters: 32,
+        max_shrink_iters: suite.max_shrink_iters,
         ..Config::default()
     }
 }
@@ -270,16 +270,27 @@ pub fn constraints_hold(make: MakeSolver, suite: &Suite) -> Outcome {
         }
         for f in tr.fixed() {
             if sol.xdot[tr.coord(f.vertex, f.axis)].abs() > TOL {
-                return Err(tc(format!("{}: a fixed coordinate moves; {s:?}", s.truss_name)));
+                return Err(tc(format!(
+                    "{}: a fixed coordinate moves; {s:?}",
+                    s.truss_name
+                )));
             }
         }
         let rates = tr.loop_matrix(&s.x).map_err(tc)? * &sol.xdot;
         if !(rates.amax() <= TOL) {
-            return Err(tc(format!("{}: perimeter rate {:.3e}; {s:?}", s.truss_name, rates.amax())));
+            return Err(tc(format!(
+                "{}: perimeter rate {:.3e}; {s:?}",
+                s.truss_name,
+                rates.amax()
+            )));
         }
         let ddot = tr.inverse_kinematics(&s.x, &sol.xdot).map_err(tc)?;
         if !(ddot.amax() <= tr.limits().roller_speed_max + TOL) {
-            return Err(tc(format!("{}: roller speed {:.3e}; {s:?}", s.truss_name, ddot.amax())));
+            return Err(tc(format!(
+                "{}: roller speed {:.3e}; {s:?}",
+                s.truss_name,
+                ddot.amax()
+            )));
         }
         Ok(())
     })?;
@@ -299,7 +310,10 @@ pub fn agrees_with_oracle(make: MakeSolver, suite: &Suite) -> Outcome {
         let sol = solve_checked(make, &p, None)?;
         if exact.status == Status::Infeasible {
             if sol.status.is_solved() {
-                return Err(tc(format!("{}: oracle says infeasible, backend solved; {s:?}", s.truss_name)));
+                return Err(tc(format!(
+                    "{}: oracle says infeasible, backend solved; {s:?}",
+                    s.truss_name
+                )));
             }
             return Ok(());
         }
@@ -336,7 +350,10 @@ pub fn infeasible_reported(make: MakeSolver, suite: &Suite) -> Outcome {
         let limit = RollerSpeedLimit::with_max(1e-6).map_err(tc)?;
         let mut slow = paper_problem(&s.truss, vec![], Prediction::Kinematic).with(limit);
         slow.set_state(&s.input()).map_err(tc)?;
-        for (what, p) in [("all rollers but one broken", &all_broken), ("ḋ_max = 1e-6 m/s", &slow)] {
+        for (what, p) in [
+            ("all rollers but one broken", &all_broken),
+            ("ḋ_max = 1e-6 m/s", &slow),
+        ] {
             let sol = solve_checked(make, p, None)?;
             if sol.status != Status::Infeasible {
                 return Err(tc(format!(
@@ -366,7 +383,10 @@ pub fn warm_equals_cold(make: MakeSolver, suite: &Suite) -> Outcome {
             return Ok(());
         };
         let mut next = paper_problem(&s.truss, s.failed.clone(), Prediction::Kinematic);
-        if next.set_state(&StepInput::new(x1, s.velocity.clone())).is_err() {
+        if next
+            .set_state(&StepInput::new(x1, s.velocity.clone()))
+            .is_err()
+        {
             return Ok(());
         }
         let cold = solve_checked(make, &next, None)?;
@@ -402,7 +422,10 @@ pub fn deterministic(make: MakeSolver, suite: &Suite) -> Outcome {
         let b = solve_checked(make, &p, None)?;
         let same = a.status == b.status
             && a.z.len() == b.z.len()
-            && a.z.iter().zip(b.z.iter()).all(|(u, v)| u.to_bits() == v.to_bits());
+            && a.z
+                .iter()
+                .zip(b.z.iter())
+                .all(|(u, v)| u.to_bits() == v.to_bits());
         if !same {
             let dz = (&a.z - &b.z).amax();
             return Err(tc(format!(
@@ -448,7 +471,10 @@ fn active_cases(suite: &Suite) -> Arc<(Vec<ActiveCase>, usize)> {
     let want = ACTIVE_CASES.max(suite.cases as usize);
     let mut runner = TestRunner::new_with_rng(
         config(suite),
-        TestRng::from_seed(proptest::test_runner::RngAlgorithm::ChaCha, &seed_bytes(suite.seed)),
+        TestRng::from_seed(
+            proptest::test_runner::RngAlgorithm::ChaCha,
+            &seed_bytes(suite.seed),
+        ),
     );
     let strategy = scenarios(2);
     let mut cases = Vec::new();
@@ -500,16 +526,26 @@ fn seed_bytes(seed: u64) -> [u8; 32] {
 }
 
 /// The share of barrier-active cases among all drawn (the oversampling, ≥ 1/3 asserted).
-fn check_oversampling(property: &'static str, suite: &Suite, active: usize, drawn: usize) -> Result<String, Failure> {
+fn check_oversampling(
+    property: &'static str,
+    suite: &Suite,
+    active: usize,
+    drawn: usize,
+) -> Result<String, Failure> {
     let share = active as f64 / drawn.max(1) as f64;
     if active < ACTIVE_CASES.min(suite.cases as usize).max(1) || 3 * active < drawn {
         return Err(fail(
             property,
             suite,
-            format!("only {active} barrier-active scenarios in {drawn} drawn ({share:.2}, need ≥ 1/3)"),
+            format!(
+                "only {active} barrier-active scenarios in {drawn} drawn ({share:.2}, need ≥ 1/3)"
+            ),
         ));
     }
-    Ok(format!("{active} barrier-active scenarios in {drawn} drawn ({:.0} %)", 100.0 * share))
+    Ok(format!(
+        "{active} barrier-active scenarios in {drawn} drawn ({:.0} %)",
+        100.0 * share
+    ))
 }
 
 /// **Liveness.** On barrier-active steps where another backend returns a verified solution,
@@ -536,7 +572,10 @@ pub fn liveness(make: MakeSolver, suite: &Suite) -> Outcome {
         if sol.status.is_solved() {
             solved += 1;
         } else {
-            let line = format!("{} ({} solved it): {}; {s:?}", s.truss_name, r.backend, sol.status);
+            let line = format!(
+                "{} ({} solved it): {}; {s:?}",
+                s.truss_name, r.backend, sol.status
+            );
             if sol.status == Status::Infeasible {
                 infeasible.push(line.clone());
             }
@@ -555,7 +594,11 @@ pub fn liveness(make: MakeSolver, suite: &Suite) -> Outcome {
         ));
     }
     if eligible == 0 {
-        return Err(fail(P, suite, "no barrier-active step was solved by a reference backend"));
+        return Err(fail(
+            P,
+            suite,
+            "no barrier-active step was solved by a reference backend",
+        ));
     }
     let share = solved as f64 / eligible as f64;
     if share < LIVENESS_SHARE {
@@ -606,7 +649,10 @@ pub fn optimality_with_barrier(make: MakeSolver, suite: &Suite) -> Outcome {
             return Err(fail(
                 P,
                 suite,
-                format!("{}: KKT residual {:.3e}; {s:?}", s.truss_name, sol.kkt_residual),
+                format!(
+                    "{}: KKT residual {:.3e}; {s:?}",
+                    s.truss_name, sol.kkt_residual
+                ),
             ));
         }
         let best = c
@@ -630,7 +676,11 @@ pub fn optimality_with_barrier(make: MakeSolver, suite: &Suite) -> Outcome {
         }
     }
     if compared == 0 {
-        return Err(fail(P, suite, "no barrier-active step was solved by this and another backend"));
+        return Err(fail(
+            P,
+            suite,
+            "no barrier-active step was solved by this and another backend",
+        ));
     }
     let share = agree as f64 / compared as f64;
     if share < OPTIMALITY_SHARE {
@@ -721,7 +771,12 @@ pub fn check_backends_agree(a: MakeSolver, b: MakeSolver, rel: f64) -> usize {
         let ctx = p.context().map_err(tc)?;
         let barrier = truss_opt::Barrier::default();
         let bound = barrier.bound(ctx).map_err(tc)? - defaults::SIGMA_MIN;
-        let slack = |sol: &Solution| barrier.h_next(ctx, &sol.xdot).map(|h| h - bound).unwrap_or(0.0);
+        let slack = |sol: &Solution| {
+            barrier
+                .h_next(ctx, &sol.xdot)
+                .map(|h| h - bound)
+                .unwrap_or(0.0)
+        };
         let df = (sa.objective - sb.objective).abs();
         let agree = df <= rel * (1.0 + sa.objective.abs().max(sb.objective.abs()));
         if slack(&sa) > 1e-6 && slack(&sb) > 1e-6 {

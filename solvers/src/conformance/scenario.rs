@@ -184,7 +184,12 @@ fn walk_step(truss: &Truss, x: &DVector<f64>, w: &DVector<f64>, h: f64) -> Optio
 /// A pose reached from the nominal one by walking along `w`: `magnitude` in total, or (when
 /// `near_boundary`) until σ_crit first drops below 1.3 σ_min, the last step bisected so that
 /// σ_crit ends in [1, 1.6]·σ_min.
-fn walk(truss: &Truss, w: &DVector<f64>, magnitude: f64, near_boundary: bool) -> Option<DVector<f64>> {
+fn walk(
+    truss: &Truss,
+    w: &DVector<f64>,
+    magnitude: f64,
+    near_boundary: bool,
+) -> Option<DVector<f64>> {
     let smin = defaults::SIGMA_MIN;
     let mut x = truss.nominal_pose().clone();
     if !near_boundary {
@@ -206,7 +211,9 @@ fn walk(truss: &Truss, w: &DVector<f64>, magnitude: f64, near_boundary: bool) ->
                 let mut best = None;
                 for _ in 0..30 {
                     let mid = 0.5 * (lo + hi);
-                    match walk_step(truss, &x, w, mid).and_then(|p| Some((truss.sigma_crit(&p).ok()?, p))) {
+                    match walk_step(truss, &x, w, mid)
+                        .and_then(|p| Some((truss.sigma_crit(&p).ok()?, p)))
+                    {
                         Some((s, p)) if s > target => {
                             lo = mid;
                             best = Some((s, p));
@@ -224,7 +231,12 @@ fn walk(truss: &Truss, w: &DVector<f64>, magnitude: f64, near_boundary: bool) ->
 
 /// Whether the barrier binds at (x, v, F): the barrier-free step's exact optimum breaks the
 /// bound under the kinematic prediction. `None` when that step is infeasible or fails.
-pub fn barrier_binds(truss: &Truss, x: &DVector<f64>, v: &DVector<f64>, failed: &[usize]) -> Option<bool> {
+pub fn barrier_binds(
+    truss: &Truss,
+    x: &DVector<f64>,
+    v: &DVector<f64>,
+    failed: &[usize],
+) -> Option<bool> {
     let mut p = paper_problem(truss, failed.to_vec(), Prediction::Kinematic);
     p.remove("barrier");
     p.set_state(&StepInput::new(x.clone(), v.clone())).ok()?;
@@ -341,7 +353,10 @@ pub fn scenarios(max_failures: usize) -> impl Strategy<Value = Scenario> {
     )
         .prop_filter_map(
             "pose without realisation",
-            move |((truss, walk, magnitude, near, want_active), (direction, speed, failures, seed))| {
+            move |(
+                (truss, walk, magnitude, near, want_active),
+                (direction, speed, failures, seed),
+            )| {
                 build_scenario(&ScenarioParams {
                     truss,
                     walk,

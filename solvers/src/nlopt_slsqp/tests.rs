@@ -13,6 +13,14 @@ fn solver() -> NloptSlsqp {
     NloptSlsqp::new(SolverSettings::default())
 }
 
+/// The zero-first start order (`StartPolicy::ZeroFirst`), which the start-order tests pin.
+fn zero_first() -> NloptSlsqp {
+    NloptSlsqp::new(SolverSettings {
+        start: truss_opt::StartPolicy::ZeroFirst,
+        ..SolverSettings::default()
+    })
+}
+
 fn vector(v: &[f64]) -> DVector<f64> {
     DVector::from_column_slice(v)
 }
@@ -308,12 +316,16 @@ fn nan_from_a_callback_is_numerical_failure() -> Result<()> {
             }),
         );
     for start in [[1.0, 1.0], [0.0, 0.0]] {
-        let mut slsqp = NloptSlsqp::new(SolverSettings::default()).with_hessian_scaling(false);
+        let mut slsqp = NloptSlsqp::new(SolverSettings {
+            start: truss_opt::StartPolicy::ZeroFirst,
+            ..SolverSettings::default()
+        })
+        .with_hessian_scaling(false);
         let (raw, _) = slsqp.solve_generic(&problem, &vector(&start))?;
         assert_eq!(raw.status, Status::NumericalFailure, "from {start:?}");
         assert!(raw.iterations <= 1, "halted at once: {}", raw.iterations);
         assert!(raw.z.iter().all(|v| v.is_finite()));
-        let (raw, _) = solver().solve_generic(&problem, &vector(&start))?;
+        let (raw, _) = zero_first().solve_generic(&problem, &vector(&start))?;
         assert_eq!(
             raw.status,
             Status::NumericalFailure,
@@ -433,8 +445,8 @@ fn warm_start_into_a_bad_basin_still_solves() -> Result<()> {
         -1.3781171815556228e-23,
     ]);
     let problem = step(&truss, &x, &[0.05, 0.0], vec![])?;
-    let cold = solver().solve(&problem, None)?;
-    let warmed = solver().solve(&problem, Some(&warm))?;
+    let cold = zero_first().solve(&problem, None)?;
+    let warmed = zero_first().solve(&problem, Some(&warm))?;
     assert_eq!(cold.status, Status::Solved, "{cold:?}");
     assert_eq!(warmed.status, Status::Solved, "{warmed:?}");
     // Same optimum (a worse local one from the warm start's basin is 125× higher).

@@ -161,7 +161,11 @@ fn warm_and_cold_starts_agree_and_the_workspace_is_reused() {
     let t = testbed_2d();
     let x = near_boundary_pose(&t);
     let p = paper_at(&t, &x, vec![], v2(0.05, 0.0), true);
-    let mut b = backend();
+    // The start order the agreement rests on (`StartPolicy::ZeroFirst`).
+    let mut b = OsqpLinearised::new(SolverSettings {
+        start: truss_opt::StartPolicy::ZeroFirst,
+        ..SolverSettings::default()
+    });
     let cold = b.solve(&p, None).expect("cold");
     let previous = b.solve(&paper_at(&t, &x, vec![], v2(0.04, 0.01), true), None);
     let warm = b
