@@ -10,12 +10,12 @@ use nalgebra::{DMatrix, DVector};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use solvers::truss_opt::{NlpProblem, Problem};
-use truss_ctl::bench::suite::hs::HsProblem;
 use truss_ctl::bench::suite::problem::{load_hs, ProblemFile, ProblemSpec, SuiteProblem};
 use truss_ctl::bench::suite::report::summarise;
 use truss_ctl::bench::suite::run::{
     checked_step_problem, meets, run_problem, Instance, Record, RunOptions,
 };
+use truss_ctl::bench::suite::HsProblem;
 use truss_ctl::bench::suite::ACCURACIES;
 use truss_model::Truss;
 

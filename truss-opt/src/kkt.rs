@@ -51,6 +51,189 @@ impl Stationarity {
     }
 }
 
+/// The problem's data at one point, evaluated once for both measures.
+struct Point {
+    grad: DVector<f64>,
+    /// Equality normals as columns: Eᵀ = [A_eqᵀ | J_hᵀ].
+    e: DMatrix<f64>,
+    /// Active inequality normals as columns (a_i for a linear row, −∇g_j for a nonlinear one).
+    gm: DMatrix<f64>,
+    /// For each column of `gm`: (nonlinear, row index).
+    origin: Vec<(bool, usize)>,
+    m_eq: usize,
+    m_in: usize,
+    m_g: usize,
+    m_h: usize,
+}
+
+impl Point {
+    /// Evaluate at `z`; `None` when z, the gradient or a row is not finite.
+    fn at(problem: &dyn NlpProblem, z: &DVector<f64>, active_tol: f64) -> Result<Option<Self>> {
+        let n = problem.num_vars();
+        if z.len() != n || z.iter().any(|v| !v.is_finite()) {
+            return Ok(None);
+        }
+        let grad = problem.total_gradient(z)?;
+        if grad.iter().any(|v| !v.is_finite()) {
+            return Ok(None);
+        }
+        let (m_eq, m_in, m_g, m_h) = (
+            problem.a_eq().nrows(),
+            problem.a_ineq().nrows(),
+            problem.num_nonlinear(),
+            problem.num_nonlinear_eq(),
+        );
+        let mut g = DVector::zeros(m_g);
+        let mut jg = DMatrix::zeros(m_g, n);
+        if m_g > 0 {
+            problem.nonlinear(z, &mut g, &mut jg)?;
+        }
+        let mut h = DVector::zeros(m_h);
+        let mut jh = DMatrix::zeros(m_h, n);
+        if m_h > 0 {
+            problem.nonlinear_eq(z, &mut h, &mut jh)?;
+        }
+        if g.iter()
+            .chain(jg.iter())
+            .chain(jh.iter())
+            .any(|v| !v.is_finite())
+        {
+            return Ok(None);
+        }
+        let mut e = DMatrix::zeros(n, m_eq + m_h);
+        if m_eq > 0 {
+            e.columns_mut(0, m_eq)
+                .copy_from(&problem.a_eq().transpose());
+        }
+        if m_h > 0 {
+            e.columns_mut(m_eq, m_h).copy_from(&jh.transpose());
+        }
+        let a_in = problem.a_ineq();
+        let b_in = problem.b_ineq();
+        let mut origin: Vec<(bool, usize)> = Vec::new();
+        if m_in > 0 {
+            let slack = b_in - a_in * z;
+            for i in 0..m_in {
+                if b_in[i].is_finite() && slack[i] <= active_tol * (1.0 + b_in[i].abs()) {
+                    origin.push((false, i));
+                }
+            }
+        }
+        for j in 0..m_g {
+            if g[j] <= active_tol {
+                origin.push((true, j));
+            }
+        }
+        let mut gm = DMatrix::zeros(n, origin.len());
+        for (c, &(nonlinear, i)) in origin.iter().enumerate() {
+            if nonlinear {
+                gm.set_column(c, &(-jg.row(i).transpose()));
+            } else {
+                gm.set_column(c, &a_in.row(i).transpose());
+            }
+        }
+        Ok(Some(Self {
+            grad,
+            e,
+            gm,
+            origin,
+            m_eq,
+            m_in,
+            m_g,
+            m_h,
+        }))
+    }
+
+    /// The measure for multipliers y (equalities, A_eq's then h's) and μ (active rows, in
+    /// `origin`'s order).
+    fn measure(&self, y: &DVector<f64>, mu: &DVector<f64>) -> Stationarity {
+        let r = &self.grad + &self.e * y + &self.gm * mu;
+        let residual = r.amax() / (1.0 + self.grad.amax());
+        let mut ineq = DVector::zeros(self.m_in);
+        let mut nonlinear = DVector::zeros(self.m_g);
+        for (c, &(nl, i)) in self.origin.iter().enumerate() {
+            if nl {
+                nonlinear[i] = mu[c];
+            } else {
+                ineq[i] = mu[c];
+            }
+        }
+        Stationarity {
+            residual: if residual.is_nan() {
+                f64::INFINITY
+            } else {
+                residual
+            },
+            active: self.origin.len(),
+            multipliers: Multipliers {
+                eq: y.rows(0, self.m_eq).into_owned(),
+                ineq,
+                nonlinear,
+            },
+            nonlinear_eq: y.rows(self.m_eq, self.m_h).into_owned(),
+        }
+    }
+
+    /// The measure for the caller's multipliers, if they have the problem's sizes and are
+    /// finite: negative inequality multipliers are clamped to 0 and multipliers of inactive
+    /// rows dropped, so what is measured is always a valid certificate (y free, μ ≥ 0 on
+    /// active rows only).
+    fn certificate(&self, m: &Multipliers) -> Option<Stationarity> {
+        if m.eq.len() != self.m_eq
+            || m.ineq.len() != self.m_in
+            || m.nonlinear.len() != self.m_g
+            || self.m_h > 0
+            || m.eq
+                .iter()
+                .chain(m.ineq.iter())
+                .chain(m.nonlinear.iter())
+                .any(|v| !v.is_finite())
+        {
+            return None;
+        }
+        let mu = DVector::from_iterator(
+            self.origin.len(),
+            self.origin.iter().map(|&(nl, i)| {
+                if nl {
+                    m.nonlinear[i].max(0.0)
+                } else {
+                    m.ineq[i].max(0.0)
+                }
+            }),
+        );
+        Some(self.measure(&m.eq, &mu))
+    }
+
+    /// The least-squares measure (module docs).
+    fn least_squares(&self) -> Stationarity {
+        let n = self.grad.len();
+        // Project out the equality span: Q = I − U Uᵀ with U an orthonormal basis of range(E).
+        let basis = range_basis(&self.e);
+        let project = |v: &DMatrix<f64>| -> DMatrix<f64> {
+            match &basis {
+                Some(u) => v - u * (u.transpose() * v),
+                None => v.clone(),
+            }
+        };
+        let grad_m = DMatrix::from_column_slice(n, 1, self.grad.as_slice());
+        let pg = project(&grad_m).column(0).into_owned();
+        let pgm = project(&self.gm);
+        let mu = nnls(&pgm, &(-&pg));
+        // Equality multipliers: least squares E y = −(∇F + G μ).
+        let rhs = -(&self.grad + &self.gm * &mu);
+        let y = if self.e.ncols() > 0 {
+            self.e
+                .clone()
+                .svd(true, true)
+                .solve(&rhs, 1e-12 * self.e.amax().max(1.0))
+                .unwrap_or_else(|_| DVector::zeros(self.e.ncols()))
+        } else {
+            DVector::zeros(0)
+        };
+        self.measure(&y, &mu)
+    }
+}
+
 /// Measure first-order stationarity at `z` (module docs). A linear row is active when its
 /// slack b_i − a_iᵀz is at most `active_tol · (1 + |b_i|)`, a nonlinear row when
 /// g_j(z) ≤ `active_tol`. `Err` only when a callback fails.
@@ -59,118 +242,35 @@ pub fn stationarity(
     z: &DVector<f64>,
     active_tol: f64,
 ) -> Result<Stationarity> {
-    let n = problem.num_vars();
-    if z.len() != n || z.iter().any(|v| !v.is_finite()) {
-        return Ok(Stationarity::not_finite(problem));
-    }
-    let grad = problem.total_gradient(z)?;
-    if grad.iter().any(|v| !v.is_finite()) {
-        return Ok(Stationarity::not_finite(problem));
-    }
-    let (m_eq, m_in, m_g, m_h) = (
-        problem.a_eq().nrows(),
-        problem.a_ineq().nrows(),
-        problem.num_nonlinear(),
-        problem.num_nonlinear_eq(),
-    );
-    let mut g = DVector::zeros(m_g);
-    let mut jg = DMatrix::zeros(m_g, n);
-    if m_g > 0 {
-        problem.nonlinear(z, &mut g, &mut jg)?;
-    }
-    let mut h = DVector::zeros(m_h);
-    let mut jh = DMatrix::zeros(m_h, n);
-    if m_h > 0 {
-        problem.nonlinear_eq(z, &mut h, &mut jh)?;
-    }
-    if g.iter()
-        .chain(jg.iter())
-        .chain(jh.iter())
-        .any(|v| !v.is_finite())
-    {
-        return Ok(Stationarity::not_finite(problem));
-    }
-    // Equality normals as columns: Eᵀ = [A_eqᵀ | J_hᵀ].
-    let mut e = DMatrix::zeros(n, m_eq + m_h);
-    if m_eq > 0 {
-        e.columns_mut(0, m_eq)
-            .copy_from(&problem.a_eq().transpose());
-    }
-    if m_h > 0 {
-        e.columns_mut(m_eq, m_h).copy_from(&jh.transpose());
-    }
-    // Active inequality normals as columns, with their origin.
-    let a_in = problem.a_ineq();
-    let b_in = problem.b_ineq();
-    let mut origin: Vec<(bool, usize)> = Vec::new();
-    if m_in > 0 {
-        let slack = b_in - a_in * z;
-        for i in 0..m_in {
-            if b_in[i].is_finite() && slack[i] <= active_tol * (1.0 + b_in[i].abs()) {
-                origin.push((false, i));
-            }
-        }
-    }
-    for j in 0..m_g {
-        if g[j] <= active_tol {
-            origin.push((true, j));
-        }
-    }
-    let mut gm = DMatrix::zeros(n, origin.len());
-    for (c, &(nonlinear, i)) in origin.iter().enumerate() {
-        if nonlinear {
-            gm.set_column(c, &(-jg.row(i).transpose()));
-        } else {
-            gm.set_column(c, &a_in.row(i).transpose());
-        }
-    }
-    // Project out the equality span: Q = I − U Uᵀ with U an orthonormal basis of range(E).
-    let basis = range_basis(&e);
-    let project = |v: &DMatrix<f64>| -> DMatrix<f64> {
-        match &basis {
-            Some(u) => v - u * (u.transpose() * v),
-            None => v.clone(),
-        }
-    };
-    let grad_m = DMatrix::from_column_slice(n, 1, grad.as_slice());
-    let pg = project(&grad_m).column(0).into_owned();
-    let pgm = project(&gm);
-    let mu = nnls(&pgm, &(-&pg));
-    // Equality multipliers: least squares E y = −(∇F + G μ).
-    let rhs = -(&grad + &gm * &mu);
-    let y = if e.ncols() > 0 {
-        e.clone()
-            .svd(true, true)
-            .solve(&rhs, 1e-12 * e.amax().max(1.0))
-            .unwrap_or_else(|_| DVector::zeros(e.ncols()))
-    } else {
-        DVector::zeros(0)
-    };
-    let r = &grad + &e * &y + &gm * &mu;
-    let residual = r.amax() / (1.0 + grad.amax());
-    let mut ineq = DVector::zeros(m_in);
-    let mut nonlinear = DVector::zeros(m_g);
-    for (c, &(nl, i)) in origin.iter().enumerate() {
-        if nl {
-            nonlinear[i] = mu[c];
-        } else {
-            ineq[i] = mu[c];
-        }
-    }
-    Ok(Stationarity {
-        residual: if residual.is_nan() {
-            f64::INFINITY
-        } else {
-            residual
-        },
-        active: origin.len(),
-        multipliers: Multipliers {
-            eq: y.rows(0, m_eq).into_owned(),
-            ineq,
-            nonlinear,
-        },
-        nonlinear_eq: y.rows(m_eq, m_h).into_owned(),
+    Ok(match Point::at(problem, z, active_tol)? {
+        Some(point) => point.least_squares(),
+        None => Stationarity::not_finite(problem),
     })
+}
+
+/// [`stationarity`], first trying `certificate` (e.g. the backend's own multipliers): when
+/// those multipliers, made a valid certificate (negative inequality multipliers clamped to
+/// 0, multipliers of inactive rows dropped), give a residual within `accept`, that residual
+/// and those multipliers are returned, an upper bound on the least-squares residual that
+/// already proves stationarity within `accept`; otherwise the least-squares measure. The
+/// residual is always computed here from the problem data: the certificate is checked, not
+/// trusted. It saves the least-squares solves on the routine step.
+pub fn stationarity_with(
+    problem: &dyn NlpProblem,
+    z: &DVector<f64>,
+    active_tol: f64,
+    certificate: Option<&Multipliers>,
+    accept: f64,
+) -> Result<Stationarity> {
+    let Some(point) = Point::at(problem, z, active_tol)? else {
+        return Ok(Stationarity::not_finite(problem));
+    };
+    if let Some(s) = certificate.and_then(|m| point.certificate(m)) {
+        if s.residual <= accept {
+            return Ok(s);
+        }
+    }
+    Ok(point.least_squares())
 }
 
 /// An orthonormal basis of the column space of `e` (None when it is empty or zero).
@@ -347,5 +447,58 @@ mod tests {
             .expect("q");
         let s = stationarity(&nan_q, &v(&[0.0]), 1e-9).expect("measure");
         assert_eq!(s.residual, f64::INFINITY);
+    }
+
+    fn multipliers(eq: &[f64], ineq: &[f64]) -> Multipliers {
+        Multipliers {
+            eq: v(eq),
+            ineq: v(ineq),
+            nonlinear: DVector::zeros(0),
+        }
+    }
+
+    #[test]
+    fn a_valid_certificate_is_checked_and_used() {
+        // At the optimum (0.5, 0.5): ∇F = (1, 1), a_in = (−1, −1), a_eq = (1, −1), so
+        // μ = 1, y = 0 is the exact certificate.
+        let z = v(&[0.5, 0.5]);
+        let exact = multipliers(&[0.0], &[1.0]);
+        let s = stationarity_with(&lp(), &z, 1e-9, Some(&exact), 1e-5).expect("measure");
+        assert_eq!(s.multipliers, exact);
+        assert!(s.residual < 1e-15, "{}", s.residual);
+        // A slightly wrong certificate, still within the tolerance: its own residual is
+        // reported (|1 − 0.999999| / (1 + 1)), which bounds the least-squares one.
+        let near = multipliers(&[0.0], &[0.999_999]);
+        let s = stationarity_with(&lp(), &z, 1e-9, Some(&near), 1e-5).expect("measure");
+        assert!((s.residual - 0.5e-6).abs() < 1e-15, "{}", s.residual);
+    }
+
+    #[test]
+    fn a_wrong_certificate_falls_back_to_least_squares() {
+        let z = v(&[0.5, 0.5]);
+        let ls = stationarity(&lp(), &z, 1e-9).expect("measure");
+        // Negative multiplier (clamped to 0, then it explains nothing), wrong sizes, NaN,
+        // and a multiplier on an inactive row of an interior point: each gives the
+        // least-squares answer.
+        for bad in [
+            multipliers(&[0.0], &[-1.0]),
+            multipliers(&[0.0, 0.0], &[1.0]),
+            multipliers(&[f64::NAN], &[1.0]),
+        ] {
+            let s = stationarity_with(&lp(), &z, 1e-9, Some(&bad), 1e-5).expect("measure");
+            assert_eq!(s, ls, "{bad:?}");
+        }
+        let interior = v(&[2.0, 2.0]);
+        let ls = stationarity(&lp(), &interior, 1e-9).expect("measure");
+        let s = stationarity_with(
+            &lp(),
+            &interior,
+            1e-9,
+            Some(&multipliers(&[0.0], &[1.0])),
+            1e-5,
+        )
+        .expect("measure");
+        assert_eq!(s, ls);
+        assert!(s.residual > 0.1, "{}", s.residual);
     }
 }

@@ -3,6 +3,7 @@
 mod context;
 pub mod defaults;
 mod error;
+pub mod hs;
 mod kkt;
 mod nlp;
 mod objective;
@@ -17,7 +18,7 @@ mod violation;
 
 pub use context::{StepContext, StepInput};
 pub use error::{OptError, Result};
-pub use kkt::{stationarity, Stationarity};
+pub use kkt::{stationarity, stationarity_with, Stationarity};
 pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn};
 pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;

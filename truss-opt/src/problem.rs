@@ -42,6 +42,18 @@ struct Assembled<'a> {
     a_in: DMatrix<f64>,
     b_in: DVector<f64>,
     n_nonlinear: usize,
+    /// The last evaluation of the nonlinear rows at this state, (z, g, ∂g/∂z): the rows are
+    /// pure functions of the state and z, so a second call at a bit-identical z (the
+    /// verification's stationarity measure at the point a backend evaluated last) is
+    /// answered from here instead of a second spectrum of R(x⁺).
+    last_nonlinear: std::sync::Mutex<Option<NonlinearEval>>,
+}
+
+#[derive(Debug)]
+struct NonlinearEval {
+    z: DVector<f64>,
+    g: DVector<f64>,
+    jac: DMatrix<f64>,
 }
 
 /// The per-step problem: an objective and a list of pieces, assembled at a state.
@@ -172,6 +184,7 @@ impl<'a> Problem<'a> {
                 ctx,
                 rows,
                 n_nonlinear: nl,
+                last_nonlinear: std::sync::Mutex::new(None),
                 ..s
             },
             _ => Assembled {
@@ -185,6 +198,7 @@ impl<'a> Problem<'a> {
                 a_in: DMatrix::zeros(ineq, n),
                 b_in: DVector::zeros(ineq),
                 n_nonlinear: nl,
+                last_nonlinear: std::sync::Mutex::new(None),
             },
         };
         st.p.fill(0.0);
@@ -337,6 +351,14 @@ impl<'a> Problem<'a> {
                 got: g.len(),
             });
         }
+        // A poisoned lock only means another thread panicked mid-evaluation: evaluate afresh.
+        if let Ok(cache) = s.last_nonlinear.lock() {
+            if let Some(c) = cache.as_ref().filter(|c| c.z == *z) {
+                g.copy_from(&c.g);
+                jac.copy_from(&c.jac);
+                return Ok(());
+            }
+        }
         jac.fill(0.0);
         for (piece, r) in self.pieces.iter().zip(&s.rows) {
             if r.nonlinear.is_empty() {
@@ -350,6 +372,22 @@ impl<'a> Problem<'a> {
                 g.rows_mut(r.nonlinear.start, k),
                 jac.rows_mut(r.nonlinear.start, k),
             )?;
+        }
+        if let Ok(mut cache) = s.last_nonlinear.lock() {
+            match cache.as_mut() {
+                Some(c) => {
+                    c.z.copy_from(z);
+                    c.g.copy_from(g);
+                    c.jac.copy_from(jac);
+                }
+                None => {
+                    *cache = Some(NonlinearEval {
+                        z: z.clone(),
+                        g: g.clone(),
+                        jac: jac.clone(),
+                    })
+                }
+            }
         }
         Ok(())
     }

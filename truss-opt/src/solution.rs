@@ -116,9 +116,11 @@ pub struct Solution {
     /// Largest of `violations`.
     pub max_violation: f64,
     /// Relative KKT stationarity residual at z, measured by truss-opt from the problem data
-    /// with least-squares multipliers ([`crate::stationarity`]); +∞ for a non-finite z.
+    /// with the backend's multipliers as a checked certificate when they prove it within
+    /// `kkt_tol`, least-squares multipliers otherwise ([`crate::stationarity_with`]); +∞ for
+    /// a non-finite z.
     pub kkt_residual: f64,
-    /// The least-squares multipliers behind `kkt_residual` (inequality multipliers ≥ 0).
+    /// The multipliers behind `kkt_residual` (inequality multipliers ≥ 0, 0 on inactive rows).
     pub kkt_multipliers: Multipliers,
 }
 
@@ -145,8 +147,11 @@ impl Solution {
     /// Verify a raw backend result against the problem: a claimed success with any piece
     /// violated by more than `tol` becomes [`Status::ConstraintViolation`]; a claimed success
     /// that is feasible but whose KKT residual exceeds `kkt_tol` becomes [`Status::Feasible`].
-    /// Both measures are truss-opt's own (the pieces' violations, [`crate::stationarity`]
-    /// with rows active within `10·tol`), never the backend's.
+    /// Both measures are truss-opt's own (the pieces' violations, [`crate::stationarity_with`]
+    /// with rows active within `10·tol`), never the backend's: the backend's multipliers, when
+    /// it reports them, are only a certificate whose residual is computed here from the
+    /// problem data (this skips the least-squares solves when they already prove the point
+    /// stationary).
     pub fn verified_with(
         problem: &Problem,
         raw: RawSolution,
@@ -167,7 +172,13 @@ impl Solution {
                 }
             })
             .fold(0.0, f64::max);
-        let kkt = crate::kkt::stationarity(problem, &raw.z, 10.0 * tol)?;
+        let kkt = crate::kkt::stationarity_with(
+            problem,
+            &raw.z,
+            10.0 * tol,
+            raw.multipliers.as_ref(),
+            kkt_tol,
+        )?;
         let status = if !raw.status.is_solved() {
             raw.status
         } else if max_violation.is_nan() || max_violation > tol {

@@ -195,3 +195,36 @@ fn prediction_names_round_trip_and_the_default_is_kinematic() {
         Some("unknown prediction \"rk4\"; valid predictions: kinematic, euler")
     );
 }
+
+/// The problem answers a repeated evaluation at the same z from its last evaluation: the
+/// answer must equal a fresh evaluation, never outlive the state it was computed at, and
+/// never be served for a different z.
+#[test]
+fn repeated_evaluations_equal_fresh_ones_and_follow_the_state() {
+    let t = testbed_2d();
+    let b = || {
+        Barrier::new(0.05, 0.2)
+            .unwrap()
+            .with_prediction(Prediction::Kinematic)
+    };
+    let x1 = generic_pose(&t);
+    let mut x2 = x1.clone();
+    x2[4] += 0.02;
+    let z1 = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 0.7).sin());
+    let z2 = DVector::from_fn(12, |i, _| 0.01 * ((i as f64) * 1.3).cos());
+    let fresh = |x: &DVector<f64>, z: &DVector<f64>| eval(&problem_at(&t, x.clone(), b()), z);
+    let mut p = problem_at(&t, x1.clone(), b());
+    assert_eq!(eval(&p, &z1), fresh(&x1, &z1));
+    assert_eq!(eval(&p, &z1), fresh(&x1, &z1));
+    assert_eq!(eval(&p, &z2), fresh(&x1, &z2));
+    assert_eq!(eval(&p, &z1), fresh(&x1, &z1));
+    // A new state at the same z: the values are the new state's (they differ).
+    p.set_state(&StepInput::new(
+        x2.clone(),
+        DVector::from_vec(vec![0.0, 0.0]),
+    ))
+    .unwrap();
+    let at_x2 = eval(&p, &z1);
+    assert_eq!(at_x2, fresh(&x2, &z1));
+    assert_ne!(at_x2.0, fresh(&x1, &z1).0);
+}

@@ -19,117 +19,55 @@ pub struct ClassicalProblem {
     pub minimiser: DVector<f64>,
 }
 
-/// HS21: min 0.01x₁² + x₂² − 100 s.t. 10x₁ − x₂ ≥ 10, 2 ≤ x₁ ≤ 50, −50 ≤ x₂ ≤ 50.
-/// Optimum −99.96 at (2, 0). Quadratic objective, linear constraints.
-pub fn hs21() -> ClassicalProblem {
-    let p = DMatrix::from_diagonal(&DVector::from_vec(vec![0.02, 2.0]));
-    let nlp = GenericNlp::new(2)
-        .quadratic(p, DVector::zeros(2))
-        .and_then(|n| {
-            n.inequalities(
-                DMatrix::from_row_slice(1, 2, &[-10.0, 1.0]),
-                DVector::from_vec(vec![-10.0]),
-            )
-        })
-        .and_then(|n| n.bounds(&[2.0, -50.0], &[50.0, 50.0]));
-    ClassicalProblem {
-        name: "HS21",
-        nlp: nlp.unwrap_or_else(|_| GenericNlp::new(2)),
-        start: DVector::from_vec(vec![-1.0, -1.0]),
-        optimum: -99.96 + 100.0,
-        minimiser: DVector::from_vec(vec![2.0, 0.0]),
+/// The collection's problem `name` ([`truss_opt::hs`]) in this module's form: the optimum
+/// is that of `nlp`'s own objective (the collection's constant taken off), the minimiser the
+/// published one.
+fn from_collection(name: &'static str) -> ClassicalProblem {
+    match truss_opt::hs::hs_problem(name) {
+        Some(Ok(p)) => ClassicalProblem {
+            name: p.name,
+            optimum: p.optimum - p.constant,
+            minimiser: p
+                .minimiser
+                .unwrap_or_else(|| DVector::from_element(p.start.len(), f64::NAN)),
+            start: p.start,
+            nlp: p.nlp,
+        },
+        // Unreachable for the names below (the collection's own tests build every problem);
+        // an empty problem would fail every check loudly rather than pass.
+        _ => ClassicalProblem {
+            name,
+            nlp: GenericNlp::new(1),
+            start: DVector::from_element(1, f64::NAN),
+            optimum: f64::NAN,
+            minimiser: DVector::from_element(1, f64::NAN),
+        },
     }
 }
 
-/// HS35: min 9 − 8x₁ − 6x₂ − 4x₃ + 2x₁² + 2x₂² + x₃² + 2x₁x₂ + 2x₁x₃ s.t. x₁ + x₂ + 2x₃ ≤ 3,
-/// x ≥ 0. Optimum 1/9 at (4/3, 7/9, 4/9). (The constant 9 is left out of the quadratic form:
-/// the reported optimum is 1/9 − 9.)
+/// HS21: min 0.01x₁² + x₂² − 100 s.t. 10x₁ − x₂ ≥ 10, 2 ≤ x₁ ≤ 50, −50 ≤ x₂ ≤ 50.
+/// Optimum −99.96 at (2, 0). Quadratic objective, linear constraints.
+pub fn hs21() -> ClassicalProblem {
+    from_collection("HS21")
+}
+
+/// HS35: a convex quadratic under x₁ + x₂ + 2x₃ ≤ 3, x ≥ 0. Optimum 1/9 at (4/3, 7/9, 4/9).
 pub fn hs35() -> ClassicalProblem {
-    let p = DMatrix::from_row_slice(3, 3, &[4.0, 2.0, 2.0, 2.0, 4.0, 0.0, 2.0, 0.0, 2.0]);
-    let nlp = GenericNlp::new(3)
-        .quadratic(p, DVector::from_vec(vec![-8.0, -6.0, -4.0]))
-        .and_then(|n| {
-            n.inequalities(
-                DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 2.0]),
-                DVector::from_vec(vec![3.0]),
-            )
-        })
-        .and_then(|n| n.bounds(&[0.0; 3], &[f64::INFINITY; 3]));
-    ClassicalProblem {
-        name: "HS35",
-        nlp: nlp.unwrap_or_else(|_| GenericNlp::new(3)),
-        start: DVector::from_vec(vec![0.5, 0.5, 0.5]),
-        optimum: 1.0 / 9.0 - 9.0,
-        minimiser: DVector::from_vec(vec![4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0]),
-    }
+    from_collection("HS35")
 }
 
 /// HS71: min x₁x₄(x₁ + x₂ + x₃) + x₃ s.t. x₁x₂x₃x₄ ≥ 25, Σxᵢ² = 40, 1 ≤ xᵢ ≤ 5, from
 /// (1, 5, 5, 1). Optimum 17.0140173 at (1, 4.7429994, 3.8211503, 1.3794082). Nonlinear
 /// objective and constraints.
 pub fn hs71() -> ClassicalProblem {
-    let objective: ScalarFn = Box::new(|x, g| {
-        let s = x[0] + x[1] + x[2];
-        g[0] = x[3] * s + x[0] * x[3];
-        g[1] = x[0] * x[3];
-        g[2] = x[0] * x[3] + 1.0;
-        g[3] = x[0] * s;
-        x[0] * x[3] * s + x[2]
-    });
-    let ineq: VectorFn = Box::new(|x, g, j| {
-        g[0] = x[0] * x[1] * x[2] * x[3] - 25.0;
-        j[(0, 0)] = x[1] * x[2] * x[3];
-        j[(0, 1)] = x[0] * x[2] * x[3];
-        j[(0, 2)] = x[0] * x[1] * x[3];
-        j[(0, 3)] = x[0] * x[1] * x[2];
-    });
-    let eq: VectorFn = Box::new(|x, h, j| {
-        h[0] = x.norm_squared() - 40.0;
-        for i in 0..4 {
-            j[(0, i)] = 2.0 * x[i];
-        }
-    });
-    let nlp = GenericNlp::new(4)
-        .nonlinear_objective_fn(objective)
-        .nonlinear_inequalities(1, ineq)
-        .nonlinear_equalities(1, eq)
-        .bounds(&[1.0; 4], &[5.0; 4]);
-    ClassicalProblem {
-        name: "HS71",
-        nlp: nlp.unwrap_or_else(|_| GenericNlp::new(4)),
-        start: DVector::from_vec(vec![1.0, 5.0, 5.0, 1.0]),
-        optimum: 17.014_017_3,
-        minimiser: DVector::from_vec(vec![1.0, 4.742_999_4, 3.821_150_3, 1.379_408_2]),
-    }
+    from_collection("HS71")
 }
 
 /// HS39: min −x₁ s.t. x₂ − x₁³ − x₃² = 0, x₁² − x₂ − x₄² = 0, from (2, 2, 2, 2). Optimum −1 at
 /// (1, 1, 0, 0). z = 0 is feasible but not a KKT point (∇f = (−1, 0, 0, 0) is not spanned by
 /// the constraint gradients there): a backend that stops there must not claim success.
 pub fn hs39() -> ClassicalProblem {
-    let eq: VectorFn = Box::new(|x, h, j| {
-        h[0] = x[1] - x[0].powi(3) - x[2] * x[2];
-        h[1] = x[0] * x[0] - x[1] - x[3] * x[3];
-        j[(0, 0)] = -3.0 * x[0] * x[0];
-        j[(0, 1)] = 1.0;
-        j[(0, 2)] = -2.0 * x[2];
-        j[(1, 0)] = 2.0 * x[0];
-        j[(1, 1)] = -1.0;
-        j[(1, 3)] = -2.0 * x[3];
-    });
-    let nlp = GenericNlp::new(4)
-        .quadratic(
-            DMatrix::zeros(4, 4),
-            DVector::from_vec(vec![-1.0, 0.0, 0.0, 0.0]),
-        )
-        .map(|n| n.nonlinear_equalities(2, eq));
-    ClassicalProblem {
-        name: "HS39",
-        nlp: nlp.unwrap_or_else(|_| GenericNlp::new(4)),
-        start: DVector::from_vec(vec![2.0; 4]),
-        optimum: -1.0,
-        minimiser: DVector::from_vec(vec![1.0, 1.0, 0.0, 0.0]),
-    }
+    from_collection("HS39")
 }
 
 /// Every classical problem of the suite.

@@ -22,13 +22,13 @@ use rand_distr::{Distribution, StandardNormal};
 use solvers::truss_opt::{defaults, KktOracle, NlpSolver};
 use truss_model::Truss;
 
-use super::hs::{hs_problem, HS_NAMES};
 use super::problem::{HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
 use super::{SuiteError, SUITE_VERSION};
 use crate::bench::cases::{barrier_of, barrier_slack, ACTIVE_SLACK};
 use crate::control::controller::{build_problem, Controller, ControllerConfig};
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};
+use solvers::truss_opt::hs::{hs_problem, HS_NAMES};
 
 /// σ_min of a scale problem: min(σ_min, ½ σ_crit(x_nominal)), as in the scaling study. A
 /// long strip's nominal pose has σ_crit below the default σ_min (0.011 on strip-51), so with

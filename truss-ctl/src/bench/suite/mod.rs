@@ -3,7 +3,8 @@
 //! word, statistics robust to a few easy problems, and closed-loop rollouts. Method and
 //! results: docs/benchmarks.md.
 //!
-//! - [`hs`]: 24 Hock–Schittkowski problems in [`solvers::truss_opt::GenericNlp`] form.
+//! - [`solvers::truss_opt::hs`]: the 24 Hock–Schittkowski problems (shared with the
+//!   conformance suite), re-exported here.
 //! - [`problem`]: the problem files (JSON): [`SuiteProblem`], [`ProblemFile`].
 //! - [`library`]: the deterministic subsets `paper`, `boundary`, `scale`, `hs`.
 //! - [`run`]: one backend on one problem ([`Record`]), the success rule at three accuracies,
@@ -14,7 +15,6 @@
 //!
 //! Nothing here asserts a time: the numbers are data (the machine is shared).
 
-pub mod hs;
 pub mod library;
 pub mod problem;
 pub mod report;
@@ -22,7 +22,6 @@ pub mod rollout;
 pub mod run;
 pub mod stats;
 
-pub use hs::{hs_problem, HsProblem, HS_NAMES};
 pub use library::{build_subset, LibraryOptions, SUBSETS};
 pub use problem::{BestKnown, HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
 pub use report::{
@@ -31,6 +30,7 @@ pub use report::{
 };
 pub use rollout::{run_rollouts, RolloutOptions, RolloutSummary};
 pub use run::{fill_best_known, run_problem, Record, RunOptions};
+pub use solvers::truss_opt::hs::{hs_problem, HsProblem, HS_NAMES};
 pub use stats::{performance_profile, shifted_geometric_mean, wins, Cell};
 
 use thiserror::Error;

@@ -10,9 +10,9 @@ use solvers::truss_opt::{NlpProblem, Problem, StepInput};
 
 use truss_model::Truss;
 
-use super::hs::{hs_problem, HsProblem};
 use super::{SuiteError, SUITE_VERSION};
 use crate::control::controller::{build_problem, ControllerConfig};
+use solvers::truss_opt::hs::{hs_problem, HsProblem};
 
 /// A step problem of the controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

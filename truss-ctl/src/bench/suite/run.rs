@@ -22,9 +22,9 @@ use serde::{Deserialize, Serialize};
 use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, Status};
 use truss_model::Truss;
 
-use super::hs::HsProblem;
 use super::problem::{load_hs, step_problem, BestKnown, ProblemSpec, SuiteProblem, TrussCache};
 use super::{SuiteError, ACCURACIES};
+use solvers::truss_opt::hs::HsProblem;
 
 /// How each problem is run.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,9 +6,24 @@
 //! objectives, osqp-linearised, can express them) and the constant term of the published
 //! objective is kept apart in [`HsProblem::constant`]: the objective compared with
 //! [`HsProblem::optimum`] is `total_objective(z) + constant`.
+//!
+//! One collection for the whole project: the conformance suite's classical checks
+//! (`solvers::conformance`) and the benchmark suite's `hs` subset both build their problems
+//! here.
+//!
+//! ```
+//! use truss_opt::hs::{hs_problem, HS_NAMES};
+//! use truss_opt::NlpProblem;
+//! let hs71 = hs_problem("HS71").expect("known name").expect("builds");
+//! assert_eq!(hs71.nlp.num_vars(), 4);
+//! let minimiser = hs71.minimiser.as_ref().expect("published");
+//! let f = hs71.nlp.total_objective(minimiser).expect("finite") + hs71.constant;
+//! assert!((f - hs71.optimum).abs() < 1e-6);
+//! assert!(HS_NAMES.contains(&"HS39") && hs_problem("HS999").is_none());
+//! ```
 
+use crate::{GenericNlp, OptError, ScalarFn, VectorFn};
 use nalgebra::{DMatrix, DVector};
-use solvers::truss_opt::{GenericNlp, OptError, ScalarFn, VectorFn};
 
 /// One Hock–Schittkowski problem.
 pub struct HsProblem {
@@ -22,6 +37,9 @@ pub struct HsProblem {
     pub constant: f64,
     /// The published optimal objective (constant included).
     pub optimum: f64,
+    /// The published minimiser, for the problems whose minimiser is unique and listed
+    /// here (HS21, HS35, HS39, HS71; 7–8 significant digits).
+    pub minimiser: Option<DVector<f64>>,
 }
 
 impl std::fmt::Debug for HsProblem {
@@ -94,7 +112,20 @@ fn problem(
         start: v(start),
         constant,
         optimum,
+        minimiser: minimiser(name),
     })
+}
+
+/// The published minimisers kept with the collection.
+fn minimiser(name: &str) -> Option<DVector<f64>> {
+    let x: &[f64] = match name {
+        "HS21" => &[2.0, 0.0],
+        "HS35" => &[4.0 / 3.0, 7.0 / 9.0, 4.0 / 9.0],
+        "HS39" => &[1.0, 1.0, 0.0, 0.0],
+        "HS71" => &[1.0, 4.742_999_4, 3.821_150_3, 1.379_408_2],
+        _ => return None,
+    };
+    Some(v(x))
 }
 
 /// Rosenbrock's function with x₂ ≥ −1.5.
@@ -518,7 +549,7 @@ fn hs76() -> Result<HsProblem, OptError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use solvers::truss_opt::NlpProblem;
+    use crate::NlpProblem;
 
     /// Every analytic gradient and Jacobian against central differences at the start and
     /// at a shifted point (step 1e-6; the error of a central difference is O(h²) times the
@@ -614,5 +645,26 @@ mod tests {
                 "{name} infeasible"
             );
         }
+    }
+
+    /// The minimisers stored with the collection (7–8 digits) attain the published optima
+    /// and are feasible to the precision of their digits.
+    #[test]
+    fn stored_minimisers_attain_the_published_optima() {
+        let mut stored = 0;
+        for name in HS_NAMES {
+            let p = hs_problem(name).expect("known").expect("builds");
+            let Some(z) = &p.minimiser else { continue };
+            stored += 1;
+            let f = p.nlp.total_objective(z).expect("f") + p.constant;
+            assert!(
+                (f - p.optimum).abs() <= 1e-6 * (1.0 + p.optimum.abs()),
+                "{name}: {f} vs {}",
+                p.optimum
+            );
+            let v = p.nlp.max_violation(z).expect("v");
+            assert!(v <= 1e-5, "{name}: violation {v}");
+        }
+        assert_eq!(stored, 4);
     }
 }
