@@ -14,8 +14,8 @@ use super::control_args::{
 use super::{write_output_file, CommonArgs, Table};
 use crate::bench::suite::stats::profile_at;
 use crate::bench::suite::{
-    run_suite, write_suite_files, BackendSummary, LibraryOptions, RolloutOptions, RunOptions,
-    SuiteError, SuiteOptions, SuiteReport, SUBSETS,
+    run_suite, write_suite_files, AccuracySummary, BackendSummary, LibraryOptions, RolloutOptions,
+    RolloutSummary, RunOptions, SubsetSummary, SuiteError, SuiteOptions, SuiteReport, SUBSETS,
 };
 use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
@@ -680,17 +680,12 @@ pub fn suite_markdown(r: &SuiteReport) -> String {
         r.repeats,
         r.multistart
     );
-    let mut sections: Vec<(String, &Vec<BackendSummary>)> =
-        vec![("All subsets".into(), &r.backends)];
-    for sub in &r.by_subset {
-        sections.push((
-            format!(
-                "Subset `{}`: {} problems, {} skipped (size cap), {} without a reference",
-                sub.subset, sub.problems, sub.skipped, sub.no_reference
-            ),
-            &sub.backends,
-        ));
-    }
+    let sections = suite_sections(r, "All subsets", |sub| {
+        format!(
+            "Subset `{}`: {} problems, {} skipped (size cap), {} without a reference",
+            sub.subset, sub.problems, sub.skipped, sub.no_reference
+        )
+    });
     for (title, backends) in sections {
         s += &format!(
             "\n#### {title}\n\n| backend | problems | unsupported | accuracy | success | \
@@ -699,22 +694,7 @@ pub fn suite_markdown(r: &SuiteReport) -> String {
         );
         for b in backends {
             for a in &b.accuracies {
-                let prof: Vec<(f64, f64)> = a.profile.iter().map(|p| (p[0], p[1])).collect();
-                s += &format!(
-                    "| {} | {} | {} | {} ({:.0e}) | {:.1} % | {} | {} | {} | {:.2} | {} |\n",
-                    b.solver,
-                    b.problems,
-                    b.unsupported,
-                    a.accuracy,
-                    a.tol,
-                    100.0 * a.success_rate,
-                    a.claimed_unverified,
-                    cell(a.shifted_geomean_us, 1),
-                    a.wins,
-                    profile_at(&prof, 1.0),
-                    b.iterations
-                        .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
-                );
+                s += &markdown_row(&accuracy_cells(b, a, true));
             }
         }
     }
@@ -723,19 +703,7 @@ pub fn suite_markdown(r: &SuiteReport) -> String {
               periods | mean RMSE (mm) | runs with σ < σ_min | radial pushes | halted periods | \
               periods with σ < σ_min | smallest σ_crit |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
         for o in rollouts {
-            s += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.4} |\n",
-                o.solver,
-                o.square_runs,
-                o.completed_runs,
-                o.square_halted_steps,
-                cell(o.rmse_mm, 2),
-                o.square_barrier_violations,
-                o.radial_runs,
-                o.radial_halted_steps,
-                o.radial_barrier_violations,
-                o.sigma_min_seen
-            );
+            s += &markdown_row(&rollout_cells(o));
         }
     }
     s
@@ -743,6 +711,70 @@ pub fn suite_markdown(r: &SuiteReport) -> String {
 
 fn cell(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
+}
+
+fn markdown_row(cells: &[String]) -> String {
+    format!("| {} |\n", cells.join(" | "))
+}
+
+/// The report's sections: every subset together (titled `all`), then each subset.
+fn suite_sections<'a>(
+    r: &'a SuiteReport,
+    all: &str,
+    title: impl Fn(&SubsetSummary) -> String,
+) -> Vec<(String, &'a [BackendSummary])> {
+    std::iter::once((all.to_string(), r.backends.as_slice()))
+        .chain(
+            r.by_subset
+                .iter()
+                .map(|sub| (title(sub), sub.backends.as_slice())),
+        )
+        .collect()
+}
+
+/// One row of a backend's results at one accuracy: solver, problems, unsupported, accuracy,
+/// success, claimed-but-unverified, shifted geometric mean, wins, ρ(1), median iterations
+/// (`markdown` spells the accuracy and the percentage for the docs' tables).
+fn accuracy_cells(b: &BackendSummary, a: &AccuracySummary, markdown: bool) -> [String; 10] {
+    let profile: Vec<(f64, f64)> = a.profile.iter().map(|p| (p[0], p[1])).collect();
+    let success = 100.0 * a.success_rate;
+    [
+        b.solver.clone(),
+        b.problems.to_string(),
+        b.unsupported.to_string(),
+        if markdown {
+            format!("{} ({:.0e})", a.accuracy, a.tol)
+        } else {
+            format!("{} {:.0e}", a.accuracy, a.tol)
+        },
+        if markdown {
+            format!("{success:.1} %")
+        } else {
+            format!("{success:.1}%")
+        },
+        a.claimed_unverified.to_string(),
+        cell(a.shifted_geomean_us, 1),
+        a.wins.to_string(),
+        format!("{:.2}", profile_at(&profile, 1.0)),
+        b.iterations
+            .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
+    ]
+}
+
+/// One closed-loop rollout row (the columns of both reports' rollout tables).
+fn rollout_cells(o: &RolloutSummary) -> [String; 10] {
+    [
+        o.solver.clone(),
+        o.square_runs.to_string(),
+        o.completed_runs.to_string(),
+        o.square_halted_steps.to_string(),
+        cell(o.rmse_mm, 2),
+        o.square_barrier_violations.to_string(),
+        o.radial_runs.to_string(),
+        o.radial_halted_steps.to_string(),
+        o.radial_barrier_violations.to_string(),
+        format!("{:.4}", o.sigma_min_seen),
+    ]
 }
 
 /// The human-readable report.
@@ -760,17 +792,12 @@ pub fn suite_text(r: &SuiteReport) -> String {
         r.repeats,
         r.time_shift_us
     );
-    let mut sections: Vec<(String, &Vec<BackendSummary>)> =
-        vec![("all subsets".into(), &r.backends)];
-    for sub in &r.by_subset {
-        sections.push((
-            format!(
-                "{} ({} problems, {} skipped, {} without reference)",
-                sub.subset, sub.problems, sub.skipped, sub.no_reference
-            ),
-            &sub.backends,
-        ));
-    }
+    let sections = suite_sections(r, "all subsets", |sub| {
+        format!(
+            "{} ({} problems, {} skipped, {} without reference)",
+            sub.subset, sub.problems, sub.skipped, sub.no_reference
+        )
+    });
     for (title, backends) in sections {
         s += &format!("\n{title}:\n");
         let mut t = Table::new(
@@ -790,25 +817,7 @@ pub fn suite_text(r: &SuiteReport) -> String {
         );
         for b in backends {
             for a in &b.accuracies {
-                t.row(vec![
-                    b.solver.clone(),
-                    b.problems.to_string(),
-                    b.unsupported.to_string(),
-                    format!("{} {:.0e}", a.accuracy, a.tol),
-                    format!("{:.1}%", 100.0 * a.success_rate),
-                    a.claimed_unverified.to_string(),
-                    cell(a.shifted_geomean_us, 1),
-                    a.wins.to_string(),
-                    format!(
-                        "{:.2}",
-                        profile_at(
-                            &a.profile.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
-                            1.0,
-                        )
-                    ),
-                    b.iterations
-                        .map_or_else(|| "-".into(), |i| format!("{}", i.median)),
-                ]);
+                t.row(accuracy_cells(b, a, false).to_vec());
             }
         }
         s += &t.render(2);
@@ -831,18 +840,7 @@ pub fn suite_text(r: &SuiteReport) -> String {
             &[false, true, true, true, true, true, true, true, true, true],
         );
         for o in rollouts {
-            t.row(vec![
-                o.solver.clone(),
-                o.square_runs.to_string(),
-                o.completed_runs.to_string(),
-                o.square_halted_steps.to_string(),
-                cell(o.rmse_mm, 2),
-                o.square_barrier_violations.to_string(),
-                o.radial_runs.to_string(),
-                o.radial_halted_steps.to_string(),
-                o.radial_barrier_violations.to_string(),
-                format!("{:.4}", o.sigma_min_seen),
-            ]);
+            t.row(rollout_cells(o).to_vec());
         }
         s += &t.render(2);
     }
