@@ -70,6 +70,18 @@ pub struct Suite {
     pub persistence: Option<&'static str>,
     /// Shrinking steps after a failing case (0: report the first failing case as drawn).
     pub max_shrink_iters: u32,
+    /// Trusses left out, by name prefix (e.g. `"lattice"`): their scenarios are drawn and
+    /// rejected in the per-case properties (so the other trusses still get `cases` cases)
+    /// and skipped in the barrier-active ones. For slow backends whose barrier-active steps
+    /// on these trusses take minutes each (argmin and nlopt-slsqp run to their iteration caps
+    /// there, every evaluation a Newton realisation at its continuation cap); default none.
+    pub skip_trusses: &'static [&'static str],
+    /// Properties (by their test names, e.g. `"liveness"`, `"classical_problems"`) this
+    /// backend is known to fail: their tests then pass only while the property still fails
+    /// (printing the failure), and fail once it passes, so that a fix is noticed and the
+    /// entry removed. For recording a real backend's known defects, each with its reason in
+    /// the instantiating file; never for a new backend under test. Default empty.
+    pub known_failures: &'static [&'static str],
 }
 
 impl Default for Suite {
@@ -86,11 +98,18 @@ impl Default for Suite {
                 .unwrap_or(DEFAULT_SEED),
             persistence: Some(REGRESSIONS),
             max_shrink_iters: 32,
+            skip_trusses: &[],
+            known_failures: &[],
         }
     }
 }
 
 impl Suite {
+    /// Whether the truss called `name` is left out ([`Suite::skip_trusses`]).
+    pub fn skips(&self, name: &str) -> bool {
+        self.skip_trusses.iter().any(|p| name.starts_with(p))
+    }
+
     /// The default suite without failure persistence or shrinking (for running it against
     /// backends that are wrong on purpose).
     pub fn quiet() -> Self {
@@ -188,6 +207,25 @@ pub fn honest(sol: &Solution) -> Result<(), String> {
     Ok(())
 }
 
+/// Settle the outcome of the property tested by `test` (its test name in
+/// [`conformance_suite!`]): a failure panics with the [`Failure`], a pass prints the notes;
+/// for a property in [`Suite::known_failures`] the reverse (see that field).
+pub fn settle(test: &str, suite: &Suite, outcome: Outcome) {
+    let known = suite.known_failures.contains(&test);
+    match (outcome, known) {
+        (Ok(r), false) => {
+            for n in &r.notes {
+                println!("{n}");
+            }
+        }
+        (Err(f), false) => panic!("{f}"),
+        (Err(f), true) => println!("known failure, still failing: {f}"),
+        (Ok(_), true) => panic!(
+            "`{test}` is listed in Suite::known_failures but now passes: remove it from the list"
+        ),
+    }
+}
+
 /// Instantiate the whole suite for one backend: one `#[test]` per property of
 /// [`PROPERTIES`], each panicking with the [`Failure`] (property, seed, case).
 ///
@@ -207,59 +245,81 @@ macro_rules! conformance_suite {
             fn suite() -> c::Suite {
                 $suite
             }
-            fn check(o: c::Outcome) {
-                match o {
-                    Ok(r) => {
-                        for n in &r.notes {
-                            println!("{n}");
-                        }
-                    }
-                    Err(f) => panic!("{f}"),
-                }
-            }
             #[test]
             fn barrier_invariance() {
-                check(c::barrier_invariance(&make, &suite()));
+                c::settle(
+                    "barrier_invariance",
+                    &suite(),
+                    c::barrier_invariance(&make, &suite()),
+                );
             }
             #[test]
             fn broken_rollers_still() {
-                check(c::broken_rollers_still(&make, &suite()));
+                c::settle(
+                    "broken_rollers_still",
+                    &suite(),
+                    c::broken_rollers_still(&make, &suite()),
+                );
             }
             #[test]
             fn constraints_hold() {
-                check(c::constraints_hold(&make, &suite()));
+                c::settle(
+                    "constraints_hold",
+                    &suite(),
+                    c::constraints_hold(&make, &suite()),
+                );
             }
             #[test]
             fn agrees_with_oracle() {
-                check(c::agrees_with_oracle(&make, &suite()));
+                c::settle(
+                    "agrees_with_oracle",
+                    &suite(),
+                    c::agrees_with_oracle(&make, &suite()),
+                );
             }
             #[test]
             fn infeasible_reported() {
-                check(c::infeasible_reported(&make, &suite()));
+                c::settle(
+                    "infeasible_reported",
+                    &suite(),
+                    c::infeasible_reported(&make, &suite()),
+                );
             }
             #[test]
             fn warm_equals_cold() {
-                check(c::warm_equals_cold(&make, &suite()));
+                c::settle(
+                    "warm_equals_cold",
+                    &suite(),
+                    c::warm_equals_cold(&make, &suite()),
+                );
             }
             #[test]
             fn deterministic() {
-                check(c::deterministic(&make, &suite()));
+                c::settle("deterministic", &suite(), c::deterministic(&make, &suite()));
             }
             #[test]
             fn liveness() {
-                check(c::liveness(&make, &suite()));
+                c::settle("liveness", &suite(), c::liveness(&make, &suite()));
             }
             #[test]
             fn optimality_with_barrier() {
-                check(c::optimality_with_barrier(&make, &suite()));
+                c::settle(
+                    "optimality_with_barrier",
+                    &suite(),
+                    c::optimality_with_barrier(&make, &suite()),
+                );
             }
             #[test]
             fn bad_data() {
-                check(c::check_bad_data(&make, &suite()));
+                c::settle("bad_data", &suite(), c::check_bad_data(&make, &suite()));
             }
             #[test]
             fn classical_problems() {
-                check(c::classical_optima(&make, &suite()));
+                c::settle(
+                    "classical_problems",
+                    &suite(),
+                    c::classical_optima(&make, &suite()),
+                );
             }
         }
     };

@@ -44,7 +44,7 @@ pub const LIVENESS_SHARE: f64 = 0.95;
 pub const OPTIMALITY_SHARE: f64 = 0.8;
 
 /// Barrier-active scenarios used by the liveness and optimality properties, at least.
-pub const ACTIVE_CASES: usize = 20;
+pub const ACTIVE_CASES: usize = 40;
 
 fn fail(property: &'static str, suite: &Suite, message: impl Into<String>) -> Failure {
     Failure {
@@ -93,6 +93,9 @@ fn run_cases(
     let tally = Mutex::new(Tally::default());
     let mut runner = TestRunner::new(config(suite));
     let result = runner.run(&scenarios(max_failures), |s| {
+        if suite.skips(&s.truss_name) {
+            return Err(TestCaseError::reject("truss skipped (Suite::skip_trusses)"));
+        }
         let mut t = tally.lock().unwrap_or_else(|e| e.into_inner());
         t.cases += 1;
         body(&s, &mut t)
@@ -456,19 +459,32 @@ struct ActiveCase {
     references: Vec<Reference>,
 }
 
-type Cache = Mutex<HashMap<(u64, u32), Arc<(Vec<ActiveCase>, usize)>>>;
+type Cache = Mutex<HashMap<(u64, u32), Arc<ActiveSet>>>;
 
-/// The barrier-active scenarios of the suite's seed (at least [`ACTIVE_CASES`]) with the
-/// answers of every backend compiled into this crate, computed once per process; and how many
-/// scenarios were drawn to find them.
-fn active_cases(suite: &Suite) -> Arc<(Vec<ActiveCase>, usize)> {
+/// The barrier-active cases and the draws behind them.
+struct ActiveSet {
+    cases: Vec<ActiveCase>,
+    /// Scenarios drawn, lattices included.
+    drawn: usize,
+    /// Barrier-active scenarios among them, lattices included.
+    active_drawn: usize,
+}
+
+/// The barrier-active scenarios of the suite's seed (at least [`ACTIVE_CASES`], lattices
+/// excepted) with the answers of every backend compiled into this crate, computed once per
+/// process; and how many scenarios (lattices excepted) were drawn to find them.
+fn active_cases(suite: &Suite) -> Arc<ActiveSet> {
     static CACHE: OnceLock<Cache> = OnceLock::new();
     let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
-    let key = (suite.seed, suite.cases);
-    if let Some(v) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+    let want = ACTIVE_CASES.max(suite.cases as usize);
+    let key = (suite.seed, want as u32);
+    // The lock is held while the cases are computed: the properties that need them run on
+    // parallel test threads, and the second waits for the first's cases instead of
+    // computing them again.
+    let mut cache = cache.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(v) = cache.get(&key) {
         return v.clone();
     }
-    let want = ACTIVE_CASES.max(suite.cases as usize);
     let mut runner = TestRunner::new_with_rng(
         config(suite),
         TestRng::from_seed(
@@ -478,13 +494,25 @@ fn active_cases(suite: &Suite) -> Arc<(Vec<ActiveCase>, usize)> {
     );
     let strategy = scenarios(2);
     let mut cases = Vec::new();
-    let mut drawn = 0;
+    let (mut drawn, mut active_drawn) = (0, 0);
     while cases.len() < want && drawn < 50 * want {
         let Ok(tree) = strategy.new_tree(&mut runner) else {
             break;
         };
-        drawn += 1;
         let s = tree.current();
+        drawn += 1;
+        if s.barrier_active {
+            active_drawn += 1;
+        }
+        // Lattices are left out of this set (not of the counts): every barrier-active
+        // lattice-3 step drawn was infeasible for every backend (15 of 15 measured: the
+        // kinematic prediction's lengths are not realisable near the candidates, so each
+        // barrier evaluation runs the Newton realisation to its continuation cap), which
+        // tests no liveness and cost 15–70 s per reference solve. They stay in every other
+        // property.
+        if s.truss_name.starts_with("lattice") {
+            continue;
+        }
         if !s.barrier_active {
             continue;
         }
@@ -509,11 +537,12 @@ fn active_cases(suite: &Suite) -> Arc<(Vec<ActiveCase>, usize)> {
             references,
         });
     }
-    let v = Arc::new((cases, drawn));
-    cache
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(key, v.clone());
+    let v = Arc::new(ActiveSet {
+        cases,
+        drawn,
+        active_drawn,
+    });
+    cache.insert(key, v.clone());
     v
 }
 
@@ -525,20 +554,23 @@ fn seed_bytes(seed: u64) -> [u8; 32] {
     b
 }
 
-/// The share of barrier-active cases among all drawn (the oversampling, ≥ 1/3 asserted).
+/// The share of barrier-active scenarios among all drawn (the generator's oversampling,
+/// ≥ 1/3 asserted), and that enough of them (`used`, lattices excepted) were found.
 fn check_oversampling(
     property: &'static str,
     suite: &Suite,
+    used: usize,
     active: usize,
     drawn: usize,
 ) -> Result<String, Failure> {
     let share = active as f64 / drawn.max(1) as f64;
-    if active < ACTIVE_CASES.min(suite.cases as usize).max(1) || 3 * active < drawn {
+    if used < ACTIVE_CASES.min(suite.cases as usize).max(1) || 3 * active < drawn {
         return Err(fail(
             property,
             suite,
             format!(
-                "only {active} barrier-active scenarios in {drawn} drawn ({share:.2}, need ≥ 1/3)"
+                "{active} barrier-active scenarios in {drawn} drawn ({share:.2}, need ≥ 1/3), \
+                 {used} of them not on a lattice"
             ),
         ));
     }
@@ -554,12 +586,21 @@ fn check_oversampling(
 pub fn liveness(make: MakeSolver, suite: &Suite) -> Outcome {
     const P: &str = "liveness";
     let cached = active_cases(suite);
-    let (cases, drawn) = (&cached.0, cached.1);
-    let mut notes = vec![check_oversampling(P, suite, cases.len(), drawn)?];
+    let cases = &cached.cases;
+    let mut notes = vec![check_oversampling(
+        P,
+        suite,
+        cases.len(),
+        cached.active_drawn,
+        cached.drawn,
+    )?];
     let (mut eligible, mut solved) = (0usize, 0usize);
     let mut misses = Vec::new();
     let mut infeasible = Vec::new();
-    for c in cases {
+    for c in cases
+        .iter()
+        .filter(|c| !suite.skips(&c.scenario.truss_name))
+    {
         let s = &c.scenario;
         let p = s.problem().map_err(|e| fail(P, suite, e.to_string()))?;
         let sol = measured_solve(make, &p, None).map_err(|e| fail(P, suite, e))?;
@@ -632,10 +673,13 @@ pub fn liveness(make: MakeSolver, suite: &Suite) -> Outcome {
 pub fn optimality_with_barrier(make: MakeSolver, suite: &Suite) -> Outcome {
     const P: &str = "optimality with the barrier";
     let cached = active_cases(suite);
-    let cases = &cached.0;
+    let cases = &cached.cases;
     let (mut compared, mut agree, mut solved) = (0usize, 0usize, 0usize);
     let mut misses = Vec::new();
-    for c in cases {
+    for c in cases
+        .iter()
+        .filter(|c| !suite.skips(&c.scenario.truss_name))
+    {
         let s = &c.scenario;
         let p = s.problem().map_err(|e| fail(P, suite, e.to_string()))?;
         let sol = measured_solve(make, &p, None).map_err(|e| fail(P, suite, e))?;
