@@ -310,6 +310,8 @@ impl TrussBuilder {
             roller_pinv: DMatrix::zeros(0, 0),
             fixed_matrix,
             limits: self.limits,
+            spectrum_method: crate::SpectrumMethod::default(),
+            pattern_cache: Default::default(),
         }
     }
 }

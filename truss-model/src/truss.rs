@@ -90,6 +90,8 @@ pub struct Truss {
     pub(crate) roller_pinv: DMatrix<f64>,
     pub(crate) fixed_matrix: DMatrix<f64>,
     pub(crate) limits: PhysicalLimits,
+    pub(crate) spectrum_method: crate::SpectrumMethod,
+    pub(crate) pattern_cache: crate::sparse::PatternCache,
 }
 
 impl Truss {
@@ -160,6 +162,21 @@ impl Truss {
     /// Physical limits.
     pub fn limits(&self) -> &PhysicalLimits {
         &self.limits
+    }
+    /// How [`crate::RigiditySpectrum::new`] computes the spectrum of this truss (default
+    /// [`crate::SpectrumMethod::Auto`]: dense below [`crate::SPARSE_MIN_COORDS`] coordinates).
+    pub fn spectrum_method(&self) -> crate::SpectrumMethod {
+        self.spectrum_method
+    }
+    /// Choose how the rigidity spectrum of this truss is computed (every caller of
+    /// [`crate::RigiditySpectrum::new`], the barrier included, follows it).
+    pub fn set_spectrum_method(&mut self, method: crate::SpectrumMethod) {
+        self.spectrum_method = method;
+    }
+    /// This truss with the given spectrum method ([`Self::set_spectrum_method`]).
+    pub fn with_spectrum_method(mut self, method: crate::SpectrumMethod) -> Self {
+        self.spectrum_method = method;
+        self
     }
     /// Tube perimeter of triangle `t` (m): constant by construction.
     pub fn perimeter(&self, t: usize) -> f64 {
