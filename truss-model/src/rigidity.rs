@@ -35,6 +35,9 @@ pub struct SpectrumOptions<'a> {
     pub cluster_tol: f64,
     /// A spectrum at a nearby pose whose vectors start the sparse iteration.
     pub warm_start: Option<&'a RigiditySpectrum>,
+    /// The sparse method returns at least this many values (when the truss has them), even
+    /// past the cluster: the barrier asks for as many as it has rows. Default 0.
+    pub min_count: usize,
 }
 
 impl Default for SpectrumOptions<'_> {
@@ -43,6 +46,7 @@ impl Default for SpectrumOptions<'_> {
             method: None,
             cluster_tol: SPARSE_CLUSTER_TOL,
             warm_start: None,
+            min_count: 0,
         }
     }
 }
@@ -75,7 +79,11 @@ impl RigiditySpectrum {
     }
 
     /// Compute the spectrum of R(x) with explicit options.
-    pub fn with_options(truss: &Truss, x: &DVector<f64>, options: &SpectrumOptions) -> Result<Self> {
+    pub fn with_options(
+        truss: &Truss,
+        x: &DVector<f64>,
+        options: &SpectrumOptions,
+    ) -> Result<Self> {
         match Self::try_sparse(truss, x, options)? {
             Some(s) => Ok(s),
             None => {
@@ -114,7 +122,7 @@ impl RigiditySpectrum {
         };
         let warm = options.warm_start.map(|w| w.v.as_slice());
         Ok(
-            crate::sparse::sparse_triplets(truss, x, tol, warm)?.map(|t| Self {
+            crate::sparse::sparse_triplets(truss, x, tol, options.min_count, warm)?.map(|t| Self {
                 sigma: DVector::from_vec(t.sigma),
                 u: t.u,
                 v: t.v,

@@ -25,7 +25,8 @@
 //!    doubles. A repeated σ_crit (multiplicity 2 on testbed-2d and 5 on the octahedron at their
 //!    nominal poses) therefore always comes out whole.
 //! 4. **Convergence.** Iteration stops when every returned pair has residual
-//!    ‖Rᵀu_j − σ_j v_j‖ ≤ [`RESIDUAL_TOL`] (and R v_j = σ_j u_j holds by construction). The first
+//!    ‖Rᵀu_j − σ_j v_j‖ ≤ [`RESIDUAL_TOL`]·max(1, √(D·N/36)) (and R v_j = σ_j u_j holds by
+//!    construction), or ≤ [`STAGNATION_TOL`] after half of [`MAX_ITERATIONS`]. The first
 //!    value outside the cluster is always converged and returned too, so the cluster is known to
 //!    end there.
 //! 5. **Warm start.** Passing the spectrum at a nearby pose (the barrier evaluates x⁺ near
@@ -48,10 +49,15 @@ use crate::{ModelError, Result, Truss};
 
 /// Largest residual ‖Rᵀu_j − σ_j v_j‖ accepted for a returned singular pair (R's entries are
 /// unit-vector components, so this is relative to ‖R‖ = O(1)).
+/// Scaled by √(D·N/36) on trusses with more than 36 coordinates.
 pub const RESIDUAL_TOL: f64 = 1e-12;
 
+/// Residual accepted after half of [`MAX_ITERATIONS`] (the iteration has stagnated at its
+/// rounding floor above the strict tolerance).
+pub const STAGNATION_TOL: f64 = 1e-9;
+
 /// Iterations of the block method before giving up (and falling back to the dense SVD).
-pub const MAX_ITERATIONS: usize = 300;
+pub const MAX_ITERATIONS: usize = 200;
 
 /// Trusses with at least this many coordinates (D·N) use the sparse spectrum under
 /// [`SpectrumMethod::Auto`]; smaller ones use the dense SVD, which is faster there. Measured
@@ -401,6 +407,7 @@ pub(crate) fn sparse_triplets(
     truss: &Truss,
     x: &DVector<f64>,
     cluster_tol: f64,
+    min_count: usize,
     warm: Option<&[DVector<f64>]>,
 ) -> Result<Option<SparseTriplets>> {
     let units = unit_edge_vectors(truss, x)?;
@@ -421,7 +428,8 @@ pub(crate) fn sparse_triplets(
     };
     let complement = n - modes;
     let warm_cols = warm.map_or(0, |w| w.iter().filter(|v| v.len() == n).count());
-    let mut b = (warm_cols + 3).max(6).min(complement);
+    let min_count = min_count.min(complement);
+    let mut b = (warm_cols + 3).max(min_count + 3).max(6).min(complement);
     let mut v = DMatrix::zeros(n, b);
     let mut filled = 0;
     if let Some(w) = warm {
@@ -433,7 +441,16 @@ pub(crate) fn sparse_triplets(
     fill_start(&mut v, filled);
     let mut rw = DMatrix::zeros(m, b);
     let mut resid = vec![0.0; n];
-    for _ in 0..MAX_ITERATIONS {
+    // The attainable residual grows with the size (rounding in n-term sums): scale the
+    // tolerance by √(n/36) past 36 coordinates; after half the iteration budget accept the
+    // looser [`STAGNATION_TOL`].
+    let strict = RESIDUAL_TOL * (n as f64 / 36.0).sqrt().max(1.0);
+    for iteration in 0..MAX_ITERATIONS {
+        let tol = if iteration < MAX_ITERATIONS / 2 {
+            strict
+        } else {
+            STAGNATION_TOL
+        };
         // One step of inverse iteration on the deflated K.
         deflate(&q, &mut v);
         llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(
@@ -451,26 +468,36 @@ pub(crate) fn sparse_triplets(
             rw = DMatrix::zeros(m, b);
         }
         for j in 0..b {
-            apply_r(truss, &units, v.column(j).as_slice(), rw.column_mut(j).as_mut_slice());
+            apply_r(
+                truss,
+                &units,
+                v.column(j).as_slice(),
+                rw.column_mut(j).as_mut_slice(),
+            );
         }
-        // faer's thin SVD (nalgebra's leaves ≈1e-9 residuals in the small-σ vectors here).
-        let rw_ref = faer::MatRef::from_column_major_slice(rw.as_slice(), m, b);
-        let Ok(svd) = rw_ref.thin_svd() else {
+        // Thin SVD of R W through its QR factor: R W = Q_r T, T = U_t Σ V_sᵀ (b×b, faer's SVD;
+        // nalgebra's leaves ≈1e-9 residuals in the small-σ vectors here).
+        let qr = rw.clone().qr();
+        let (q_r, t_r) = (qr.q(), qr.r());
+        let t_ref = faer::MatRef::from_column_major_slice(t_r.as_slice(), b, b);
+        let Ok(svd) = t_ref.svd() else {
             return Ok(None);
         };
-        let (us, sv, vsv) = (svd.U(), svd.S().column_vector(), svd.V());
+        let (ut, sv, vsv) = (svd.U(), svd.S().column_vector(), svd.V());
         // faer sorts descending; reverse into ascending order.
         let sigma: Vec<f64> = (0..b).map(|j| sv[b - 1 - j]).collect();
         let vs = DMatrix::from_fn(b, b, |i, j| vsv[(i, b - 1 - j)]);
-        let u = DMatrix::from_fn(m, b, |i, j| us[(i, b - 1 - j)]);
+        let ut = DMatrix::from_fn(b, b, |i, j| ut[(i, b - 1 - j)]);
+        let u = q_r * ut;
         v = &v * vs;
         let s0 = sigma[0];
         let width = cluster_tol * s0.max(1.0);
         let cluster = sigma.iter().take_while(|&&s| s - s0 <= width).count();
-        let need = cluster + 1;
+        let need = (cluster + 1).max(min_count);
         if need >= b {
             if b == complement {
-                // Every non-structural value is in the cluster: nothing is left out.
+                // The block is the whole complement of the rigid motions: Rayleigh–Ritz is
+                // exact, and every non-structural value is returned.
                 return Ok(Some(collect(&sigma, &u, &v, b)));
             }
             let grown = (2 * b).min(complement);
@@ -488,7 +515,7 @@ pub(crate) fn sparse_triplets(
                 .zip(v.column(j).iter())
                 .map(|(a, c)| (a - sigma[j] * c).powi(2))
                 .sum();
-            r2.sqrt() <= RESIDUAL_TOL
+            r2.sqrt() <= tol
         });
         if converged {
             return Ok(Some(collect(&sigma, &u, &v, need)));

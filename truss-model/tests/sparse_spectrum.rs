@@ -68,8 +68,7 @@ fn group_gradients(
     let mut j = 0;
     while j < k {
         let mut end = j + 1;
-        while end < s.sigma.len() && s.sigma[end] - s.sigma[j] <= GROUP_TOL * s.sigma[j].max(1.0)
-        {
+        while end < s.sigma.len() && s.sigma[end] - s.sigma[j] <= GROUP_TOL * s.sigma[j].max(1.0) {
             end += 1;
         }
         let mut g = DVector::zeros(truss.num_coords());
@@ -86,38 +85,134 @@ fn relative(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)
 }
 
+/// An independent dense reference: faer's thin SVD of R(x) (the non-structural values
+/// ascending with their vectors). nalgebra's SVD, the dense method, is itself only accurate to
+/// ≈1e-7 relative in the smallest values of the larger strips at some poses (measured:
+/// strip-31, σ_crit 0.0282004501 against 0.0282004447 from faer, from eig(RᵀR) and from the
+/// sparse method), so it is the reference only where `Auto` uses it.
+struct Reference {
+    sigma: Vec<f64>,
+    u: Vec<DVector<f64>>,
+    v: Vec<DVector<f64>>,
+}
+
+fn reference(truss: &Truss, x: &DVector<f64>) -> Reference {
+    let r = truss.rigidity_matrix(x).expect("R");
+    let (m, n) = (r.nrows(), r.ncols());
+    let svd = faer::MatRef::from_column_major_slice(r.as_slice(), m, n)
+        .thin_svd()
+        .expect("faer svd");
+    let k = m.min(n);
+    let skip = truss.num_rigid_modes().saturating_sub(n - k);
+    // faer sorts descending.
+    let idx: Vec<usize> = (0..k).rev().skip(skip).collect();
+    Reference {
+        sigma: idx.iter().map(|&j| svd.S().column_vector()[j]).collect(),
+        u: idx
+            .iter()
+            .map(|&j| DVector::from_fn(m, |i, _| svd.U()[(i, j)]))
+            .collect(),
+        v: idx
+            .iter()
+            .map(|&j| DVector::from_fn(n, |i, _| svd.V()[(i, j)]))
+            .collect(),
+    }
+}
+
+impl Reference {
+    fn cluster(&self, tol: f64) -> usize {
+        let s0 = self.sigma[0];
+        self.sigma
+            .iter()
+            .take_while(|&&s| s - s0 <= tol * s0.max(1.0))
+            .count()
+    }
+    /// Σ_{j in group} u_jᵀ Ṙ[e_k] v_j for every coordinate k.
+    fn group_gradient(
+        &self,
+        truss: &Truss,
+        x: &DVector<f64>,
+        j: usize,
+        size: usize,
+    ) -> DVector<f64> {
+        let n = truss.num_coords();
+        DVector::from_fn(n, |k, _| {
+            let rdot = truss.rigidity_matrix_derivative(x, &unit(n, k)).expect("Ṙ");
+            (j..j + size)
+                .map(|i| self.u[i].dot(&(&rdot * &self.v[i])))
+                .sum()
+        })
+    }
+    fn directional_derivative(&self, truss: &Truss, x: &DVector<f64>, dir: &DVector<f64>) -> f64 {
+        let k = self.cluster(CLUSTER_TOL);
+        let rdot = truss.rigidity_matrix_derivative(x, dir).expect("Ṙ");
+        let m = nalgebra::DMatrix::from_fn(k, k, |a, b| self.u[a].dot(&(&rdot * &self.v[b])));
+        let sym = (&m + m.transpose()) * 0.5;
+        nalgebra::SymmetricEigen::new(sym).eigenvalues.min()
+    }
+}
+
 /// The full comparison at one pose.
 fn compare(truss: &Truss, x: &DVector<f64>, seed: u64) -> Result<(), TestCaseError> {
-    let dense = spectrum(truss, x, SpectrumMethod::Dense);
+    let reference = reference(truss, x);
     let sparse = spectrum(truss, x, SpectrumMethod::Sparse);
-    prop_assert_eq!(dense.method(), SpectrumMethod::Dense);
     prop_assert_eq!(sparse.method(), SpectrumMethod::Sparse, "{}", truss.name());
     let name = truss.name();
     prop_assert!(
-        relative(sparse.sigma_crit(), dense.sigma_crit()) <= REL,
-        "{name}: σ_crit sparse {} dense {}",
+        relative(sparse.sigma_crit(), reference.sigma[0]) <= REL,
+        "{name}: σ_crit sparse {} reference {}",
         sparse.sigma_crit(),
-        dense.sigma_crit()
+        reference.sigma[0]
     );
+    if truss.num_coords() < truss_model::SPARSE_MIN_COORDS {
+        // Where Auto picks the dense method, the two methods agree with each other.
+        let dense = spectrum(truss, x, SpectrumMethod::Dense);
+        prop_assert_eq!(dense.method(), SpectrumMethod::Dense);
+        prop_assert!(
+            relative(sparse.sigma_crit(), dense.sigma_crit()) <= REL,
+            "{name}: σ_crit sparse {} dense {}",
+            sparse.sigma_crit(),
+            dense.sigma_crit()
+        );
+        prop_assert_eq!(sparse.cluster(1e-3), dense.cluster(1e-3));
+        let gd = group_gradients(truss, &dense, 1e-3);
+        let gs = group_gradients(truss, &sparse, 1e-3);
+        for ((_, _, a), (_, _, b)) in gd.iter().zip(&gs) {
+            prop_assert!(
+                (a - b).norm() <= REL * a.norm().max(1.0),
+                "{name}: dense gradient"
+            );
+        }
+    }
     for tol in [CLUSTER_TOL, 1e-3] {
         prop_assert!(sparse.is_complete_for(tol));
-        prop_assert_eq!(sparse.cluster(tol), dense.cluster(tol), "{} tol {}", name, tol);
+        prop_assert_eq!(
+            sparse.cluster(tol),
+            reference.cluster(tol),
+            "{} tol {}",
+            name,
+            tol
+        );
         for j in 0..sparse.cluster(tol) {
-            prop_assert!(relative(sparse.sigma[j], dense.sigma[j]) <= REL, "{name} σ_{j}");
+            prop_assert!(
+                relative(sparse.sigma[j], reference.sigma[j]) <= REL,
+                "{name} σ_{j}"
+            );
         }
     }
     // The first value past the cluster is returned and converged too.
-    let k = dense.cluster(1e-3);
-    if k < dense.sigma.len() {
+    let k = reference.cluster(1e-3);
+    if k < reference.sigma.len() {
         prop_assert!(sparse.sigma.len() > k);
-        prop_assert!(relative(sparse.sigma[k], dense.sigma[k]) <= REL, "{name} guard σ_{k}");
+        prop_assert!(
+            relative(sparse.sigma[k], reference.sigma[k]) <= REL,
+            "{name} guard σ_{k}"
+        );
     }
-    let gd = group_gradients(truss, &dense, 1e-3);
     let gs = group_gradients(truss, &sparse, 1e-3);
-    prop_assert_eq!(gd.len(), gs.len(), "{} groups", name);
-    for ((j, size, a), (j2, size2, b)) in gd.iter().zip(&gs) {
-        prop_assert_eq!((j, size), (j2, size2));
-        let err = (a - b).norm();
+    for (j, size, b) in &gs {
+        let a = reference.group_gradient(truss, x, *j, *size);
+        let err = (&a - b).norm();
         prop_assert!(
             err <= REL * a.norm().max(1.0),
             "{name}: gradient of group σ_{j}..+{size}: |Δ| = {err:e}, |g| = {}",
@@ -127,9 +222,7 @@ fn compare(truss: &Truss, x: &DVector<f64>, seed: u64) -> Result<(), TestCaseErr
     let mut rng = seeded(seed);
     for _ in 0..3 {
         let dir = random_unit(truss.num_coords(), &mut rng);
-        let dd = dense
-            .directional_derivative(truss, &dir, CLUSTER_TOL)
-            .expect("dense derivative");
+        let dd = reference.directional_derivative(truss, x, &dir);
         let ds = sparse
             .directional_derivative(truss, &dir, CLUSTER_TOL)
             .expect("sparse derivative");
@@ -148,7 +241,11 @@ fn sparse_matches_dense_at_nominal_poses() {
     for truss in trusses() {
         compare(&truss, truss.nominal_pose(), 1).expect("nominal pose");
     }
-    let s = spectrum(&testbed_2d(), testbed_2d().nominal_pose(), SpectrumMethod::Sparse);
+    let s = spectrum(
+        &testbed_2d(),
+        testbed_2d().nominal_pose(),
+        SpectrumMethod::Sparse,
+    );
     assert_eq!(s.cluster(CLUSTER_TOL), 2);
     let o = octahedron_3d();
     let s = spectrum(&o, o.nominal_pose(), SpectrumMethod::Sparse);
@@ -205,7 +302,11 @@ fn warm_start_gives_the_cold_result() {
         )
         .expect("warm");
         assert_eq!(warm.method(), SpectrumMethod::Sparse);
-        assert!(relative(warm.sigma_crit(), cold.sigma_crit()) <= REL, "{}", truss.name());
+        assert!(
+            relative(warm.sigma_crit(), cold.sigma_crit()) <= REL,
+            "{}",
+            truss.name()
+        );
         assert_eq!(warm.cluster(1e-3), cold.cluster(1e-3), "{}", truss.name());
     }
 }
@@ -232,7 +333,9 @@ fn sparse_gradient_matches_finite_differences() {
         let g = s.gradient(truss);
         let sigma = |y: &DVector<f64>| spectrum(truss, y, SpectrumMethod::Sparse).sigma_crit();
         let tol = 1e-9 + H * H * 64.0 / (gap * gap);
-        let coords: Vec<usize> = (0..truss.num_coords()).step_by(1 + truss.num_coords() / 12).collect();
+        let coords: Vec<usize> = (0..truss.num_coords())
+            .step_by(1 + truss.num_coords() / 12)
+            .collect();
         for k in coords {
             let fd = central_difference_scalar(sigma, &x, &unit(truss.num_coords(), k), H);
             assert!(
@@ -250,23 +353,31 @@ fn sparse_gradient_matches_finite_differences() {
 fn method_selection() {
     let small = testbed_2d();
     assert_eq!(
-        RigiditySpectrum::new(&small, small.nominal_pose()).expect("s").method(),
+        RigiditySpectrum::new(&small, small.nominal_pose())
+            .expect("s")
+            .method(),
         SpectrumMethod::Dense
     );
     let forced = testbed_2d().with_spectrum_method(SpectrumMethod::Sparse);
     assert_eq!(
-        RigiditySpectrum::new(&forced, forced.nominal_pose()).expect("s").method(),
+        RigiditySpectrum::new(&forced, forced.nominal_pose())
+            .expect("s")
+            .method(),
         SpectrumMethod::Sparse
     );
     let big = generators::strip(101).expect("strip(101)");
     assert!(big.num_coords() >= truss_model::SPARSE_MIN_COORDS);
     assert_eq!(
-        RigiditySpectrum::new(&big, big.nominal_pose()).expect("s").method(),
+        RigiditySpectrum::new(&big, big.nominal_pose())
+            .expect("s")
+            .method(),
         SpectrumMethod::Sparse
     );
     let dense = big.clone().with_spectrum_method(SpectrumMethod::Dense);
     assert_eq!(
-        RigiditySpectrum::new(&dense, dense.nominal_pose()).expect("s").method(),
+        RigiditySpectrum::new(&dense, dense.nominal_pose())
+            .expect("s")
+            .method(),
         SpectrumMethod::Dense
     );
     assert!("bogus".parse::<SpectrumMethod>().is_err());

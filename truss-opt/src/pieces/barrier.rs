@@ -15,7 +15,7 @@
 //! exact plant does, so the guarantee then holds on the plant and not only in the model.
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
-use truss_model::RigiditySpectrum;
+use truss_model::{RigiditySpectrum, SpectrumMethod, SpectrumOptions};
 
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
@@ -162,14 +162,42 @@ impl Barrier {
         }
     }
 
-    /// h(x⁺) for a candidate ẋ, by a fresh SVD.
+    /// h(x⁺) for a candidate ẋ, by a fresh spectrum: the dense singular values alone on small
+    /// trusses, the sparse spectrum warm-started from x_k's on large ones
+    /// ([`truss_model::SpectrumMethod`]).
     pub fn h_next(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<f64> {
         let xp = self.predict(ctx, xdot)?;
-        Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min)
+        let method = ctx.truss.spectrum_method().resolve(ctx.truss.num_coords());
+        if method == SpectrumMethod::Dense {
+            return Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min);
+        }
+        Ok(self.spectrum_at(ctx, &xp)?.sigma_crit() - self.sigma_min)
+    }
+
+    /// The spectrum at a predicted pose, complete for this barrier's cluster width and
+    /// warm-started from the spectrum at x_k (the sparse method; the dense one ignores both).
+    fn spectrum_at(&self, ctx: &StepContext, xp: &DVector<f64>) -> Result<RigiditySpectrum> {
+        let rows = ctx
+            .spectrum
+            .as_ref()
+            .filter(|s| s.is_complete_for(self.cluster_tol))
+            .map_or(0, |s| s.cluster(self.cluster_tol));
+        let options = SpectrumOptions {
+            method: None,
+            cluster_tol: self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL),
+            warm_start: ctx.spectrum.as_ref(),
+            min_count: rows,
+        };
+        Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
-        Ok(ctx.spectrum()?.cluster(self.cluster_tol))
+        let spectrum = ctx.spectrum()?;
+        if spectrum.is_complete_for(self.cluster_tol) {
+            return Ok(spectrum.cluster(self.cluster_tol));
+        }
+        // A sparse spectrum computed for a narrower width than this barrier's: recompute.
+        Ok(self.spectrum_at(ctx, &ctx.x)?.cluster(self.cluster_tol))
     }
 }
 
@@ -224,7 +252,7 @@ impl ConstraintSet for Barrier {
         let xdot = z.rows(vars.xdot.start, n).into_owned();
         let k = g.len();
         let predicted = self.predict(ctx, &xdot).and_then(|xp| {
-            let s = RigiditySpectrum::new(ctx.truss, &xp)?;
+            let s = self.spectrum_at(ctx, &xp)?;
             Ok((xp, s))
         });
         let (xp, spectrum) = match predicted {
