@@ -41,8 +41,8 @@
 use std::sync::{Arc, OnceLock};
 
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::sparse::linalg::solvers::{Llt, Lu, SymbolicLlt, SymbolicLu};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMatRef, Triplet};
 use nalgebra::{DMatrix, DVector};
 
 use crate::{ModelError, Result, Truss};
@@ -131,7 +131,10 @@ impl std::str::FromStr for SpectrumMethod {
 /// The per-truss cache of the sparsity pattern of RᵀR and its symbolic Cholesky analysis,
 /// built on first use. Ignored by `PartialEq` (it is a function of the topology).
 #[derive(Clone, Default)]
-pub(crate) struct PatternCache(OnceLock<Option<Arc<NormalPattern>>>);
+pub(crate) struct PatternCache(
+    OnceLock<Option<Arc<NormalPattern>>>,
+    OnceLock<Option<SymbolicLu<usize>>>,
+);
 
 impl std::fmt::Debug for PatternCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -529,5 +532,82 @@ fn collect(sigma: &[f64], u: &DMatrix<f64>, v: &DMatrix<f64>, count: usize) -> S
         sigma: sigma[..count].to_vec(),
         u: (0..count).map(|j| u.column(j).into_owned()).collect(),
         v: (0..count).map(|j| v.column(j).into_owned()).collect(),
+    }
+}
+
+/// [R(x); A_fixed] as a sparse square matrix (None when it is not square: over-braced or
+/// flexible topologies keep the dense least-squares path).
+fn constraint_matrix_sparse(
+    truss: &Truss,
+    x: &DVector<f64>,
+) -> Result<Option<SparseColMat<usize, f64>>> {
+    let (m, n, dim) = (truss.num_edges(), truss.num_coords(), truss.dim());
+    if m + truss.fixed().len() != n {
+        return Ok(None);
+    }
+    let units = unit_edge_vectors(truss, x)?;
+    let mut triplets = Vec::with_capacity(2 * dim * m + truss.fixed().len());
+    for (e, edge) in truss.edges().iter().enumerate() {
+        for k in 0..dim {
+            triplets.push(Triplet::new(e, dim * edge.a + k, units[dim * e + k]));
+            triplets.push(Triplet::new(e, dim * edge.b + k, -units[dim * e + k]));
+        }
+    }
+    for (r, f) in truss.fixed().iter().enumerate() {
+        triplets.push(Triplet::new(m + r, truss.coord(f.vertex, f.axis), 1.0));
+    }
+    Ok(SparseColMat::try_new_from_triplets(n, n, &triplets).ok())
+}
+
+/// The sparse LU of [R(x); A_fixed], its symbolic analysis cached in the truss (the pattern
+/// depends on the topology only). `Ok(None)`: not square, or singular at x.
+pub(crate) fn constraint_lu(truss: &Truss, x: &DVector<f64>) -> Result<Option<Lu<usize, f64>>> {
+    let Some(k) = constraint_matrix_sparse(truss, x)? else {
+        return Ok(None);
+    };
+    let symbolic = truss
+        .pattern_cache
+        .1
+        .get_or_init(|| SymbolicLu::try_new(k.symbolic()).ok());
+    let Some(symbolic) = symbolic.clone() else {
+        return Ok(None);
+    };
+    Ok(Lu::try_new_with_symbolic(symbolic, k.as_ref()).ok())
+}
+
+impl Truss {
+    /// Solve [R(x); A_fixed] y = b (`transpose`: its transpose) with a sparse LU, for each
+    /// column of `b` in place. `Ok(false)` when the sparse path does not apply (the matrix is
+    /// not square, or it is singular at x); `b` is then unchanged.
+    pub fn solve_constraint_sparse(
+        &self,
+        x: &DVector<f64>,
+        b: &mut DMatrix<f64>,
+        transpose: bool,
+    ) -> Result<bool> {
+        let n = self.num_coords();
+        if b.nrows() != n {
+            return Err(ModelError::SizeMismatch {
+                what: "right-hand side".into(),
+                expected: n,
+                got: b.nrows(),
+            });
+        }
+        let Some(lu) = constraint_lu(self, x)? else {
+            return Ok(false);
+        };
+        let cols = b.ncols();
+        let mut work = b.clone();
+        let view = faer::MatMut::from_column_major_slice_mut(work.as_mut_slice(), n, cols);
+        if transpose {
+            lu.solve_transpose_in_place(view);
+        } else {
+            lu.solve_in_place(view);
+        }
+        if !work.iter().all(|v| v.is_finite()) {
+            return Ok(false);
+        }
+        b.copy_from(&work);
+        Ok(true)
     }
 }

@@ -385,3 +385,51 @@ fn method_selection() {
         assert_eq!(m.name().parse::<SpectrumMethod>().expect("round trip"), m);
     }
 }
+
+/// The sparse LU of [R; A_fixed] (forward kinematics, Newton realisation, the kinematic
+/// prediction's gradient) against the dense LU, both orientations, on the minimally rigid
+/// generators where it applies; and the realisation on the sparse path reproduces the lengths.
+#[test]
+fn sparse_constraint_solve_matches_dense() {
+    for truss in [
+        generators::strip(21).expect("strip"),
+        generators::octahedron_chain(6).expect("chain"),
+    ] {
+        let n = truss.num_coords();
+        let mut rng = seeded(3);
+        let x = truss.nominal_pose() + DVector::from_fn(n, |_, _| rng.gen_range(-0.02..=0.02));
+        let k = truss.constraint_matrix(&truss.rigidity_matrix(&x).expect("R"));
+        let b = nalgebra::DMatrix::from_fn(n, 3, |i, j| ((i * 3 + j) as f64 * 0.7).sin());
+        for transpose in [false, true] {
+            let mut y = b.clone();
+            assert!(
+                truss
+                    .solve_constraint_sparse(&x, &mut y, transpose)
+                    .expect("solve"),
+                "{}: the sparse path applies (square [R; A_fixed])",
+                truss.name()
+            );
+            let back = if transpose {
+                k.transpose() * &y
+            } else {
+                &k * &y
+            };
+            assert!(
+                (back - &b).amax() <= 1e-10 * b.amax(),
+                "{} transpose {transpose}",
+                truss.name()
+            );
+        }
+        // Newton on the sparse path (Auto selects it past the size threshold, or forced).
+        let sparse = truss.clone().with_spectrum_method(SpectrumMethod::Sparse);
+        let goal = sparse.edge_lengths(&x).expect("L");
+        let y = sparse
+            .realise(&goal, sparse.nominal_pose())
+            .expect("realise");
+        assert!(
+            (sparse.edge_lengths(&y).expect("L") - &goal).amax() < 1e-9,
+            "{}",
+            truss.name()
+        );
+    }
+}
