@@ -3,6 +3,7 @@
 mod context;
 pub mod defaults;
 mod error;
+mod kkt;
 mod nlp;
 mod objective;
 mod oracle;
@@ -16,17 +17,19 @@ mod violation;
 
 pub use context::{StepContext, StepInput};
 pub use error::{OptError, Result};
+pub use kkt::{stationarity, Stationarity};
 pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn};
 pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
-    Barrier, BrokenRollers, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
-    RollerSpeedLimit, SoftMotion, UnknownPrediction,
+    closest_parameters, edge_distance, non_adjacent_pairs, Barrier, BrokenRollers, Clearance,
+    EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody, RollerSpeedLimit, SoftMotion,
+    UnknownPrediction, DEFAULT_CLEARANCE,
 };
 pub use problem::{PieceRows, Problem};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};
-pub use solver::{NlpSolver, SolverSettings};
+pub use solver::{NlpSolver, SolverSettings, StartPolicy};
 pub use sparse::CscMatrix;
 pub use truss_model;
 pub use violation::{Rows, Violation};

@@ -8,11 +8,14 @@
 //! are 1-based (R1 …) and vertex labels are those of the truss, as in the paper.
 
 mod bench;
+mod calibrate;
 mod control_args;
+mod emulate;
 mod error;
 mod figures_out;
 mod inspect;
 mod manipulability;
+mod run;
 mod step;
 mod table;
 mod text_table;
@@ -20,15 +23,18 @@ mod track;
 mod workspace;
 
 pub use bench::{BenchArgs, ScalingJson};
+pub use calibrate::CalibrateArgs;
 pub use control_args::{
     parse_degrade, prediction_parser, relative_sigma_min, solver_help, start_pose_warning,
     ControlArgs, MarginReport, BROKEN_HELP, PREDICTION_HELP, SIGMA_MIN_HELP,
 };
+pub use emulate::{emulator_config, EmulateArgs};
 pub use error::CliError;
 pub use inspect::{
     EdgeReport, InspectArgs, InspectReport, RollerReport, TriangleReport, VertexReport,
 };
 pub use manipulability::{ManipulabilityArgs, ManipulabilityReport};
+pub use run::{interrupt_flag, run_with as run_on_robot, RunArgs, RunReport};
 pub use step::{StepArgs, StepReport};
 pub use table::{TableArgs, TableReport};
 pub use text_table::Table;
@@ -72,6 +78,14 @@ pub enum Command {
     /// Workspace of the target by radial sweeps and the reachability program, per roller
     /// failure, and the DTCBF against the fixed threshold
     Workspace(WorkspaceArgs),
+    /// Fit the simulated plant's hardware effects to the paper's Table I and predict the
+    /// cells not fitted
+    Calibrate(CalibrateArgs),
+    /// The square path on a robot over the wire protocol (serial or TCP), paced by the wall
+    /// clock, with halts, stop-all on every error and a JSON-lines log
+    Run(RunArgs),
+    /// The roller-firmware emulator: a simulated robot served over TCP, with faults
+    Emulate(EmulateArgs),
 }
 
 /// Which truss to work on: `--preset NAME` or `--truss FILE`, not both.
@@ -185,6 +199,9 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Manipulability(args) => manipulability::run(args, out),
         Command::Bench(args) => bench::run(args, out),
         Command::Workspace(args) => workspace::run(args, out),
+        Command::Calibrate(args) => calibrate::run(args, out),
+        Command::Run(args) => run::run(args, out),
+        Command::Emulate(args) => emulate::run(args, out),
     }
 }
 
