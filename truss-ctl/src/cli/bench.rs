@@ -389,6 +389,9 @@ pub fn bench_text(r: &BenchReport) -> String {
         }
     }
     s += &t.render(2);
+    for n in &r.notes {
+        s += &format!("  {}: {}\n", n.case, n.note);
+    }
     s += &format!(
         "\npaper (SciPy SLSQP): median {:.0} ms, mean {:.0} ms, p99 {:.0} ms per solve\n",
         PAPER.median_us / 1e3,
