@@ -300,7 +300,9 @@ fn cli_bench_on_strip_101_has_a_near_boundary_case_or_says_why() -> TestResult {
     let mut out = Vec::new();
     execute(&parse_from(args)?, &mut out)?;
     let v: serde_json::Value = serde_json::from_slice(&out)?;
-    let fixed = v["backends"][0]["fixed"].as_array().ok_or("no fixed cases")?;
+    let fixed = v["backends"][0]["fixed"]
+        .as_array()
+        .ok_or("no fixed cases")?;
     let notes = v["notes"].as_array().ok_or("no notes")?;
     for label in ["near-boundary", "near-boundary R1 broken"] {
         let timed = fixed.iter().find(|c| c["case"] == label);
@@ -319,7 +321,9 @@ fn cli_bench_on_strip_101_has_a_near_boundary_case_or_says_why() -> TestResult {
             (None, Some(n)) => {
                 assert_eq!(n["applicable"], false, "{n}");
                 assert!(
-                    n["note"].as_str().is_some_and(|s| s.starts_with("not applicable: ")),
+                    n["note"]
+                        .as_str()
+                        .is_some_and(|s| s.starts_with("not applicable: ")),
                     "{n}"
                 );
             }

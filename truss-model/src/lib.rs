@@ -22,8 +22,8 @@ pub use kinematics::{condition_number, manipulability, Jacobian};
 pub use nalgebra;
 pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
 pub use realise::RealiseOptions;
-pub use roller_blocks::RollerBlocks;
 pub use rigidity::{RigiditySpectrum, SpectrumOptions, CLUSTER_TOL};
+pub use roller_blocks::RollerBlocks;
 pub use sparse::{SpectrumMethod, SPARSE_CLUSTER_TOL, SPARSE_MIN_COORDS};
 pub use truss::{Edge, FixedCoord, PhysicalLimits, Roller, Triangle, Truss};
 

@@ -45,7 +45,11 @@ fn blocks_equal_the_dense_pseudoinverse() -> TestResult {
         assert_eq!(t.roller_matrix_pinv(), &blocks, "{}", t.name());
         // One block per tube with a roller, each no larger than a tube.
         let (edges, rollers) = t.roller_blocks().largest_block();
-        assert!(edges <= 3 && rollers <= 3, "{}: block {edges}×{rollers}", t.name());
+        assert!(
+            edges <= 3 && rollers <= 3,
+            "{}: block {edges}×{rollers}",
+            t.name()
+        );
         assert!(t.roller_blocks().num_blocks() <= t.num_triangles());
         // Moore–Penrose: Bᵀ (Bᵀ)⁺ Bᵀ = Bᵀ, measured on the block form itself.
         let bt = t.roller_matrix();
