@@ -1,6 +1,6 @@
 //! The conformance suite against every backend.
 //!
-//! argmin runs fewer cases: under the kinematic prediction every barrier evaluation realises
+//! argmin runs one case per per-case property (measured: 3 cases took it about 9 minutes): under the kinematic prediction every barrier evaluation realises
 //! the predicted lengths, and argmin's augmented Lagrangian evaluates the barrier far more
 //! often than the SQP methods (and runs to its iteration cap on steps it cannot solve), so
 //! that the default case count does not fit the suite's CI budget for it; and it skips the
@@ -34,7 +34,7 @@ solvers::conformance_suite!(
     argmin,
     || isotruss_tests::make(solvers::ARGMIN),
     solvers::conformance::Suite {
-        cases: 3,
+        cases: 1,
         skip_trusses: &["lattice", "octahedron"],
         ..Default::default()
     }
