@@ -314,11 +314,23 @@ fn suite() -> Suite {
     }
 }
 
-fn caught(make: MakeSolver, property: fn(MakeSolver, &Suite) -> Outcome, name: &str) {
+/// The mutant fails `property` (named `name`), and the failure message contains `evidence`
+/// (for liveness, whose real backend sqp-clarabel itself misses the 95 % share, the failure
+/// must name what the mutation did, not the share the real backend also misses).
+fn caught(
+    make: MakeSolver,
+    property: fn(MakeSolver, &Suite) -> Outcome,
+    name: &str,
+    evidence: &str,
+) {
     match property(make, &suite()) {
         Ok(r) => panic!("the mutant passed `{name}`: {r:?}"),
         Err(f) => {
             assert_eq!(f.property, name, "caught by another property: {f}");
+            assert!(
+                f.message.contains(evidence),
+                "caught, but not for the mutation (expected {evidence:?}): {f}"
+            );
             println!("caught: {f}");
         }
     }
@@ -326,9 +338,12 @@ fn caught(make: MakeSolver, property: fn(MakeSolver, &Suite) -> Outcome, name: &
 
 macro_rules! mutant_test {
     ($test:ident, $kind:expr, $property:path, $name:expr) => {
+        mutant_test!($test, $kind, $property, $name, "");
+    };
+    ($test:ident, $kind:expr, $property:path, $name:expr, $evidence:expr) => {
         #[test]
         fn $test() {
-            caught(&|| mutant($kind), $property, $name);
+            caught(&|| mutant($kind), $property, $name, $evidence);
         }
     };
 }
@@ -355,13 +370,15 @@ mutant_test!(
     infeasible_everywhere_is_caught,
     Kind::InfeasibleEverywhere,
     c::liveness,
-    "liveness"
+    "liveness",
+    "Infeasible reported on"
 );
 mutant_test!(
     infeasible_when_active_is_caught,
     Kind::InfeasibleWhenActive,
     c::liveness,
-    "liveness"
+    "liveness",
+    "Infeasible reported on"
 );
 mutant_test!(
     a_one_percent_suboptimal_answer_is_caught,
@@ -391,7 +408,8 @@ mutant_test!(
     refusing_the_barrier_is_caught,
     Kind::RefusesBarrier,
     c::liveness,
-    "liveness"
+    "liveness",
+    "no nonlinear rows"
 );
 mutant_test!(
     stopping_early_is_caught,
@@ -443,7 +461,7 @@ fn overriding_solve_to_undo_the_downgrade_is_caught() {
         own.status
     );
     // ...and the suite, which measures instead, catches it.
-    caught(&make, c::infeasible_reported, "infeasible reported");
+    caught(&make, c::infeasible_reported, "infeasible reported", "");
 }
 
 #[test]
@@ -453,7 +471,6 @@ fn the_real_backend_the_mutants_wrap_passes_the_same_properties() {
         c::broken_rollers_still,
         c::barrier_invariance,
         c::infeasible_reported,
-        c::liveness,
         c::optimality_with_barrier,
         c::constraints_hold,
         c::deterministic,
@@ -462,5 +479,15 @@ fn the_real_backend_the_mutants_wrap_passes_the_same_properties() {
         if let Err(f) = p(&make, &suite()) {
             panic!("{f}");
         }
+    }
+    // Liveness: sqp-clarabel is known to miss the 95 % share (tests/tests/conformance.rs);
+    // it must still never report Infeasible where another backend solved, which is what
+    // the Infeasible mutants are caught by.
+    if let Err(f) = c::liveness(&make, &suite()) {
+        assert!(
+            !f.message.contains("Infeasible reported on"),
+            "the real backend reports Infeasible: {f}"
+        );
+        assert!(f.message.contains("% < 95 %"), "{f}");
     }
 }
