@@ -6,7 +6,7 @@
 //! required (see `check_backends_agree`). The number of such local-optimum disagreements is
 //! printed (run with --nocapture).
 
-use solvers::conformance::check_backends_agree;
+use solvers::conformance::{check_backends_agree, check_backends_agree_with};
 
 fn pair(a: &'static str, b: &'static str) {
     let ma = move || isotruss_tests::make(a);
@@ -25,9 +25,20 @@ fn osqp_linearised_agrees_with_sqp_clarabel() {
     pair(solvers::OSQP_LINEARISED, solvers::SQP_CLARABEL);
 }
 
+/// argmin on the planar trusses only, 3 cases, as in its conformance instantiation
+/// (tests/tests/conformance.rs): its barrier-active steps on lattices and 3D trusses take it
+/// minutes each.
 #[test]
 fn argmin_agrees_with_nlopt_slsqp() {
-    pair(solvers::ARGMIN, solvers::NLOPT_SLSQP);
+    let ma = || isotruss_tests::make(solvers::ARGMIN);
+    let mb = || isotruss_tests::make(solvers::NLOPT_SLSQP);
+    let suite = solvers::conformance::Suite {
+        cases: 3,
+        skip_trusses: &["lattice", "octahedron"],
+        ..Default::default()
+    };
+    let n = check_backends_agree_with(&ma, &mb, 1e-6, &suite);
+    println!("argmin vs nlopt-slsqp: {n} barrier-active steps ended at different local optima");
 }
 
 #[test]

@@ -803,9 +803,14 @@ pub fn run_all(make: MakeSolver, suite: &Suite) -> Vec<Failure> {
 /// the barrier active (nonconvex, local optima may differ) both answers must be verified
 /// and the number of disagreements is returned. Panics on failure.
 pub fn check_backends_agree(a: MakeSolver, b: MakeSolver, rel: f64) -> usize {
+    check_backends_agree_with(a, b, rel, &Suite::default())
+}
+
+/// [`check_backends_agree`] on the scenarios of `suite` (e.g. fewer cases, or trusses
+/// skipped for a slow backend).
+pub fn check_backends_agree_with(a: MakeSolver, b: MakeSolver, rel: f64, suite: &Suite) -> usize {
     const P: &str = "backends agree";
-    let suite = Suite::default();
-    let t = run_cases(P, &suite, 2, |s, t| {
+    let t = run_cases(P, suite, 2, |s, t| {
         let p = problem(s, Prediction::Kinematic)?;
         let sa = solve_checked(a, &p, None)?;
         let sb = solve_checked(b, &p, None)?;
