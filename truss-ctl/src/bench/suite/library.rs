@@ -13,7 +13,7 @@
 //!   1001 triangles, σ_min lowered to ½ σ_crit(x_nominal) where that is smaller
 //!   ([`scale_sigma_min`]). Trusses above [`LibraryOptions::build_cap`] are recorded without
 //!   building them (their construction alone takes long) and rebuilt when run.
-//! - **hs**: the Hock–Schittkowski problems of [`super::hs`].
+//! - **hs**: the Hock–Schittkowski problems of [`solvers::truss_opt::hs`].
 
 use nalgebra::DVector;
 use rand::SeedableRng;
