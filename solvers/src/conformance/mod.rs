@@ -208,7 +208,7 @@ pub fn honest(sol: &Solution) -> Result<(), String> {
 }
 
 /// Settle the outcome of the property tested by `test` (its test name in
-/// [`conformance_suite!`]): a failure panics with the [`Failure`], a pass prints the notes;
+/// [`crate::conformance_suite!`]): a failure panics with the [`Failure`], a pass prints the notes;
 /// for a property in [`Suite::known_failures`] the reverse (see that field).
 pub fn settle(test: &str, suite: &Suite, outcome: Outcome) {
     let known = suite.known_failures.contains(&test);
