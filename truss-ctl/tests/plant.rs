@@ -509,6 +509,54 @@ fn config_defaults_serde_and_validation() {
     assert_eq!(bad(SimulatedPlantConfig { substeps: 0, ..d() }), "substeps");
     assert_eq!(
         bad(SimulatedPlantConfig {
+            substeps: truss_ctl::control::plant::MAX_SUBSTEPS + 1,
+            ..d()
+        }),
+        "substeps"
+    );
+    for tol in [f64::NAN, -1e-9, 2e-3, f64::INFINITY] {
+        assert_eq!(
+            bad(SimulatedPlantConfig {
+                realise_tolerance: tol,
+                ..d()
+            }),
+            "realise_tolerance",
+            "{tol}"
+        );
+    }
+    for factor in [f64::NAN, f64::INFINITY] {
+        assert_eq!(
+            bad(SimulatedPlantConfig {
+                speed_factors: sf(0, factor),
+                ..d()
+            }),
+            "speed_factors"
+        );
+    }
+    let at = |roller, time| vec![truss_ctl::control::plant::TimedFailure { roller, time }];
+    assert_eq!(
+        bad(SimulatedPlantConfig {
+            failures_at: at(0, f64::NAN),
+            ..d()
+        }),
+        "failures_at"
+    );
+    assert_eq!(
+        bad(SimulatedPlantConfig {
+            failures_at: at(6, 1.0),
+            ..d()
+        }),
+        "failures_at"
+    );
+    assert_eq!(
+        bad(SimulatedPlantConfig {
+            bowing: bow(0, f64::NAN),
+            ..d()
+        }),
+        "bowing"
+    );
+    assert_eq!(
+        bad(SimulatedPlantConfig {
             realise_tolerance: 0.0,
             ..d()
         }),

@@ -21,14 +21,17 @@ use serde::{Deserialize, Serialize};
 use truss_model::Truss;
 
 use crate::control::detector::DetectorConfig;
-use crate::control::plant::{HardwareEffects, SimulatedPlantConfig, SpeedFactor, TimedFailure};
+use crate::control::plant::{
+    HardwareEffects, PlantError, SimulatedPlantConfig, SpeedFactor, TimedFailure,
+};
 use crate::control::tracking::{plant_failures, run_track, LoopMode, TrackConfig, TrackResult};
 
 /// The disturbance profile of the simulated robot.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Disturbance {
-    /// Standard deviation of each roller's speed factor around 1 (drawn per seed). Default 0.05.
+    /// Standard deviation of each roller's speed factor around 1 (drawn per seed), in
+    /// [0, [`Disturbance::MAX_SPEED_ERROR`]]. Default 0.05.
     pub speed_error: f64,
     /// Motor time constant τ (s). Default 0.1.
     pub motor_time_constant: f64,
@@ -46,6 +49,43 @@ impl Default for Disturbance {
             encoder_step: 1e-4,
             encoder_noise: 1e-4,
         }
+    }
+}
+
+impl Disturbance {
+    /// The largest speed error accepted: each factor 1 + e is clamped to [0.5, 1.5], so with a
+    /// standard deviation beyond the clamp's half-width the clamp, not the normal
+    /// distribution, would set the spread.
+    pub const MAX_SPEED_ERROR: f64 = 0.5;
+
+    /// Check every field: the speed error finite and in [0, [`Self::MAX_SPEED_ERROR`]], the
+    /// motor time constant and the encoder step and noise finite and ≥ 0. The first problem
+    /// found is the error, naming its field (`disturbance.<field>`).
+    pub fn validate(&self) -> Result<(), PlantError> {
+        let invalid =
+            |field: &'static str, reason: String| PlantError::InvalidConfig { field, reason };
+        if !(self.speed_error.is_finite()
+            && (0.0..=Self::MAX_SPEED_ERROR).contains(&self.speed_error))
+        {
+            return Err(invalid(
+                "disturbance.speed_error",
+                format!(
+                    "{} must be in [0, {}] (a standard deviation of the speed factor)",
+                    self.speed_error,
+                    Self::MAX_SPEED_ERROR
+                ),
+            ));
+        }
+        for (field, v) in [
+            ("disturbance.motor_time_constant", self.motor_time_constant),
+            ("disturbance.encoder_step", self.encoder_step),
+            ("disturbance.encoder_noise", self.encoder_noise),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(field, format!("{v} must be finite and ≥ 0")));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -352,12 +392,14 @@ fn detection_stats(config: &TrackConfig, runs: &[TrackResult]) -> (Option<usize>
 }
 
 /// Run every scenario over every seed (in parallel; results do not depend on the thread
-/// count), calling `progress` after each finished run.
+/// count), calling `progress` after each finished run. The disturbance is checked first
+/// ([`Disturbance::validate`]).
 pub fn run_table(
     truss: &Truss,
     table: &TableConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<ScenarioSummary>, crate::Error> {
+    table.disturbance.validate()?;
     let scenarios = table.scenarios();
     let jobs: Vec<(usize, u64)> = (0..scenarios.len())
         .flat_map(|s| (0..table.seeds).map(move |k| (s, table.first_seed + k)))

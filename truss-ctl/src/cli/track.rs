@@ -34,17 +34,19 @@ pub struct DisturbanceArgs {
 }
 
 impl DisturbanceArgs {
-    /// The disturbance profile. `--speed-error` must be finite and ≥ 0 (the plant checks the
-    /// other three).
+    /// The disturbance profile. The values given are checked by [`Disturbance::validate`]
+    /// (the speed error finite and in [0, 0.5], the lag and encoder values finite and ≥ 0)
+    /// even with `--ideal`, so a mistyped option is never silently ignored.
     pub fn profile(&self) -> Result<Disturbance, CliError> {
-        if !(self.speed_error.is_finite() && self.speed_error >= 0.0) {
-            return Err(CliError::Input {
-                message: format!(
-                    "--speed-error {} must be finite and ≥ 0 (a standard deviation)",
-                    self.speed_error
-                ),
-            });
-        }
+        let given = Disturbance {
+            speed_error: self.speed_error,
+            motor_time_constant: self.motor_lag,
+            encoder_step: self.encoder_step,
+            encoder_noise: self.encoder_noise,
+        };
+        given.validate().map_err(|e| CliError::Input {
+            message: e.to_string(),
+        })?;
         Ok(if self.ideal {
             Disturbance {
                 speed_error: 0.0,
@@ -53,12 +55,7 @@ impl DisturbanceArgs {
                 encoder_noise: 0.0,
             }
         } else {
-            Disturbance {
-                speed_error: self.speed_error,
-                motor_time_constant: self.motor_lag,
-                encoder_step: self.encoder_step,
-                encoder_noise: self.encoder_noise,
-            }
+            given
         })
     }
 }

@@ -153,6 +153,8 @@ pub struct CellStats {
 
 /// Simulate `cells` (indices into [`SCENARIOS`]) with `profile` over `seeds` seeds from
 /// `first_seed`, every run in parallel (results in order, independent of the thread count).
+/// The profile is checked against `truss` first ([`PlantProfile::validate`]); a run that
+/// fails is counted in [`CellStats::failed`], not an error.
 pub fn evaluate_cells(
     truss: &Truss,
     profile: &PlantProfile,
@@ -161,7 +163,8 @@ pub fn evaluate_cells(
     first_seed: u64,
     base: &TrackConfig,
     solver: &str,
-) -> Vec<CellStats> {
+) -> Result<Vec<CellStats>, CalibrationError> {
+    profile.validate(truss)?;
     let table = TableConfig {
         seeds,
         first_seed,
@@ -186,7 +189,8 @@ pub fn evaluate_cells(
         })
         .collect();
     let per = usize::try_from(seeds).unwrap_or(usize::MAX);
-    runs.chunks(per.max(1))
+    Ok(runs
+        .chunks(per.max(1))
         .map(|chunk| {
             let failed = chunk.iter().filter(|r| r.is_none()).count();
             let ok: Vec<&(f64, Vec<f64>, bool)> = chunk.iter().flatten().collect();
@@ -228,7 +232,7 @@ pub fn evaluate_cells(
                 failed,
             }
         })
-        .collect()
+        .collect())
 }
 
 /// A fitted parameter in the report.
@@ -396,8 +400,11 @@ pub fn calibrate(
             &config.solver,
         );
         let mut j = 0.0;
-        for (s, &g) in stats.iter().zip(&goal) {
-            j += match s.rmse_mean_mm {
+        for (k, &g) in goal.iter().enumerate() {
+            // A profile the plant refuses (not reachable inside the bounds) scores as a
+            // cell that cannot be simulated.
+            let mean = stats.as_ref().ok().and_then(|s| s[k].rmse_mean_mm);
+            j += match mean {
                 Some(m) => ((m - g) / g).powi(2),
                 None => PENALTY,
             };
@@ -522,8 +529,8 @@ pub fn predict_table(
             &config.solver,
         )
     };
-    let predicted = eval(profile);
-    let default = eval(&PlantProfile::default());
+    let predicted = eval(profile)?;
+    let default = eval(&PlantProfile::default())?;
     let rel = |s: &CellStats, t: f64| s.rmse_mean_mm.map(|m| 100.0 * (m - t) / t);
     let cells: Vec<CellReport> = SCENARIOS
         .iter()

@@ -5,11 +5,15 @@
 //! - [`profile`]: the plant file ([`PlantProfile`]) and the bounded parameters ([`Param`]);
 //! - [`fit`]: the fit (BOBYQA over the parameters scaled to [0, 1], minimising the mean
 //!   squared relative error of the RMSE means of the fitted cells, every seed of every cell
-//!   in parallel, deterministic) and the held-out report.
+//!   in parallel, deterministic) and the held-out report;
+//! - [`sensitivity`]: the finite-difference sensitivity of the cells to the parameters
+//!   ([`Sensitivity`]), whose singular values say which parameters a set of cells
+//!   identifies.
 
 pub mod fit;
 pub mod paper;
 pub mod profile;
+pub mod sensitivity;
 
 use thiserror::Error;
 
@@ -19,6 +23,7 @@ pub use fit::{
 };
 pub use paper::{PaperCell, TargetTable, PAPER_TABLE1_TOML};
 pub use profile::{Param, PlantProfile, CALIBRATION_LOAD_N};
+pub use sensitivity::{sensitivity, Sensitivity};
 
 /// Why a calibration (or reading a plant or target file) failed.
 #[derive(Debug, Error)]

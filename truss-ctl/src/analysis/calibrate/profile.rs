@@ -62,26 +62,15 @@ impl PlantProfile {
         })
     }
 
-    /// Check the values against `truss` (the effects' indices and ranges, the disturbance's
-    /// non-negative numbers).
+    /// Check the values against `truss`: the effects' indices and ranges
+    /// ([`HardwareEffects::validate`]) and the disturbance's ([`Disturbance::validate`]).
     pub fn validate(&self, truss: &Truss) -> Result<(), CalibrationError> {
         self.effects
             .validate(truss.dim(), truss.num_vertices(), truss.num_edges())
             .map_err(|e| CalibrationError::config("plant file", e.to_string()))?;
-        let d = &self.disturbance;
-        for (name, v) in [
-            ("disturbance.speed_error", d.speed_error),
-            ("disturbance.motor_time_constant", d.motor_time_constant),
-            ("disturbance.encoder_step", d.encoder_step),
-            ("disturbance.encoder_noise", d.encoder_noise),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(CalibrationError::config(
-                    "plant file",
-                    format!("{name} = {v} must be finite and ≥ 0"),
-                ));
-            }
-        }
+        self.disturbance
+            .validate()
+            .map_err(|e| CalibrationError::config("plant file", e.to_string()))?;
         Ok(())
     }
 }

@@ -6,6 +6,15 @@ use serde::{Deserialize, Serialize};
 
 use super::PlantError;
 
+/// The most substeps per period a plant accepts: each is one Newton realisation, so more
+/// would turn a typo into a run that never ends, and 10⁴ already resolves a 0.5 s period
+/// into 50 µs steps, far below any motor time constant.
+pub const MAX_SUBSTEPS: usize = 10_000;
+
+/// The loosest realisation tolerance a plant accepts (m): a pose whose tube lengths miss
+/// their targets by more than a millimetre is not a realisation of them.
+pub const MAX_REALISE_TOLERANCE: f64 = 1e-3;
+
 /// A roller running slower (or faster) than commanded.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -60,9 +69,11 @@ pub struct SimulatedPlantConfig {
     pub seed: u64,
     /// Bowed edges (at most one entry per edge). Default none.
     pub bowing: Vec<EdgeBowing>,
-    /// Integration and realisation substeps per control period, ≥ 1. Default 10.
+    /// Integration and realisation substeps per control period, in
+    /// [1, [`MAX_SUBSTEPS`]]. Default 10.
     pub substeps: usize,
-    /// Realisation tolerance: max |L(x) − L*| (m) of each realised pose, > 0. Default 1e-12.
+    /// Realisation tolerance: max |L(x) − L*| (m) of each realised pose, in
+    /// (0, [`MAX_REALISE_TOLERANCE`]]. Default 1e-12.
     pub realise_tolerance: f64,
     /// The hardware effects beyond the above (compliance, bowing growth, back-driven failed
     /// rollers, velocity-loop dead band and droop, backlash). Default: all off.
@@ -284,8 +295,8 @@ impl IndexField {
 impl SimulatedPlantConfig {
     /// Check the configuration against a truss with `rollers` active rollers and `edges`
     /// edges: indices in range and listed once per field, times, factors, lag and encoder
-    /// parameters finite and ≥ 0, at least one substep, a positive realisation tolerance,
-    /// bowing fractions in [0, 1). The first problem found is the error, naming its field.
+    /// parameters finite and ≥ 0, substeps in [1, [`MAX_SUBSTEPS`]], a realisation tolerance
+    /// in (0, [`MAX_REALISE_TOLERANCE`]], bowing fractions in [0, 1). The first problem found is the error, naming its field.
     pub fn validate(&self, rollers: usize, edges: usize) -> Result<(), PlantError> {
         let mut failed = IndexField::new("failed", "roller", rollers);
         for &i in &self.failed {
@@ -304,13 +315,22 @@ impl SimulatedPlantConfig {
         check_non_negative("motor_time_constant", self.motor_time_constant)?;
         check_non_negative("encoder_step", self.encoder_step)?;
         check_non_negative("encoder_noise", self.encoder_noise)?;
-        if self.substeps == 0 {
-            return Err(invalid("substeps", "must be at least 1".into()));
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
+            return Err(invalid(
+                "substeps",
+                format!("{} must be in [1, {MAX_SUBSTEPS}]", self.substeps),
+            ));
         }
-        if !(self.realise_tolerance.is_finite() && self.realise_tolerance > 0.0) {
+        if !(self.realise_tolerance.is_finite()
+            && self.realise_tolerance > 0.0
+            && self.realise_tolerance <= MAX_REALISE_TOLERANCE)
+        {
             return Err(invalid(
                 "realise_tolerance",
-                format!("{} must be finite and > 0", self.realise_tolerance),
+                format!(
+                    "{} must be in (0, {MAX_REALISE_TOLERANCE}] m",
+                    self.realise_tolerance
+                ),
             ));
         }
         let mut bowing = IndexField::new("bowing", "edge", edges);

@@ -66,7 +66,7 @@ mod config;
 use config::RollerTables;
 pub use config::{
     BowingGrowth, EdgeBowing, HardwareEffects, SimulatedPlantConfig, SpeedFactor, TimedFailure,
-    VertexLoad,
+    VertexLoad, MAX_REALISE_TOLERANCE, MAX_SUBSTEPS,
 };
 
 /// The largest bowing fraction growth can reach (a tube bowed further is not a straight-ish
