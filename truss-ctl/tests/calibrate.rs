@@ -300,3 +300,38 @@ fn bad_disturbance_values_name_their_field() {
         assert!(e.contains(name), "{text}: {e}");
     }
 }
+
+/// Calibration settings out of range are refused before any simulation, naming the setting.
+#[test]
+fn bad_calibration_settings_are_refused_before_simulating() {
+    let truss = testbed_2d();
+    let target = TargetTable::paper().unwrap();
+    let run = |config: CalibrationConfig| {
+        calibrate(&truss, &target, &config, &|_, _| panic!("simulated"))
+            .unwrap_err()
+            .to_string()
+    };
+    for h in [0.0, -0.1, 0.6, f64::NAN] {
+        let e = run(CalibrationConfig {
+            sensitivity_step: Some(h),
+            ..CalibrationConfig::default()
+        });
+        assert!(e.contains("sensitivity_step"), "{h}: {e}");
+    }
+    let e = run(CalibrationConfig {
+        params: vec![Param::DeadBand, Param::DeadBand],
+        ..CalibrationConfig::default()
+    });
+    assert!(e.contains("dead-band is listed twice"), "{e}");
+    let mut start = PlantProfile::default();
+    start.disturbance.speed_error = f64::NAN;
+    let e = run(CalibrationConfig {
+        start,
+        ..CalibrationConfig::default()
+    });
+    assert!(e.contains("disturbance.speed_error"), "{e}");
+    assert_eq!(
+        CalibrationConfig::default().params,
+        vec![Param::TargetTubeBowing, Param::DeadBand]
+    );
+}

@@ -10,7 +10,7 @@
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use truss_ctl::control::plant::{BowingGrowth, HardwareEffects, VertexLoad};
+use truss_ctl::control::plant::{BowingGrowth, EdgeBowing, HardwareEffects, VertexLoad};
 use truss_ctl::{Plant, PlantError, SimulatedPlant, SimulatedPlantConfig, SpeedFactor};
 use truss_model::{testbed_2d, Truss};
 
@@ -62,6 +62,7 @@ fn zero_effects_are_the_plain_plant_exactly() {
         dead_band: 0.0,
         speed_droop: 0.0,
         backlash: 0.0,
+        bowing: Vec::new(),
         bowing_growth: Vec::new(),
     };
     let mut plain_cfg = hardware_like(HardwareEffects::default());
@@ -304,6 +305,44 @@ fn bowing_grows_with_the_tube_length_change_of_each_edge() {
     assert!((plant.encoders() - &u * DT).amax() < 1e-15);
 }
 
+/// Bowing from earlier use (`effects.bowing`) is the configuration's bowing by another name:
+/// on its own it gives the same plant bit for bit, and together with it the factors
+/// multiply, β_e = (1 − f₁)(1 − f₂), so the realised joint distances are β ∘ (L₀ + Bᵀd).
+#[test]
+fn effects_bowing_is_the_configured_bowing_and_composes_multiplicatively() {
+    let truss = testbed_2d();
+    let bow = |edge, fraction| vec![EdgeBowing { edge, fraction }];
+    let mut via_config = hardware_like(HardwareEffects::default());
+    via_config.bowing = bow(7, 0.03);
+    let via_effects = hardware_like(HardwareEffects {
+        bowing: bow(7, 0.03),
+        ..HardwareEffects::default()
+    });
+    let mut both = hardware_like(HardwareEffects {
+        bowing: [bow(7, 0.02), bow(8, 0.04)].concat(),
+        ..HardwareEffects::default()
+    });
+    both.bowing = bow(7, 0.01);
+    let mut a = SimulatedPlant::new(&truss, via_config).unwrap();
+    let mut b = SimulatedPlant::new(&truss, via_effects).unwrap();
+    let mut c = SimulatedPlant::new(&truss, both).unwrap();
+    let mut beta = DVector::from_element(truss.num_edges(), 1.0);
+    beta[7] = (1.0 - 0.01) * (1.0 - 0.02);
+    beta[8] = 1.0 - 0.04;
+    assert_eq!(c.bow_factors(), beta);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..20 {
+        let u = command(&mut rng, a.roller_displacements());
+        a.apply(&u, DT).unwrap();
+        b.apply(&u, DT).unwrap();
+        c.apply(&u, DT).unwrap();
+        assert_eq!(a.pose(), b.pose());
+        assert_eq!(a.encoders(), b.encoders());
+        let l = truss.edge_lengths(c.pose()).unwrap();
+        assert!((&l - c.tube_lengths().component_mul(&beta)).amax() < 1e-10);
+    }
+}
+
 #[test]
 fn invalid_effects_name_their_field() {
     let truss = testbed_2d();
@@ -375,6 +414,15 @@ fn invalid_effects_name_their_field() {
         }),
         "effects.loads"
     );
+    for (edge, fraction) in [(9, 0.1), (0, 1.0), (0, f64::NAN), (0, -0.1)] {
+        assert_eq!(
+            bad(HardwareEffects {
+                bowing: vec![EdgeBowing { edge, fraction }],
+                ..d()
+            }),
+            "effects.bowing"
+        );
+    }
     assert_eq!(
         bad(HardwareEffects {
             bowing_growth: vec![BowingGrowth {

@@ -34,11 +34,11 @@ pub struct CalibrateArgs {
     #[arg(long, default_value = "all-on", value_name = "CELLS")]
     pub fit: String,
     /// Parameters to fit (speed-error, motor-lag, compliance, dead-band, speed-droop,
-    /// backlash, bowing-growth, failed-slip)
+    /// backlash, bowing-growth, failed-slip, target-tube-bowing)
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "speed-error,compliance,dead-band,backlash"
+        default_value = "target-tube-bowing,dead-band"
     )]
     pub params: Vec<String>,
     /// Plant file to start from (its values are the start of the fitted parameters and the
@@ -51,10 +51,20 @@ pub struct CalibrateArgs {
     /// Objective evaluations allowed (each simulates every seed of every fitted cell)
     #[arg(long = "max-evals", default_value_t = CalibrationConfig::default().max_evals, allow_negative_numbers = true)]
     pub max_evals: u32,
+    /// Also report the sensitivity of every cell to every parameter at the fitted plant
+    /// (relative change of each RMSE mean per unit of scaled parameter, forward differences
+    /// of step 0.02 over the same seeds)
+    #[arg(long)]
+    pub sensitivity: bool,
     /// Hide the progress bar
     #[arg(long)]
     pub quiet: bool,
 }
+
+/// Step of `--sensitivity` in scaled parameter units: 2 % of each range, large enough that
+/// the change of a 5-seed RMSE mean is well above its rounding, small enough to stay linear
+/// in the smooth cells.
+const SENSITIVITY_STEP: f64 = 0.02;
 
 fn input(e: CalibrationError) -> CliError {
     match e {
@@ -118,6 +128,7 @@ pub fn run(args: &CalibrateArgs, out: &mut dyn Write) -> Result<(), CliError> {
         },
         solver: args.control.solver.clone(),
         max_evals: args.max_evals,
+        sensitivity_step: args.sensitivity.then_some(SENSITIVITY_STEP),
         ..CalibrationConfig::default()
     };
     let bar = if args.quiet {
@@ -241,5 +252,25 @@ pub fn text(report: &CalibrationReport) -> String {
         ]);
     }
     s += &t.render(2);
+    if let Some(sens) = &report.sensitivity {
+        s += &format!(
+            "Sensitivity at the fitted plant: relative change of each cell per unit of scaled parameter (step {})\n",
+            sens.step
+        );
+        let mut head = vec!["condition", "variant"];
+        head.extend(sens.params.iter().map(String::as_str));
+        let mut right = vec![false, false];
+        right.extend(sens.params.iter().map(|_| true));
+        let mut t = Table::new(&head, &right);
+        for (r, &c) in sens.cells.iter().enumerate() {
+            let mut row = match report.cells.get(c) {
+                Some(cell) => vec![cell.condition.clone(), cell.variant.clone()],
+                None => vec![c.to_string(), String::new()],
+            };
+            row.extend(sens.jacobian[r].iter().map(|v| opt(*v, 3)));
+            t.row(row);
+        }
+        s += &t.render(2);
+    }
     s
 }

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use truss_model::Truss;
 
-use super::{CalibrationError, Param, PlantProfile, TargetTable};
+use super::{sensitivity, CalibrationError, Param, PlantProfile, Sensitivity, TargetTable};
 use crate::analysis::table_one::{scenario_config, Condition, TableConfig, Variant, SCENARIOS};
 use crate::control::tracking::{run_track, TrackConfig};
 
@@ -68,6 +68,8 @@ pub struct CalibrationConfig {
     /// The cells to fit.
     pub fit: FitCells,
     /// The parameters to fit (the others keep their value in [`CalibrationConfig::start`]).
+    /// Default: the bowing of the target's tube and the dead band, the pair the two all-on
+    /// cells identify (docs/closed-loop.md, "Calibrated plant").
     pub params: Vec<Param>,
     /// The starting point and the values of every parameter not fitted.
     pub start: PlantProfile,
@@ -84,18 +86,16 @@ pub struct CalibrationConfig {
     pub max_evals: u32,
     /// Weight λ of the regulariser on the scaled parameters. Default 1e-4.
     pub regularisation: f64,
+    /// If set, the step h (scaled units) of a [`Sensitivity`] of every cell to every
+    /// parameter ([`Param::ALL`]) at the fitted plant, added to the report. Default `None`.
+    pub sensitivity_step: Option<f64>,
 }
 
 impl Default for CalibrationConfig {
     fn default() -> Self {
         Self {
             fit: FitCells::AllOn,
-            params: vec![
-                Param::SpeedError,
-                Param::Compliance,
-                Param::DeadBand,
-                Param::Backlash,
-            ],
+            params: vec![Param::TargetTubeBowing, Param::DeadBand],
             start: PlantProfile::default(),
             seeds: 5,
             first_seed: 1,
@@ -103,6 +103,7 @@ impl Default for CalibrationConfig {
             solver: solvers::DEFAULT_BACKEND.to_string(),
             max_evals: 120,
             regularisation: 1e-4,
+            sensitivity_step: None,
         }
     }
 }
@@ -125,6 +126,14 @@ impl CalibrationConfig {
         }
         if self.max_evals == 0 {
             return Err(CalibrationError::config("max_evals", "must be at least 1"));
+        }
+        if let Some(h) = self.sensitivity_step {
+            if !(h.is_finite() && h > 0.0 && h <= 0.5) {
+                return Err(CalibrationError::config(
+                    "sensitivity_step",
+                    format!("{h} must be in (0, 0.5]"),
+                ));
+            }
         }
         if !(self.regularisation.is_finite() && self.regularisation >= 0.0) {
             return Err(CalibrationError::config(
@@ -326,6 +335,9 @@ pub struct CalibrationReport {
     pub relations: Vec<Relation>,
     /// The fitted plant (what is written to the plant file).
     pub profile: PlantProfile,
+    /// The sensitivity of every cell to every parameter at the fitted plant, if asked for
+    /// ([`CalibrationConfig::sensitivity_step`]).
+    pub sensitivity: Option<Sensitivity>,
 }
 
 fn with_params(truss: &Truss, start: &PlantProfile, params: &[Param], z: &[f64]) -> PlantProfile {
@@ -468,6 +480,20 @@ pub fn calibrate(
     report.objective = st.best;
     report.optimiser_status = status;
     report.params = params;
+    if let Some(step) = config.sensitivity_step {
+        let all: Vec<usize> = (0..SCENARIOS.len()).collect();
+        report.sensitivity = Some(sensitivity(
+            truss,
+            &profile,
+            &Param::ALL,
+            &all,
+            config.seeds,
+            config.first_seed,
+            &config.base,
+            &config.solver,
+            step,
+        )?);
+    }
     Ok(report)
 }
 
@@ -588,5 +614,6 @@ pub fn predict_table(
         cells,
         relations,
         profile: profile.clone(),
+        sensitivity: None,
     })
 }

@@ -8,7 +8,7 @@ use truss_model::Truss;
 
 use super::CalibrationError;
 use crate::analysis::table_one::Disturbance;
-use crate::control::plant::{BowingGrowth, HardwareEffects, VertexLoad};
+use crate::control::plant::{BowingGrowth, EdgeBowing, HardwareEffects, VertexLoad};
 
 /// The load a calibration puts on the target vertex (N, along −y, the paper's worst
 /// direction): only compliance × load enters the deflection, so the load is fixed and the
@@ -94,11 +94,14 @@ pub enum Param {
     BowingGrowth,
     /// Back-drive slip s of failed rollers, in [0, 1].
     FailedSlip,
+    /// Bowing fraction of every edge of the tube(s) meeting at the target vertex (the
+    /// upper triangle of the testbed, where the paper sees the bowing), in [0, 0.1].
+    TargetTubeBowing,
 }
 
 impl Param {
     /// Every parameter.
-    pub const ALL: [Param; 8] = [
+    pub const ALL: [Param; 9] = [
         Param::SpeedError,
         Param::MotorLag,
         Param::Compliance,
@@ -107,6 +110,7 @@ impl Param {
         Param::Backlash,
         Param::BowingGrowth,
         Param::FailedSlip,
+        Param::TargetTubeBowing,
     ];
 
     /// Name on the command line and in reports.
@@ -120,13 +124,14 @@ impl Param {
             Param::Backlash => "backlash",
             Param::BowingGrowth => "bowing-growth",
             Param::FailedSlip => "failed-slip",
+            Param::TargetTubeBowing => "target-tube-bowing",
         }
     }
 
     /// Unit of the value.
     pub fn unit(self) -> &'static str {
         match self {
-            Param::SpeedError | Param::FailedSlip => "1",
+            Param::SpeedError | Param::FailedSlip | Param::TargetTubeBowing => "1",
             Param::MotorLag => "s",
             Param::Compliance => "1/N",
             Param::DeadBand => "m/s",
@@ -163,6 +168,7 @@ impl Param {
             Param::Backlash => (0.0, 0.03),
             Param::BowingGrowth => (0.0, 0.2),
             Param::FailedSlip => (0.0, 1.0),
+            Param::TargetTubeBowing => (0.0, 0.1),
         }
     }
 
@@ -184,6 +190,7 @@ impl Param {
             Param::Backlash => e.backlash,
             Param::BowingGrowth => e.bowing_growth.first().map_or(0.0, |g| g.rate),
             Param::FailedSlip => e.failed_slip,
+            Param::TargetTubeBowing => e.bowing.first().map_or(0.0, |b| b.fraction),
         }
     }
 
@@ -214,6 +221,22 @@ impl Param {
                     .collect();
             }
             Param::FailedSlip => e.failed_slip = value,
+            Param::TargetTubeBowing => {
+                let target = truss.target();
+                let edges = truss.edges();
+                let tubes: Vec<usize> = edges
+                    .iter()
+                    .filter(|ed| ed.a == target || ed.b == target)
+                    .map(|ed| ed.triangle)
+                    .collect();
+                e.bowing = (0..edges.len())
+                    .filter(|&k| tubes.contains(&edges[k].triangle))
+                    .map(|edge| EdgeBowing {
+                        edge,
+                        fraction: value,
+                    })
+                    .collect();
+            }
         }
     }
 
@@ -238,6 +261,9 @@ impl Param {
                 "bowing fraction gained per metre of tube length change (plastic deformation)"
             }
             Param::FailedSlip => "fraction of its tube's motion a failed roller is back-driven by",
+            Param::TargetTubeBowing => {
+                "joint-to-joint shortening of the bowed tube at the target (earlier plastic deformation)"
+            }
         }
     }
 }

@@ -112,6 +112,11 @@ pub struct HardwareEffects {
     pub compliance: f64,
     /// External loads the tube forces balance (at most one entry per vertex). Default none.
     pub loads: Vec<VertexLoad>,
+    /// Bowing already in the tubes when the run starts (plastic deformation from earlier
+    /// use, at most one entry per edge): the same shortening as
+    /// [`SimulatedPlantConfig::bowing`], composed with it multiplicatively
+    /// (β_e = (1 − f_config)(1 − f_effects)). Default none.
+    pub bowing: Vec<EdgeBowing>,
     /// Edges whose bowing grows with use (at most one entry per edge). Default none.
     pub bowing_growth: Vec<BowingGrowth>,
     /// Back-drive slip s of failed rollers, in [0, 1]: a failed roller is dragged by its tube
@@ -133,6 +138,7 @@ impl Default for HardwareEffects {
         Self {
             compliance: 0.0,
             loads: Vec::new(),
+            bowing: Vec::new(),
             bowing_growth: Vec::new(),
             failed_slip: 0.0,
             dead_band: 0.0,
@@ -186,6 +192,16 @@ impl HardwareEffects {
                 return Err(invalid(
                     "effects.loads",
                     format!("vertex {}: force entries must be finite", l.vertex),
+                ));
+            }
+        }
+        let mut bowing = IndexField::new("effects.bowing", "edge", edges);
+        for b in &self.bowing {
+            bowing.insert(b.edge, false)?;
+            if !(b.fraction.is_finite() && (0.0..1.0).contains(&b.fraction)) {
+                return Err(invalid(
+                    "effects.bowing",
+                    format!("edge {}: fraction {} must be in [0, 1)", b.edge, b.fraction),
                 ));
             }
         }
@@ -372,12 +388,22 @@ impl SimulatedPlantConfig {
         }
     }
 
-    /// β_e = 1 − bowing fraction of each of `edges` edges (a validated configuration).
+    /// β_e = 1 − bowing fraction of each of `edges` edges (a validated configuration),
+    /// times 1 − the fraction of [`HardwareEffects::bowing`] where it lists the edge.
     pub(super) fn bow_factors(&self, edges: usize) -> DVector<f64> {
         let mut bow = DVector::from_element(edges, 1.0);
         for b in &self.bowing {
             bow[b.edge] = 1.0 - b.fraction;
         }
+        for b in &self.effects.bowing {
+            bow[b.edge] *= 1.0 - b.fraction;
+        }
         bow
+    }
+
+    /// Whether any edge is bowed at the start ([`SimulatedPlantConfig::bowing`] or
+    /// [`HardwareEffects::bowing`]).
+    pub(super) fn bowed(&self) -> bool {
+        !self.bowing.is_empty() || !self.effects.bowing.is_empty()
     }
 }

@@ -48,6 +48,8 @@
 //!   rigid length ℓ_e by c·ℓ_e·t_e (c = 1/EA). The forces are evaluated at the pose of the
 //!   previous substep (at construction: the nominal pose), so each realisation stays one Newton
 //!   solve. The encoders see nothing of it.
+//! - **Bowing from earlier use.** [`HardwareEffects::bowing`] shortens edges like
+//!   [`SimulatedPlantConfig::bowing`] (the factors multiply).
 //! - **Bowing that grows with use.** Edge e's bowing fraction is
 //!   min(fraction_e + γ_e·w_e, 0.5), where w_e = Σ|Δℓ_e| is the tube length change the edge
 //!   has gone through since the start (its use) and γ_e its growth rate (1/m).
@@ -244,7 +246,7 @@ impl SimulatedPlant {
             rng,
         };
         let compliant = plant.config.effects.compliant();
-        if !plant.config.bowing.is_empty() || compliant {
+        if plant.config.bowed() || compliant {
             let tube = truss.nominal_lengths().clone();
             let mut lengths = tube.component_mul(&plant.bow);
             if compliant {
