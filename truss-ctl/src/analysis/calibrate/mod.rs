@@ -6,7 +6,7 @@
 //! - [`fit`]: the fit (BOBYQA over the parameters scaled to [0, 1], minimising the mean
 //!   squared relative error of the RMSE means of the fitted cells, every seed of every cell
 //!   in parallel, deterministic) and the held-out report;
-//! - [`sensitivity`]: the finite-difference sensitivity of the cells to the parameters
+//! - [`sensitivity`](mod@sensitivity): the finite-difference sensitivity of the cells to the parameters
 //!   ([`Sensitivity`]), whose singular values say which parameters a set of cells
 //!   identifies.
 
