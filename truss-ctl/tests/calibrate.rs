@@ -80,7 +80,7 @@ fn a_target_table_in_the_wrong_order_is_refused() {
 ///
 /// Measured: 26 evaluations, c = 2.991·10⁻³ (−0.3 %), δ = 2.80 mm/s (−6.6 %), ‖δz‖ = 0.0099
 /// against the tolerance 0.0217; held-out MAPE 2.2 % against its bound 12.9 % (the default
-/// plant: > 60 %).
+/// plant, c = δ = 0, must miss the same table by more than four times that bound).
 #[test]
 fn calibration_recovers_compliance_and_dead_band_jointly_from_a_table_the_plant_generated() {
     let truss = testbed_2d();
