@@ -239,7 +239,8 @@ def casadi_ipopt(problem: Any, max_iter: int = 100, tol: float = 1e-9) -> Dict[s
         g.append(he(z)); lbg += [0.0] * d["num_eq"]; ubg += [0.0] * d["num_eq"]
     nlp = {"x": z, "f": f, "g": ca.vertcat(*g) if g else ca.MX(0, 1)}
     opts = {"ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "print_time": False,
-            "ipopt.hessian_approximation": "limited-memory"}
+            "ipopt.hessian_approximation": "limited-memory", "ipopt.bound_relax_factor": 0.0,
+            "ipopt.constr_viol_tol": 1e-10}
     solver = ca.nlpsol("s", "ipopt", nlp, opts)
     res = solver(x0=problem.start, lbg=lbg, ubg=ubg)
     stats = solver.stats()
