@@ -75,7 +75,7 @@ def run_callable(problem: Any, name: str, solver: Solver, repeats: int = 3,
                  time_limit: float = 1.0) -> Dict[str, Any]:
     """One Python solver on one problem, as the suite runs a backend: one untimed call,
     ``repeats`` timed ones (median recorded), the first timed point measured and judged."""
-    if problem.best_known is None:
+    if problem.best_known is None and not problem.infeasible:
         return _record(problem, name, "no-reference", "no backend found a verified solution")
     results, times = [], []
     for _ in range(max(repeats, 1) + 1):
@@ -97,7 +97,7 @@ def run_callable(problem: Any, name: str, solver: Solver, repeats: int = 3,
     claimed = str(first.get("status", "numerical_failure"))
     objective, violation = problem.measure(z) if z.shape == (problem.num_vars,) else (np.inf, np.inf)
     over = time_us > time_limit * 1e6
-    success = [not over and s for s in problem.success(objective, violation)]
+    success = [not over and s for s in problem.success(objective, violation, claimed)]
     rec = _record(problem, name, "ran", "over the time limit" if over else None)
     rec.update(
         claimed_status=claimed,

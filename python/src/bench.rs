@@ -9,14 +9,13 @@ use std::time::Duration;
 use nalgebra::{DMatrix, DVector};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use solvers::truss_opt::{NlpProblem, Problem};
+use solvers::truss_opt::{NlpProblem, Problem, Status};
 use truss_ctl::bench::suite::problem::{load_hs, ProblemFile, ProblemSpec, SuiteProblem};
 use truss_ctl::bench::suite::report::summarise;
 use truss_ctl::bench::suite::run::{
-    checked_step_problem, meets, run_problem, Instance, Record, RunOptions,
+    checked_step_problem, run_problem, verdict, Instance, Record, RunOptions,
 };
 use truss_ctl::bench::suite::HsProblem;
-use truss_ctl::bench::suite::ACCURACIES;
 use truss_model::Truss;
 
 use crate::arrays;
@@ -221,17 +220,29 @@ impl PyBenchProblem {
             if v.is_nan() { f64::INFINITY } else { v },
         ))
     }
+    /// Whether the problem is proven infeasible (its file carries a certificate, checked
+    /// when loaded): a solver succeeds on it by reporting ``"infeasible"``.
+    #[getter]
+    fn infeasible(&self) -> bool {
+        self.spec.infeasible.is_some()
+    }
     /// The success rule at each accuracy (low 1e-3, medium 1e-6, high 1e-9) for a point
-    /// measured as ``(objective, max_violation)``; all False without a best known objective.
-    fn success(&self, objective: f64, max_violation: f64) -> Vec<bool> {
-        ACCURACIES
-            .iter()
-            .map(|&(_, tol)| {
-                self.spec.best_known.as_ref().is_some_and(|b| {
-                    meets(objective, max_violation, b, self.spec.objective_floor, tol)
-                })
-            })
-            .collect()
+    /// measured as ``(objective, max_violation)`` and the status the solver claimed: on a
+    /// problem with a best known objective the point is judged, on a problem proven
+    /// infeasible only the claim ``"infeasible"`` succeeds; all False without either.
+    #[pyo3(signature = (objective, max_violation, claimed_status = None))]
+    fn success(
+        &self,
+        objective: f64,
+        max_violation: f64,
+        claimed_status: Option<&str>,
+    ) -> Vec<bool> {
+        let claimed = if claimed_status == Some(Status::Infeasible.as_str()) {
+            Status::Infeasible
+        } else {
+            Status::NumericalFailure
+        };
+        verdict(&self.spec, claimed, objective, max_violation)
     }
     /// One isotruss backend on this problem, as ``truss bench --suite`` runs it: a record
     /// (dict) with the keys of the suite's records.

@@ -14,8 +14,8 @@ use truss_ctl::bench::suite::problem::TrussCache;
 use truss_ctl::bench::suite::report::{evaluate, report_of};
 use truss_ctl::bench::suite::stats::profile_at;
 use truss_ctl::bench::suite::{
-    build_subset, fill_best_known, performance_profile, run_rollouts, wins, Cell, LibraryOptions,
-    ProblemFile, Record, RolloutOptions, RunOptions, SuiteError, ACCURACIES,
+    build_subset, fill_best_known, no_progress, performance_profile, run_rollouts, wins, Cell, LibraryOptions,
+    ProblemFile, Record, RolloutOptions, RunOptions, SuiteError, ACCURACIES, SUITE_VERSION,
 };
 use truss_ctl::cli::{execute, parse_from};
 
@@ -71,7 +71,8 @@ fn files() -> &'static (Vec<ProblemFile>, TrussCache) {
         let mut b = backends();
         for f in &mut files {
             trusses.load_for(&f.problems, 100).expect("trusses");
-            fill_best_known(&mut f.problems, &trusses, &mut b, &run_options()).expect("best");
+            fill_best_known(&mut f.problems, &trusses, &mut b, &run_options(), &no_progress)
+                .expect("best");
         }
         (files, trusses)
     })
@@ -192,7 +193,7 @@ impl NlpSolver for Liar {
 
 fn records_of(solver: Box<dyn NlpSolver>) -> Result<Vec<Record>, SuiteError> {
     let (files, trusses) = files();
-    evaluate(files, trusses, &mut [solver], &run_options())
+    evaluate(files, trusses, &mut [solver], &run_options(), &no_progress)
 }
 
 #[test]
@@ -386,7 +387,8 @@ fn problem_files_round_trip() -> TestResult {
     }
     // Another version, an unknown truss and an unknown HS name are typed errors.
     let text = std::fs::read_to_string(dir.join("hs.json"))?;
-    let e = ProblemFile::parse(&text.replacen("\"suite_version\": 1", "\"suite_version\": 99", 1));
+    let version = format!("\"suite_version\": {SUITE_VERSION}");
+    let e = ProblemFile::parse(&text.replacen(&version, "\"suite_version\": 99", 1));
     assert!(matches!(e, Err(SuiteError::BadFile { .. })), "{e:?}");
     let e = ProblemFile::parse(&text.replacen("\"HS21\"", "\"HS999\"", 1));
     assert!(matches!(e, Err(SuiteError::BadProblem { .. })), "{e:?}");
@@ -413,8 +415,8 @@ fn two_runs_give_the_same_success_table() -> TestResult {
             })
             .collect()
     };
-    let a = evaluate(files, trusses, &mut backends(), &run_options())?;
-    let b = evaluate(files, trusses, &mut backends(), &run_options())?;
+    let a = evaluate(files, trusses, &mut backends(), &run_options(), &no_progress)?;
+    let b = evaluate(files, trusses, &mut backends(), &run_options(), &no_progress)?;
     assert_eq!(table(&a), table(&b));
     // And the real backends do solve this library: every counted problem is solved at the
     // low accuracy by at least one backend (its best known came from one).

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::control_args::{
@@ -14,7 +15,7 @@ use super::control_args::{
 use super::{write_output_file, CommonArgs, Table};
 use crate::bench::suite::stats::profile_at;
 use crate::bench::suite::{
-    run_suite, write_suite_files, AccuracySummary, BackendSummary, LibraryOptions, RolloutOptions,
+    run_suite_with, write_suite_files, Progress, AccuracySummary, BackendSummary, LibraryOptions, RolloutOptions,
     RolloutSummary, RunOptions, SubsetSummary, SuiteError, SuiteOptions, SuiteReport, SUBSETS,
 };
 use crate::bench::{
@@ -162,6 +163,9 @@ pub struct BenchArgs {
     /// Suite: leave out the closed-loop rollouts
     #[arg(long = "no-rollouts")]
     pub no_rollouts: bool,
+    /// Suite: no progress bar on stderr
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl BenchArgs {
@@ -634,7 +638,34 @@ fn run_suite_cli(
         write_problems: args.write_problems.clone(),
         ..SuiteOptions::default()
     };
-    let mut report = run_suite(&options).map_err(suite_error)?;
+    // Progress on stderr, one bar per stage; stdout carries only the report.
+    let bar = std::cell::RefCell::new(ProgressBar::hidden());
+    let quiet = args.quiet;
+    let progress = |p: Progress<'_>| match p {
+        Progress::Stage { name, total } => {
+            let new = if quiet {
+                ProgressBar::hidden()
+            } else {
+                ProgressBar::new(total as u64)
+            };
+            if let Ok(style) =
+                ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} ({elapsed}) {msg}")
+            {
+                new.set_style(style.progress_chars("=> "));
+            }
+            new.set_prefix(name.to_string());
+            let old = bar.replace(new);
+            old.finish_and_clear();
+        }
+        Progress::Item { name } => {
+            let b = bar.borrow();
+            b.set_message(name.to_string());
+            b.inc(1);
+        }
+    };
+    let result = run_suite_with(&options, &progress);
+    bar.borrow().finish_and_clear();
+    let mut report = result.map_err(suite_error)?;
     if let Some(dir) = &args.common.out {
         let files = write_suite_files(&report, dir).map_err(suite_error)?;
         report.files.extend(files);
@@ -682,8 +713,9 @@ pub fn suite_markdown(r: &SuiteReport) -> String {
     );
     let sections = suite_sections(r, "All subsets", |sub| {
         format!(
-            "Subset `{}`: {} problems, {} skipped (size cap), {} without a reference",
-            sub.subset, sub.problems, sub.skipped, sub.no_reference
+            "Subset `{}`: {} problems, {} skipped (size cap), {} proven infeasible, {} without \
+             a reference",
+            sub.subset, sub.problems, sub.skipped, sub.infeasible, sub.no_reference
         )
     });
     for (title, backends) in sections {
@@ -794,8 +826,8 @@ pub fn suite_text(r: &SuiteReport) -> String {
     );
     let sections = suite_sections(r, "all subsets", |sub| {
         format!(
-            "{} ({} problems, {} skipped, {} without reference)",
-            sub.subset, sub.problems, sub.skipped, sub.no_reference
+            "{} ({} problems, {} skipped, {} proven infeasible, {} without reference)",
+            sub.subset, sub.problems, sub.skipped, sub.infeasible, sub.no_reference
         )
     });
     for (title, backends) in sections {

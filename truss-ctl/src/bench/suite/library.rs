@@ -23,7 +23,7 @@ use solvers::truss_opt::{defaults, KktOracle, NlpSolver};
 use truss_model::Truss;
 
 use super::problem::{HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
-use super::{SuiteError, SUITE_VERSION};
+use super::{Progress, SuiteError, SUITE_VERSION};
 use crate::bench::cases::{barrier_of, barrier_slack, ACTIVE_SLACK};
 use crate::control::controller::{build_problem, Controller, ControllerConfig};
 use crate::control::path::SquarePath;
@@ -167,10 +167,20 @@ fn at_speed(v: DVector<f64>, dim: usize) -> DVector<f64> {
 
 /// Build subset `name` (without best known objectives: [`super::fill_best_known`]).
 pub fn build_subset(name: &str, options: &LibraryOptions) -> Result<ProblemFile, SuiteError> {
+    build_subset_with(name, options, &super::no_progress)
+}
+
+/// [`build_subset`], reporting its progress (one item per truss, or per truss and failure
+/// set for the boundary subset).
+pub fn build_subset_with(
+    name: &str,
+    options: &LibraryOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<ProblemFile, SuiteError> {
     let problems = match name {
-        "paper" => paper(options)?,
-        "boundary" => boundary(options)?,
-        "scale" => scale(options)?,
+        "paper" => paper(options, progress)?,
+        "boundary" => boundary(options, progress)?,
+        "scale" => scale(options, progress)?,
         "hs" => hs(options)?,
         _ => {
             return Err(SuiteError::UnknownSubset {
@@ -223,6 +233,7 @@ fn step(
         }),
         objective_floor: STEP_OBJECTIVE_FLOOR,
         best_known: None,
+        infeasible: None,
     })
 }
 
@@ -312,9 +323,16 @@ fn paper_poses(
     Ok(out)
 }
 
-fn paper(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
+fn paper(
+    options: &LibraryOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<Vec<SuiteProblem>, SuiteError> {
     let config = ControllerConfig::default();
     let mut problems = Vec::new();
+    progress(Progress::Stage {
+        name: "paper poses",
+        total: options.paper_trusses.len(),
+    });
     for name in &options.paper_trusses {
         let truss = truss_model::named(name)?;
         let sets = failure_sets(truss.num_rollers(), options.max_failures);
@@ -329,26 +347,150 @@ fn paper(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
                 problems.push(step("paper", id, &truss, &config, &x, &v, f, sigma)?);
             }
         }
+        progress(Progress::Item { name });
     }
     Ok(problems)
 }
 
-/// A pose with σ_crit = `margin`·σ_min at which the barrier is active for `failures`
-/// (module documentation), from up to 64 seeded roller-space directions.
-fn boundary_pose(
+/// Roller-space directions tried per (truss, failure set) before giving up on a margin.
+pub const BOUNDARY_DIRECTIONS: usize = 64;
+
+/// Relative accuracy of σ_crit at a boundary pose: the bisection along a ray stops once
+/// σ_crit is within this of the target (from above).
+const MARGIN_RTOL: f64 = 1e-6;
+
+/// The pose at roller displacements `d`, realised from the nearby pose `warm` (the fixed
+/// coordinates are the same on every pose, so the result is the realisation on the branch
+/// `warm` lies on); None when it does not realise.
+fn realise_near(truss: &Truss, d: &DVector<f64>, warm: &DVector<f64>) -> Option<DVector<f64>> {
+    let lengths = truss.nominal_lengths() + truss.roller_matrix() * d;
+    truss.realise(&lengths, warm).ok()
+}
+
+/// Along the roller-space ray s·`dir` from the nominal pose, for each target of `targets`
+/// the first pose where σ_crit has fallen to just above it (within [`MARGIN_RTOL`]) and
+/// its scale s; None for a target the ray does not reach before s = 2 or before the
+/// realisation fails.
+///
+/// One march serves every target: s grows from `first` by factors of 1.5, each pose
+/// realised from the previous one, until σ_crit is below the smallest target; each target
+/// is then bisected inside its bracket, again realising from the bracket's lower pose. This
+/// is the search of [`Truss::pose_at_margin`] run once per ray instead of once per target,
+/// with warm-started realisations (a few Newton steps each instead of a continuation from
+/// the nominal pose).
+pub fn ray_poses(
+    truss: &Truss,
+    dir: &DVector<f64>,
+    targets: &[f64],
+    first: f64,
+) -> Vec<Option<(DVector<f64>, f64)>> {
+    let sigma = |x: &DVector<f64>| truss.sigma_crit(x).ok();
+    let lowest = targets.iter().copied().fold(f64::INFINITY, f64::min);
+    // The march: (s, pose, σ_crit) with σ above `lowest`, then the first point below (or
+    // unrealisable, σ = None).
+    let mut march: Vec<(f64, DVector<f64>, f64)> = Vec::new();
+    let mut end: Option<f64> = None;
+    let mut warm = truss.nominal_pose().clone();
+    let mut s = first;
+    while s < 2.0 {
+        match realise_near(truss, &(dir * s), &warm).and_then(|x| sigma(&x).map(|v| (x, v))) {
+            Some((x, v)) if v > lowest => {
+                warm = x.clone();
+                march.push((s, x, v));
+            }
+            _ => {
+                end = Some(s);
+                break;
+            }
+        }
+        s *= 1.5;
+    }
+    targets
+        .iter()
+        .map(|&target| {
+            // The bracket: the last march point above the target, the next one not.
+            let k = march.iter().position(|p| p.2 <= target);
+            let (lo_i, hi) = match k {
+                Some(0) => return None,
+                Some(k) => (k - 1, march[k].0),
+                None => (march.len().checked_sub(1)?, end?),
+            };
+            let (mut lo, mut x_lo, mut v_lo) = march[lo_i].clone();
+            let mut hi = hi;
+            for _ in 0..60 {
+                if v_lo <= target * (1.0 + MARGIN_RTOL) {
+                    break;
+                }
+                let mid = 0.5 * (lo + hi);
+                match realise_near(truss, &(dir * mid), &x_lo)
+                    .and_then(|x| sigma(&x).map(|v| (x, v)))
+                {
+                    Some((x, v)) if v > target => (lo, x_lo, v_lo) = (mid, x, v),
+                    _ => hi = mid,
+                }
+            }
+            Some((x_lo, lo))
+        })
+        .collect()
+}
+
+/// Whether the barrier is active at pose `x` with commanded velocity `velocity` for
+/// `failures` (module documentation): the barrier-free optimum breaks the DTCBF and the
+/// reference backend's solution has slack within [`ACTIVE_SLACK`].
+fn barrier_active(
     truss: &Truss,
     failures: &[usize],
     config: &ControllerConfig,
-    margin: f64,
-    seed: u64,
+    x: &DVector<f64>,
+    velocity: &DVector<f64>,
     reference: &mut dyn NlpSolver,
-) -> Result<Option<(DVector<f64>, DVector<f64>, f64)>, SuiteError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let m = truss.num_rollers();
+) -> Result<bool, SuiteError> {
     let barrier = barrier_of(config)?;
     let mut free = config.clone();
     free.barrier = false;
-    for _ in 0..64 {
+    let input = solvers::truss_opt::StepInput {
+        x: x.clone(),
+        dt: config.dt,
+        target_velocity: velocity.clone(),
+    };
+    let (Ok(mut with), Ok(mut without)) = (
+        build_problem(truss, config, failures),
+        build_problem(truss, &free, failures),
+    ) else {
+        return Ok(false);
+    };
+    if with.set_state(&input).is_err() || without.set_state(&input).is_err() {
+        return Ok(false);
+    }
+    let relaxed = KktOracle::new().solve(&without, None)?;
+    if !relaxed.status.is_solved() || barrier_slack(&with, &barrier, &relaxed.xdot)? > -ACTIVE_SLACK
+    {
+        return Ok(false);
+    }
+    let sol = reference.solve(&with, None)?;
+    Ok(sol.status.is_solved() && barrier_slack(&with, &barrier, &sol.xdot)?.abs() <= ACTIVE_SLACK)
+}
+
+/// For each margin of `margins`, a pose with σ_crit = margin·σ_min (from above, within
+/// [`MARGIN_RTOL`]) at which the barrier is active for `failures`, with its commanded
+/// velocity (towards where the ray heads) and σ_crit; from up to [`BOUNDARY_DIRECTIONS`]
+/// seeded roller-space directions (the failed rollers' components zero), each direction's
+/// ray serving every margin not yet found.
+fn boundary_poses(
+    truss: &Truss,
+    failures: &[usize],
+    config: &ControllerConfig,
+    margins: &[f64],
+    seed: u64,
+    reference: &mut dyn NlpSolver,
+) -> Result<Vec<Option<(DVector<f64>, DVector<f64>, f64)>>, SuiteError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let m = truss.num_rollers();
+    let mut found: Vec<Option<(DVector<f64>, DVector<f64>, f64)>> = vec![None; margins.len()];
+    for _ in 0..BOUNDARY_DIRECTIONS {
+        if found.iter().all(Option::is_some) {
+            break;
+        }
         let mut dir: DVector<f64> = DVector::from_fn(m, |i, _| {
             if failures.contains(&i) {
                 0.0
@@ -361,66 +503,58 @@ fn boundary_pose(
             continue;
         }
         dir /= norm;
-        let Some((x, s)) = truss.pose_at_margin(&dir, margin * config.sigma_min, 0.02) else {
-            continue;
-        };
-        let Ok(ahead) = truss.pose_at_rollers(&(&dir * (s + 1e-3))) else {
-            continue;
-        };
-        let velocity = at_speed(
-            truss.target_position(&ahead) - truss.target_position(&x),
-            truss.dim(),
-        );
-        let Ok(sigma) = truss.sigma_crit(&x) else {
-            continue;
-        };
-        let input = solvers::truss_opt::StepInput {
-            x: x.clone(),
-            dt: config.dt,
-            target_velocity: velocity.clone(),
-        };
-        let (Ok(mut with), Ok(mut without)) = (
-            build_problem(truss, config, failures),
-            build_problem(truss, &free, failures),
-        ) else {
-            continue;
-        };
-        if with.set_state(&input).is_err() || without.set_state(&input).is_err() {
-            continue;
-        }
-        let relaxed = KktOracle::new().solve(&without, None)?;
-        if !relaxed.status.is_solved()
-            || barrier_slack(&with, &barrier, &relaxed.xdot)? > -ACTIVE_SLACK
-        {
-            continue;
-        }
-        let sol = reference.solve(&with, None)?;
-        if sol.status.is_solved()
-            && barrier_slack(&with, &barrier, &sol.xdot)?.abs() <= ACTIVE_SLACK
-        {
-            return Ok(Some((x, velocity, sigma)));
+        let open: Vec<usize> = (0..margins.len()).filter(|&i| found[i].is_none()).collect();
+        let targets: Vec<f64> = open.iter().map(|&i| margins[i] * config.sigma_min).collect();
+        for (&i, pose) in open.iter().zip(ray_poses(truss, &dir, &targets, 0.02)) {
+            let Some((x, s)) = pose else { continue };
+            let Some(ahead) = realise_near(truss, &(&dir * (s + 1e-3)), &x) else {
+                continue;
+            };
+            let velocity = at_speed(
+                truss.target_position(&ahead) - truss.target_position(&x),
+                truss.dim(),
+            );
+            let Ok(sigma) = truss.sigma_crit(&x) else {
+                continue;
+            };
+            if barrier_active(truss, failures, config, &x, &velocity, reference)? {
+                found[i] = Some((x, velocity, sigma));
+            }
         }
     }
-    Ok(None)
+    Ok(found)
 }
 
-fn boundary(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
+fn boundary(
+    options: &LibraryOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<Vec<SuiteProblem>, SuiteError> {
     let config = ControllerConfig::default();
     let mut reference = solvers::backend(&options.reference)?;
     let mut problems = Vec::new();
+    progress(Progress::Stage {
+        name: "boundary poses",
+        total: options.boundary_trusses.len() * options.boundary_failures.len(),
+    });
     for (t, name) in options.boundary_trusses.iter().enumerate() {
         let truss = truss_model::named(name)?;
         for (fi, failures) in options.boundary_failures.iter().enumerate() {
+            let label = format!("{name} {}", Truss::failure_set_label(failures));
             if failures.iter().any(|&i| i >= truss.num_rollers()) {
+                progress(Progress::Item { name: &label });
                 continue;
             }
-            for (mi, &margin) in options.boundary_margins.iter().enumerate() {
-                let seed = 1000 * t as u64 + 100 * fi as u64 + mi as u64 + 17;
-                let Some((x, v, sigma)) =
-                    boundary_pose(&truss, failures, &config, margin, seed, reference.as_mut())?
-                else {
-                    continue;
-                };
+            let seed = 1000 * t as u64 + 100 * fi as u64 + 17;
+            let poses = boundary_poses(
+                &truss,
+                failures,
+                &config,
+                &options.boundary_margins,
+                seed,
+                reference.as_mut(),
+            )?;
+            for (&margin, pose) in options.boundary_margins.iter().zip(poses) {
+                let Some((x, v, sigma)) = pose else { continue };
                 let id = format!(
                     "boundary/{}/margin-{margin}/{}",
                     truss.name(),
@@ -437,15 +571,23 @@ fn boundary(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
                     Some(sigma),
                 )?);
             }
+            progress(Progress::Item { name: &label });
         }
     }
     Ok(problems)
 }
 
-fn scale(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
+fn scale(
+    options: &LibraryOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<Vec<SuiteProblem>, SuiteError> {
     let config = ControllerConfig::default();
     let small = truss_model::named("testbed-2d")?;
     let mut problems = Vec::new();
+    progress(Progress::Stage {
+        name: "scale trusses",
+        total: options.scale_trusses.len(),
+    });
     for name in &options.scale_trusses {
         let triangles = generator_triangles(name).ok_or_else(|| SuiteError::BadProblem {
             id: name.clone(),
@@ -489,8 +631,10 @@ fn scale(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
                 }),
                 objective_floor: STEP_OBJECTIVE_FLOOR,
                 best_known: None,
+                infeasible: None,
             });
         }
+        progress(Progress::Item { name });
     }
     Ok(problems)
 }
@@ -509,6 +653,7 @@ fn hs(options: &LibraryOptions) -> Result<Vec<SuiteProblem>, SuiteError> {
             }),
             objective_floor: HS_OBJECTIVE_FLOOR,
             best_known: None,
+            infeasible: None,
         });
     }
     Ok(problems)

@@ -22,14 +22,16 @@ pub mod rollout;
 pub mod run;
 pub mod stats;
 
-pub use library::{build_subset, LibraryOptions, SUBSETS};
-pub use problem::{BestKnown, HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
+pub use library::{build_subset, build_subset_with, LibraryOptions, SUBSETS};
+pub use problem::{
+    BestKnown, HsSpec, Infeasibility, ProblemFile, ProblemSpec, StepSpec, SuiteProblem,
+};
 pub use report::{
-    run_suite, write_suite_files, AccuracySummary, BackendSummary, SubsetSummary, SuiteOptions,
-    SuiteReport,
+    run_suite, run_suite_with, write_suite_files, AccuracySummary, BackendSummary,
+    SubsetSummary, SuiteOptions, SuiteReport,
 };
 pub use rollout::{run_rollouts, RolloutOptions, RolloutSummary};
-pub use run::{fill_best_known, run_problem, Record, RunOptions};
+pub use run::{fill_best_known, run_problem, verdict, Record, RunOptions};
 pub use solvers::truss_opt::hs::{hs_problem, HsProblem, HS_NAMES};
 pub use stats::{performance_profile, shifted_geometric_mean, wins, Cell};
 
@@ -37,7 +39,7 @@ use thiserror::Error;
 
 /// Version of the problem library and of its file format. Bump it when a subset's
 /// definition or the file layout changes, so that old results are not compared with new.
-pub const SUITE_VERSION: u32 = 1;
+pub const SUITE_VERSION: u32 = 2;
 
 /// The three accuracies: (name, tolerance). A solve succeeds at one when every constraint
 /// holds within the tolerance and the objective is within it, relatively, of the best known.
@@ -45,6 +47,28 @@ pub const ACCURACIES: [(&str, f64); 3] = [("low", 1e-3), ("medium", 1e-6), ("hig
 
 /// Shift of the shifted geometric mean of times (µs).
 pub const TIME_SHIFT_US: f64 = 10.0;
+
+/// What a suite run reports as it goes, for a progress bar: a stage begins, an item of it
+/// is done. The CLI draws a bar per stage on stderr; [`no_progress`] ignores them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Progress<'a> {
+    /// A stage begins ("paper poses", "best known", "solves", "rollouts") with this many
+    /// items.
+    Stage {
+        /// Stage.
+        name: &'a str,
+        /// Its items.
+        total: usize,
+    },
+    /// One item of the current stage is done.
+    Item {
+        /// The item (a problem id, a truss).
+        name: &'a str,
+    },
+}
+
+/// A progress sink that ignores everything.
+pub fn no_progress(_: Progress<'_>) {}
 
 /// Why the suite could not run (not a failed solve: that is data).
 #[derive(Debug, Error)]

@@ -7,12 +7,14 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use solvers::truss_opt::NlpSolver;
 
-use super::library::{build_subset, LibraryOptions, SUBSETS};
+use super::library::{build_subset_with, LibraryOptions, SUBSETS};
 use super::problem::{ProblemFile, SuiteProblem, TrussCache};
 use super::rollout::{run_rollouts, RolloutOptions, RolloutSummary};
-use super::run::{build, fill_best_known, run_problem, Record, RunOptions};
+use super::run::{
+    build, fill_best_known, over_limit_record, run_problem, OverLimit, Record, RunOptions,
+};
 use super::stats::{performance_profile, shifted_geometric_mean, wins, Cell};
-use super::{SuiteError, ACCURACIES, SUITE_VERSION, TIME_SHIFT_US};
+use super::{no_progress, Progress, SuiteError, ACCURACIES, SUITE_VERSION, TIME_SHIFT_US};
 use crate::bench::IterationSummary;
 use crate::figures::{time_series, write_csv, Axes, LegendPosition, Series};
 
@@ -98,8 +100,12 @@ pub struct SubsetSummary {
     pub problems: usize,
     /// Skipped (above the size cap).
     pub skipped: usize,
-    /// Without a best known objective (no backend found a verified point): not counted.
+    /// Without a best known objective (no backend found a verified point) nor an
+    /// infeasibility certificate: not counted.
     pub no_reference: usize,
+    /// Proven infeasible (a certificate in the problem file): a backend succeeds on them
+    /// by reporting `infeasible`.
+    pub infeasible: usize,
     /// Per backend.
     pub backends: Vec<BackendSummary>,
 }
@@ -140,7 +146,10 @@ pub struct SuiteReport {
 }
 
 /// The problem files of a run: loaded, or built.
-pub fn problem_files(options: &SuiteOptions) -> Result<Vec<ProblemFile>, SuiteError> {
+pub fn problem_files(
+    options: &SuiteOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<Vec<ProblemFile>, SuiteError> {
     if !options.problem_files.is_empty() {
         return options
             .problem_files
@@ -151,30 +160,46 @@ pub fn problem_files(options: &SuiteOptions) -> Result<Vec<ProblemFile>, SuiteEr
     options
         .subsets
         .iter()
-        .map(|s| build_subset(s, &options.library))
+        .map(|s| build_subset_with(s, &options.library, progress))
         .collect()
 }
 
 /// Every backend on every problem of `files` within the size cap (others recorded
 /// "skipped"), in problem order then backend order.
+///
+/// The time limit carries across sizes ([`OverLimit`]): a backend whose solve took longer
+/// than the limit on a truss is not run on the larger trusses of its family, which are
+/// recorded as failures charged the limit.
 pub fn evaluate(
     files: &[ProblemFile],
     trusses: &TrussCache,
     backends: &mut [Box<dyn NlpSolver>],
     run: &RunOptions,
+    progress: &dyn Fn(Progress<'_>),
 ) -> Result<Vec<Record>, SuiteError> {
     let mut records = Vec::new();
+    let mut over = OverLimit::default();
     for problem in files.iter().flat_map(|f| &f.problems) {
         if problem.triangles() > run.size_cap {
             for b in backends.iter() {
                 records.push(skipped(problem, b.name(), run.size_cap));
             }
+            progress(Progress::Item { name: &problem.id });
             continue;
         }
         let built = build(problem, trusses)?;
         for b in backends.iter_mut() {
-            records.push(run_problem(problem, built.instance(), b.as_mut(), run));
+            if let Some(reason) = over.skip(b.name(), problem) {
+                records.push(over_limit_record(problem, b.name(), reason));
+                continue;
+            }
+            let r = run_problem(problem, built.instance(), b.as_mut(), run);
+            if r.over_time_limit {
+                over.note(b.name(), problem);
+            }
+            records.push(r);
         }
+        progress(Progress::Item { name: &problem.id });
     }
     Ok(records)
 }
@@ -295,13 +320,21 @@ pub fn summarise(
 /// Run the suite: problems, best known objectives (from `options.solvers`), every backend,
 /// summaries, rollouts; the problem files written when asked.
 pub fn run_suite(options: &SuiteOptions) -> Result<SuiteReport, SuiteError> {
+    run_suite_with(options, &no_progress)
+}
+
+/// [`run_suite`], reporting its stages and items to `progress`.
+pub fn run_suite_with(
+    options: &SuiteOptions,
+    progress: &dyn Fn(Progress<'_>),
+) -> Result<SuiteReport, SuiteError> {
     if options.solvers.is_empty() {
         return Err(SuiteError::Options("no backend to run".into()));
     }
     if options.run.repeats == 0 {
         return Err(SuiteError::Options("repeats must be at least 1".into()));
     }
-    let mut files = problem_files(options)?;
+    let mut files = problem_files(options, progress)?;
     let mut trusses = TrussCache::default();
     for f in &files {
         trusses.load_for(&f.problems, options.run.size_cap)?;
@@ -311,8 +344,19 @@ pub fn run_suite(options: &SuiteOptions) -> Result<SuiteReport, SuiteError> {
         .iter()
         .map(|s| solvers::backend(s))
         .collect::<Result<Vec<_>, _>>()?;
+    let total: usize = files.iter().map(|f| f.problems.len()).sum();
+    progress(Progress::Stage {
+        name: "best known",
+        total,
+    });
     for f in &mut files {
-        fill_best_known(&mut f.problems, &trusses, &mut backends, &options.run)?;
+        fill_best_known(
+            &mut f.problems,
+            &trusses,
+            &mut backends,
+            &options.run,
+            progress,
+        )?;
     }
     let mut written = Vec::new();
     if let Some(dir) = &options.write_problems {
@@ -322,11 +366,24 @@ pub fn run_suite(options: &SuiteOptions) -> Result<SuiteReport, SuiteError> {
             written.push(path);
         }
     }
-    let records = evaluate(&files, &trusses, &mut backends, &options.run)?;
+    progress(Progress::Stage {
+        name: "solves",
+        total,
+    });
+    let records = evaluate(&files, &trusses, &mut backends, &options.run, progress)?;
     let mut report = report_of(&files, records, &options.solvers, &options.run);
     report.files = written;
     if let Some(r) = &options.rollouts {
-        report.rollouts = Some(run_rollouts(&options.solvers, r)?);
+        progress(Progress::Stage {
+            name: "rollouts",
+            total: options.solvers.len(),
+        });
+        let mut all = Vec::with_capacity(options.solvers.len());
+        for s in &options.solvers {
+            all.extend(run_rollouts(std::slice::from_ref(s), r)?);
+            progress(Progress::Item { name: s });
+        }
+        report.rollouts = Some(all);
     }
     Ok(report)
 }
@@ -356,6 +413,7 @@ pub fn report_of(
                 problems: f.problems.len(),
                 skipped: of("skipped"),
                 no_reference: of("no-reference"),
+                infeasible: f.problems.iter().filter(|p| p.infeasible.is_some()).count(),
                 backends: summarise(&records, solvers, run, |r| r.subset == f.subset),
             }
         })

@@ -19,11 +19,17 @@ use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, Status};
+use nalgebra::DMatrix;
+use solvers::truss_opt::{
+    NlpProblem, NlpSolver, OptError, Prediction, Problem, Solution, Status,
+};
 use truss_model::Truss;
 
-use super::problem::{load_hs, step_problem, BestKnown, ProblemSpec, SuiteProblem, TrussCache};
-use super::{SuiteError, ACCURACIES};
+use super::problem::{
+    load_hs, step_pose, step_problem, BestKnown, Infeasibility, ProblemSpec, SuiteProblem,
+    TrussCache,
+};
+use super::{Progress, SuiteError, ACCURACIES};
 use solvers::truss_opt::hs::HsProblem;
 
 /// How each problem is run.
@@ -115,15 +121,50 @@ impl Instance<'_, '_> {
         }
     }
 
-    /// Solve once from `start` (None: the default start) and measure the point.
+    /// Solve once from `start` (None: the default start) and measure the point, the
+    /// backend stopped at `limit` ([`Deadline`]; None: no limit).
     pub fn solve(
         &self,
         solver: &mut dyn NlpSolver,
         start: Option<&DVector<f64>>,
+        limit: Option<Duration>,
     ) -> Result<Attempt, OptError> {
+        let start = start.cloned().unwrap_or_else(|| self.start());
+        let t0 = Instant::now();
+        let nlp: &dyn NlpProblem = match self {
+            Instance::Step(p) => *p as &dyn NlpProblem,
+            Instance::Hs(h) => &h.nlp,
+        };
+        let limited = limit.map(|l| Deadline {
+            inner: nlp,
+            at: t0 + l,
+        });
+        let raw = match &limited {
+            Some(d) => solver.solve_raw(d, &start),
+            None => solver.solve_raw(nlp, &start),
+        };
+        let time = t0.elapsed();
+        let raw = match raw {
+            Ok(raw) => raw,
+            // Stopped by the deadline: a failure over the limit, not a backend error.
+            Err(OptError::Backend { .. }) | Err(OptError::NonFinite { .. })
+                if limit.is_some_and(|l| time > l) =>
+            {
+                return Ok(Attempt {
+                    claimed: Status::NumericalFailure,
+                    status: Status::NumericalFailure,
+                    objective: f64::INFINITY,
+                    max_violation: f64::INFINITY,
+                    iterations: 0,
+                    time,
+                });
+            }
+            Err(e) => return Err(e),
+        };
         match self {
             Instance::Step(p) => {
-                let sol = solver.solve(p, start)?;
+                let (tol, kkt_tol) = (solver.settings().verify_tol, solver.settings().kkt_tol);
+                let sol = Solution::verified_with(p, raw, time, solver.name(), tol, kkt_tol)?;
                 Ok(Attempt {
                     claimed: sol.claimed_status,
                     status: sol.status,
@@ -134,10 +175,6 @@ impl Instance<'_, '_> {
                 })
             }
             Instance::Hs(h) => {
-                let start = start.cloned().unwrap_or_else(|| h.start.clone());
-                let t0 = Instant::now();
-                let raw = solver.solve_raw(&h.nlp, &start)?;
-                let time = t0.elapsed();
                 let v = h.nlp.max_violation(&raw.z)?;
                 let v = if v.is_nan() { f64::INFINITY } else { v };
                 let status = if raw.status.is_solved() && v > solver.settings().verify_tol {
@@ -156,6 +193,91 @@ impl Instance<'_, '_> {
                 })
             }
         }
+    }
+}
+
+/// A problem whose nonlinear callbacks fail once a deadline has passed, so that a backend
+/// stops soon after the suite's time limit instead of running to its iteration cap (a solve
+/// cannot be interrupted otherwise). Before the deadline it is the problem itself, so a
+/// solve within the limit is exactly the unlimited one (one clock read per callback).
+/// Backends treat a failing callback as a failed point: they give up with a failure status
+/// or an error, which [`Instance::solve`] records as a failure over the limit.
+pub struct Deadline<'p> {
+    /// The problem.
+    pub inner: &'p dyn NlpProblem,
+    /// When its callbacks start failing.
+    pub at: Instant,
+}
+
+impl Deadline<'_> {
+    fn check(&self) -> Result<(), OptError> {
+        if Instant::now() > self.at {
+            Err(OptError::Backend {
+                backend: "suite".into(),
+                message: "time limit reached".into(),
+            })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+impl NlpProblem for Deadline<'_> {
+    fn num_vars(&self) -> usize {
+        self.inner.num_vars()
+    }
+    fn p(&self) -> &DMatrix<f64> {
+        self.inner.p()
+    }
+    fn q(&self) -> &DVector<f64> {
+        self.inner.q()
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        self.inner.a_eq()
+    }
+    fn b_eq(&self) -> &DVector<f64> {
+        self.inner.b_eq()
+    }
+    fn a_ineq(&self) -> &DMatrix<f64> {
+        self.inner.a_ineq()
+    }
+    fn b_ineq(&self) -> &DVector<f64> {
+        self.inner.b_ineq()
+    }
+    fn num_nonlinear(&self) -> usize {
+        self.inner.num_nonlinear()
+    }
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<(), OptError> {
+        self.check()?;
+        self.inner.nonlinear(z, g, jac)
+    }
+    fn num_nonlinear_eq(&self) -> usize {
+        self.inner.num_nonlinear_eq()
+    }
+    fn nonlinear_eq(
+        &self,
+        z: &DVector<f64>,
+        h: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<(), OptError> {
+        self.check()?;
+        self.inner.nonlinear_eq(z, h, jac)
+    }
+    fn has_nonlinear_objective(&self) -> bool {
+        self.inner.has_nonlinear_objective()
+    }
+    fn nonlinear_objective(
+        &self,
+        z: &DVector<f64>,
+        grad: &mut DVector<f64>,
+    ) -> Result<f64, OptError> {
+        self.check()?;
+        self.inner.nonlinear_objective(z, grad)
     }
 }
 
@@ -207,6 +329,33 @@ pub fn checked_step_problem<'a>(
 pub fn meets(objective: f64, max_violation: f64, best: &BestKnown, floor: f64, tol: f64) -> bool {
     let scale = best.objective.abs().max(floor);
     max_violation <= tol && objective <= best.objective + tol * scale
+}
+
+/// The success rule of one solve at each accuracy of [`ACCURACIES`], the time limit aside:
+/// on a problem with a best known objective, [`meets`]; on a problem proven infeasible,
+/// the backend reported `infeasible` (a point it calls solved cannot pass there: the
+/// certificate bounds every point's violation above the loosest tolerance); all false
+/// otherwise.
+pub fn verdict(
+    problem: &SuiteProblem,
+    claimed: Status,
+    objective: f64,
+    max_violation: f64,
+) -> Vec<bool> {
+    ACCURACIES
+        .iter()
+        .map(|&(_, tol)| match (&problem.best_known, &problem.infeasible) {
+            (Some(best), _) => meets(
+                objective,
+                max_violation,
+                best,
+                problem.objective_floor,
+                tol,
+            ),
+            (None, Some(_)) => claimed == Status::Infeasible,
+            (None, None) => false,
+        })
+        .collect()
 }
 
 /// One backend on one problem.
@@ -283,17 +432,17 @@ pub fn run_problem(
     options: &RunOptions,
 ) -> Record {
     let name = solver.name().to_string();
-    let Some(best) = &problem.best_known else {
+    if problem.best_known.is_none() && problem.infeasible.is_none() {
         return Record::empty(
             problem,
             &name,
             "no-reference",
             "no backend found a verified solution".into(),
         );
-    };
+    }
     let mut attempts = Vec::with_capacity(options.repeats + 1);
     for _ in 0..=options.repeats.max(1) {
-        match instance.solve(solver, None) {
+        match instance.solve(solver, None, Some(options.time_limit)) {
             Ok(a) => attempts.push(a),
             Err(OptError::Unsupported { reason, .. }) => {
                 return Record::empty(problem, &name, "unsupported", reason)
@@ -315,18 +464,9 @@ pub fn run_problem(
     let time_us = crate::bench::median_sorted(&times);
     let first = &timed[0];
     let over = time_us > options.time_limit.as_secs_f64() * 1e6;
-    let success: Vec<bool> = ACCURACIES
-        .iter()
-        .map(|&(_, tol)| {
-            !over
-                && meets(
-                    first.objective,
-                    first.max_violation,
-                    best,
-                    problem.objective_floor,
-                    tol,
-                )
-        })
+    let success: Vec<bool> = verdict(problem, first.claimed, first.objective, first.max_violation)
+        .into_iter()
+        .map(|ok| ok && !over)
         .collect();
     let claimed = first.claimed.is_solved();
     Record {
@@ -338,7 +478,7 @@ pub fn run_problem(
         claimed_status: Some(first.claimed.to_string()),
         status: Some(first.status.to_string()),
         objective: Some(first.objective),
-        best_known: Some(best.objective),
+        best_known: problem.best_known.as_ref().map(|b| b.objective),
         max_violation: Some(first.max_violation),
         iterations: Some(first.iterations),
         time_us: Some(time_us),
@@ -372,6 +512,61 @@ fn starts(instance: Instance<'_, '_>, count: usize, seed: u64) -> Vec<DVector<f6
         .collect()
 }
 
+/// A step problem's truss family and size: the truss name without a trailing "-N"
+/// ("strip-51" → "strip") and its triangles; None for an HS problem. A name without a
+/// number is a family of one size.
+pub fn family(problem: &SuiteProblem) -> Option<(&str, usize)> {
+    let ProblemSpec::Step(s) = &problem.spec else {
+        return None;
+    };
+    let name = s.truss.as_str();
+    let stem = match name.rsplit_once('-') {
+        Some((stem, n)) if !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()) => stem,
+        _ => name,
+    };
+    Some((stem, s.triangles))
+}
+
+/// The time limit carried across sizes: once a backend's solve takes longer than the
+/// limit on a truss of a family, the larger trusses of that family are not run for it and
+/// are charged as failures at the time limit (a solve cannot be interrupted, and the step
+/// time grows with the truss, docs/benchmarks.md).
+#[derive(Debug, Default, Clone)]
+pub struct OverLimit {
+    /// (backend, family, triangles, problem id) of the first solve over the limit.
+    seen: Vec<(String, String, usize, String)>,
+}
+
+impl OverLimit {
+    /// Note that `solver` went over the limit on `problem`.
+    pub fn note(&mut self, solver: &str, problem: &SuiteProblem) {
+        if let Some((fam, size)) = family(problem) {
+            if self.skip(solver, problem).is_none() {
+                self.seen
+                    .push((solver.into(), fam.into(), size, problem.id.clone()));
+            }
+        }
+    }
+
+    /// Why `solver` is not run on `problem` (a smaller truss of its family went over the
+    /// limit), or None.
+    pub fn skip(&self, solver: &str, problem: &SuiteProblem) -> Option<String> {
+        let (fam, size) = family(problem)?;
+        self.seen
+            .iter()
+            .find(|(s, f, k, _)| s == solver && f == fam && *k < size)
+            .map(|(_, _, _, id)| format!("not run: over the time limit on {id}"))
+    }
+}
+
+/// The record of a backend not run on `problem` because of [`OverLimit`]: a failure at
+/// every accuracy, charged the time limit.
+pub fn over_limit_record(problem: &SuiteProblem, solver: &str, reason: String) -> Record {
+    let mut r = Record::empty(problem, solver, "ran", reason);
+    r.over_time_limit = true;
+    r
+}
+
 /// Compute the best known objective of every problem that has none (and is within the size
 /// cap): the lowest objective over every backend's solve from the default start and from
 /// `options.multistart` seeded starts, among the points whose measured violation is at most
@@ -381,9 +576,15 @@ pub fn fill_best_known(
     trusses: &TrussCache,
     backends: &mut [Box<dyn NlpSolver>],
     options: &RunOptions,
+    progress: &dyn Fn(Progress<'_>),
 ) -> Result<(), SuiteError> {
+    let mut over = OverLimit::default();
     for (k, problem) in problems.iter_mut().enumerate() {
-        if problem.best_known.is_some() || problem.triangles() > options.size_cap {
+        if problem.best_known.is_some()
+            || problem.infeasible.is_some()
+            || problem.triangles() > options.size_cap
+        {
+            progress(Progress::Item { name: &problem.id });
             continue;
         }
         let built = build(problem, trusses)?;
@@ -395,13 +596,22 @@ pub fn fill_best_known(
         );
         let mut candidates: Vec<(f64, f64, String)> = Vec::new();
         for backend in backends.iter_mut() {
+            if over.skip(backend.name(), problem).is_some() {
+                continue;
+            }
             for (i, start) in std::iter::once(None)
                 .chain(draws.iter().map(Some))
                 .enumerate()
             {
-                let Ok(a) = inst.solve(backend.as_mut(), start) else {
+                let Ok(a) = inst.solve(backend.as_mut(), start, Some(options.time_limit)) else {
                     continue;
                 };
+                // A backend over the time limit from the default start gets no further
+                // starts here, nor the family's larger trusses.
+                let slow = a.time > options.time_limit;
+                if slow {
+                    over.note(backend.name(), problem);
+                }
                 if a.objective.is_finite() && a.max_violation.is_finite() {
                     let by = if i == 0 {
                         backend.name().to_string()
@@ -409,6 +619,9 @@ pub fn fill_best_known(
                         format!("{} start {i}", backend.name())
                     };
                     candidates.push((a.objective, a.max_violation, by));
+                }
+                if slow {
+                    break;
                 }
             }
         }
@@ -423,6 +636,17 @@ pub fn fill_best_known(
                     max_violation: *v,
                 })
         });
+        // No verified point: an infeasibility certificate, if the equalities have one.
+        if problem.best_known.is_none() {
+            if let (Built::Step(p), ProblemSpec::Step(s)) = (&built, &problem.spec) {
+                if let Some(truss) = trusses.built(&s.truss) {
+                    let x = step_pose(truss, s);
+                    let kinematic = s.controller.prediction == Prediction::Kinematic;
+                    problem.infeasible = Infeasibility::find(p, truss, &x, kinematic);
+                }
+            }
+        }
+        progress(Progress::Item { name: &problem.id });
     }
     Ok(())
 }
