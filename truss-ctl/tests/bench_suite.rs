@@ -517,3 +517,274 @@ fn the_cli_json_has_every_summary_and_profile() -> TestResult {
     assert!(msg.contains("nope") && !msg.contains('\n'), "{msg}");
     Ok(())
 }
+
+/// The testbed at the nominal pose (square-path pose 0) with every failure set of at most
+/// two rollers, best known objectives and certificates filled.
+fn nominal_double_failures() -> &'static (ProblemFile, TrussCache) {
+    static FILE: OnceLock<(ProblemFile, TrussCache)> = OnceLock::new();
+    FILE.get_or_init(|| {
+        let lib = LibraryOptions {
+            paper_trusses: vec!["testbed-2d".into()],
+            square_poses: 1,
+            radial_directions: 0,
+            max_failures: 2,
+            ..LibraryOptions::default()
+        };
+        let mut file = build_subset("paper", &lib).expect("subset builds");
+        let mut trusses = TrussCache::default();
+        trusses.load_for(&file.problems, 100).expect("trusses");
+        fill_best_known(
+            &mut file.problems,
+            &trusses,
+            &mut backends(),
+            &run_options(),
+            &no_progress,
+        )
+        .expect("best known");
+        (file, trusses)
+    })
+}
+
+/// Numerical rank of `m` (singular values above 1e-9 of the largest).
+fn rank(m: &DMatrix<f64>) -> usize {
+    let s = m.clone().svd(false, false).singular_values;
+    let top = s.max();
+    s.iter().filter(|&&v| v > 1e-9 * top).count()
+}
+
+#[test]
+fn infeasible_failure_sets_carry_a_certificate_that_holds_independently() -> TestResult {
+    let (file, trusses) = nominal_double_failures();
+    let truss = trusses.built("testbed-2d").ok_or("testbed")?;
+    let mut certified = 0;
+    for p in &file.problems {
+        let problem = truss_ctl::bench::suite::run::checked_step_problem(p, truss)?;
+        let (a, b) = (problem.a_eq(), problem.b_eq());
+        let mut ab = DMatrix::zeros(a.nrows(), a.ncols() + 1);
+        ab.view_mut((0, 0), (a.nrows(), a.ncols())).copy_from(a);
+        ab.set_column(a.ncols(), b);
+        let inconsistent = rank(&ab) > rank(a);
+        match (&p.best_known, &p.infeasible) {
+            (None, Some(cert)) => {
+                certified += 1;
+                // The rank test (Rouché–Capelli), computed here: the equalities have no
+                // solution.
+                assert!(inconsistent, "{}: consistent equalities", p.id);
+                assert_eq!(cert.kind, "inconsistent-equalities");
+                // The certificate itself, by explicit sums: bᵀy = 1 and Aᵀy ≈ 0.
+                let y = &cert.vector;
+                let bty: f64 = (0..b.len()).map(|i| b[i] * y[i]).sum();
+                assert!((bty - 1.0).abs() <= 1e-9, "{}: bᵀy = {bty}", p.id);
+                let ynorm: f64 = y.iter().map(|v| v.abs()).sum();
+                for j in 0..a.ncols() {
+                    let aty: f64 = (0..a.nrows()).map(|i| a[(i, j)] * y[i]).sum();
+                    assert!(aty.abs() <= 1e-12 * ynorm, "{}: (Aᵀy)_{j} = {aty}", p.id);
+                }
+                // The least-squares residual of the equalities is at least the margin.
+                let z = a.clone().svd(true, true).solve(b, 1e-12).map_err(|e| e.to_string())?;
+                assert!((a * &z - b).amax() >= cert.margin, "{}", p.id);
+                // Every backend reports it infeasible, which is its success there; a
+                // backend claiming a solution fails at every accuracy.
+                for mut s in backends() {
+                    let r = truss_ctl::bench::suite::run_problem(
+                        p,
+                        truss_ctl::bench::suite::run::Instance::Step(&problem),
+                        s.as_mut(),
+                        &run_options(),
+                    );
+                    assert_eq!(r.claimed_status.as_deref(), Some("infeasible"), "{}", p.id);
+                    assert!(r.success.iter().all(|s| *s), "{} {}", p.id, r.solver);
+                }
+                let r = truss_ctl::bench::suite::run_problem(
+                    p,
+                    truss_ctl::bench::suite::run::Instance::Step(&problem),
+                    &mut Liar {
+                        inner: solvers::backend(solvers::DEFAULT_BACKEND)?,
+                    },
+                    &run_options(),
+                );
+                assert!(r.success.iter().all(|s| !s), "{}", p.id);
+                assert!(r.claimed_unverified.iter().all(|c| *c), "{}", p.id);
+            }
+            (Some(best), None) => {
+                assert!(!inconsistent, "{}: a reference on inconsistent equalities", p.id);
+                assert!(best.max_violation <= 1e-6, "{}", p.id);
+            }
+            other => return Err(format!("{}: {other:?}", p.id).into()),
+        }
+    }
+    // R1+R5 at the nominal pose: both rollers of the motion's only direction held.
+    assert!(certified >= 1, "no infeasible failure set at the nominal pose");
+    let id = "paper/testbed-2d/square-0/R1+R5";
+    assert!(
+        file.problems.iter().any(|p| p.id == id && p.infeasible.is_some()),
+        "{id} not certified"
+    );
+    Ok(())
+}
+
+#[test]
+fn a_false_certificate_is_refused_when_the_file_is_read() -> TestResult {
+    let (file, trusses) = nominal_double_failures();
+    let truss = trusses.built("testbed-2d").ok_or("testbed")?;
+    let mut bad = file.clone();
+    let mut any = false;
+    // A feasible problem claimed infeasible with a made-up certificate of the right size.
+    if let Some(p) = bad.problems.iter_mut().find(|p| p.best_known.is_some()) {
+        let rows = truss_ctl::bench::suite::run::checked_step_problem(p, truss)?
+            .a_eq()
+            .nrows();
+        p.best_known = None;
+        p.infeasible = Some(truss_ctl::bench::suite::Infeasibility {
+            kind: "inconsistent-equalities".into(),
+            vector: vec![1.0; rows],
+            margin: 1.0,
+            pieces: vec!["motion".into()],
+        });
+        any = true;
+    }
+    assert!(any);
+    let text = serde_json::to_string(&bad)?;
+    let e = ProblemFile::parse(&text);
+    assert!(matches!(e, Err(SuiteError::BadProblem { .. })), "{e:?}");
+    // A real certificate with its multipliers scaled down below the margin is refused too.
+    let mut weak = file.clone();
+    for p in weak.problems.iter_mut() {
+        if let Some(c) = &mut p.infeasible {
+            let k = c.vector.len() / 2;
+            c.vector[k] += 0.5;
+        }
+    }
+    let e = ProblemFile::parse(&serde_json::to_string(&weak)?);
+    assert!(matches!(e, Err(SuiteError::BadProblem { .. })), "{e:?}");
+    // And the genuine file reads back.
+    assert_eq!(&ProblemFile::parse(&serde_json::to_string(file)?)?, file);
+    Ok(())
+}
+
+#[test]
+fn the_time_limit_stops_a_solve_and_carries_to_the_larger_trusses_of_a_family() -> TestResult {
+    let lib = LibraryOptions {
+        scale_trusses: vec!["strip-3".into(), "strip-5".into(), "lattice-2".into()],
+        ..LibraryOptions::default()
+    };
+    let mut file = build_subset("scale", &lib)?;
+    let mut trusses = TrussCache::default();
+    trusses.load_for(&file.problems, 100)?;
+    fill_best_known(
+        &mut file.problems,
+        &trusses,
+        &mut backends(),
+        &run_options(),
+        &no_progress,
+    )?;
+    assert!(file.problems.iter().all(|p| p.best_known.is_some()));
+    // A zero limit: every solve is over it (the deadline fails the first callback).
+    let zero = RunOptions {
+        time_limit: std::time::Duration::ZERO,
+        ..run_options()
+    };
+    let files = [file];
+    let records = evaluate(&files, &trusses, &mut backends(), &zero, &no_progress)?;
+    assert_eq!(records.len(), 3 * backends().len());
+    for r in &records {
+        assert!(r.over_time_limit && r.success.iter().all(|s| !s), "{r:?}");
+        let not_run = r.reason.as_deref().is_some_and(|s| s.starts_with("not run"));
+        // strip-5 is the only larger truss of a family already over the limit.
+        assert_eq!(not_run, r.problem == "scale/strip-5/nominal", "{r:?}");
+        assert!(r.counted(), "{r:?}");
+    }
+    // Charged the limit: the report's shifted geometric mean is the limit itself (0).
+    let report = report_of(&files, records, &solvers_names(), &zero);
+    for b in &report.backends {
+        assert_eq!(b.over_time_limit, 3);
+        for a in &b.accuracies {
+            let g = a.shifted_geomean_us.ok_or("mean")?;
+            assert!(g.abs() <= 1e-9, "{g}");
+        }
+    }
+    Ok(())
+}
+
+fn solvers_names() -> Vec<String> {
+    backends().iter().map(|b| b.name().to_string()).collect()
+}
+
+#[test]
+fn boundary_poses_sit_at_their_margin_and_the_barrier_binds() -> TestResult {
+    let lib = LibraryOptions {
+        boundary_trusses: vec!["testbed-2d".into()],
+        boundary_margins: vec![1.05, 1.45],
+        boundary_failures: vec![Vec::new()],
+        ..LibraryOptions::default()
+    };
+    let file = build_subset("boundary", &lib)?;
+    assert_eq!(file.problems.len(), 2, "both margins found");
+    let truss = truss_model::named("testbed-2d")?;
+    for (p, margin) in file.problems.iter().zip([1.05, 1.45]) {
+        let truss_ctl::bench::suite::ProblemSpec::Step(s) = &p.spec else {
+            return Err("step".into());
+        };
+        let x = DVector::from_column_slice(&s.x);
+        // σ_crit recomputed here, just above the margin (the search's 1e-6 relative).
+        let sigma = truss.sigma_crit(&x)? / s.controller.sigma_min;
+        assert!(
+            sigma > margin && sigma <= margin * (1.0 + 1e-5),
+            "{}: σ/σ_min = {sigma}",
+            p.id
+        );
+        // The barrier binds: the optimum with it is dearer than the exact optimum
+        // without it, and the barrier row is at zero there.
+        let with = truss_ctl::bench::suite::run::checked_step_problem(p, &truss)?;
+        let sol = solvers::backend(solvers::DEFAULT_BACKEND)?.solve(&with, None)?;
+        assert!(sol.status.is_solved());
+        let mut free_spec = s.clone();
+        free_spec.controller.barrier = false;
+        let free = truss_ctl::bench::suite::problem::step_problem(&truss, &free_spec)?;
+        let relaxed = solvers::truss_opt::KktOracle::new().solve(&free, None)?;
+        assert!(relaxed.status.is_solved());
+        assert!(
+            sol.objective > relaxed.objective + 1e-9 * relaxed.objective.abs().max(1e-6),
+            "{}: {} vs {}",
+            p.id,
+            sol.objective,
+            relaxed.objective
+        );
+        let (m, n) = (with.num_nonlinear(), with.num_vars());
+        let (mut g, mut j) = (DVector::zeros(m), DMatrix::zeros(m, n));
+        with.nonlinear(&sol.xdot, &mut g, &mut j)?;
+        assert!(g[0].abs() <= 1e-5, "{}: barrier row {}", p.id, g[0]);
+    }
+    Ok(())
+}
+
+#[test]
+fn one_ray_finds_the_margins_the_per_margin_search_finds() -> TestResult {
+    let truss = truss_model::named("testbed-2d")?;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let sigma_min = solvers::truss_opt::defaults::SIGMA_MIN;
+    let targets = [1.45 * sigma_min, 1.25 * sigma_min, 1.05 * sigma_min];
+    let mut compared = 0;
+    for _ in 0..4 {
+        let dir = DVector::from_fn(truss.num_rollers(), |_, _| rng.gen_range(-1.0..1.0));
+        let dir = &dir / dir.norm();
+        let ray = truss_ctl::bench::suite::library::ray_poses(&truss, &dir, &targets, 0.02);
+        for (t, got) in targets.iter().zip(ray) {
+            let old = truss.pose_at_margin(&dir, *t, 0.02);
+            match (got, old) {
+                (Some((x, s)), Some((_, s_old))) => {
+                    compared += 1;
+                    let sigma = truss.sigma_crit(&x)?;
+                    assert!(sigma > *t && sigma <= t * (1.0 + 1e-5), "σ {sigma} for {t}");
+                    assert!((s - s_old).abs() <= 1e-4 * s_old, "s {s} vs {s_old}");
+                }
+                (None, None) => {}
+                (a, b) => {
+                    return Err(format!("ray {:?} vs per-margin {:?}", a.map(|p| p.1), b.map(|p| p.1)).into())
+                }
+            }
+        }
+    }
+    assert!(compared >= 4, "only {compared} margins reached");
+    Ok(())
+}
