@@ -148,7 +148,84 @@ def test_the_shifted_geometric_mean_is_the_suite_formula(hs):
         assert math.isclose(a["shifted_geomean_us"], expected, rel_tol=1e-9)
 
 
-@pytest.mark.skipif(not bench.casadi_available(), reason="casadi is not installed")
-def test_casadi_ipopt(hs):
-    out = bench.run(hs, {"casadi-ipopt": bench.casadi_ipopt}, repeats=1, time_limit=60.0)
-    assert out["summary"][0]["accuracies"][0]["success_rate"] >= 0.8
+@pytest.fixture(scope="module")
+def doubles(tmp_path_factory):
+    """The testbed's paper problems with every failure set of at most two rollers: some are
+    proven infeasible (the certificate is in the file, checked when it is loaded)."""
+    d = tmp_path_factory.mktemp("doubles")
+    _isotruss.cli_json(
+        "bench",
+        isotruss.Truss.preset("testbed-2d"),
+        ["--suite", "--subset", "paper", "--suite-trusses", "testbed-2d", "--max-failures", "2",
+         "--no-rollouts", "--suite-repeats", "1", "--multistart", "1", "--quiet",
+         "--write-problems", str(d)],
+    )
+    return bench.load(d / "paper.json")
+
+
+def test_a_proven_infeasible_problem_is_solved_by_reporting_it(doubles):
+    infeasible = [p for p in doubles if p.infeasible]
+    assert infeasible and all(p.best_known is None for p in infeasible)
+    # The equalities of each are inconsistent, checked here by ranks.
+    for p in infeasible:
+        d = p.data()
+        a, b = d["A_eq"], d["b_eq"]
+        assert np.linalg.matrix_rank(np.column_stack([a, b])) > np.linalg.matrix_rank(a), p.id
+    # Only the claim "infeasible" succeeds there, whatever the point.
+    p = infeasible[0]
+    assert p.success(np.inf, np.inf, "infeasible") == [True] * 3
+    assert p.success(0.0, 0.0, "solved") == [False] * 3
+
+    def claims_solved(q):
+        return {"z": np.zeros(q.num_vars), "status": "solved"}
+
+    def says_infeasible(q):
+        return {"z": np.zeros(q.num_vars), "status": "infeasible"}
+
+    out = bench.run(infeasible, {"claims": claims_solved, "honest": says_infeasible},
+                    backends=["sqp-clarabel"], repeats=1, time_limit=60.0)
+    by = {s["solver"]: s["accuracies"] for s in out["summary"]}
+    n = len(infeasible)
+    assert all(a["solved"] == n for a in by["honest"]) and all(a["solved"] == n for a in by["sqp-clarabel"])
+    assert all(a["solved"] == 0 and a["claimed_unverified"] == n for a in by["claims"])
+
+
+casadi = pytest.mark.skipif(not bench.casadi_available(), reason="casadi is not installed")
+
+
+@casadi
+def test_casadi_ipopt_on_the_hs_collection(hs):
+    out = bench.run(hs, {"casadi-ipopt": bench.casadi_ipopt}, backends=["sqp-clarabel"], repeats=1,
+                    time_limit=60.0)
+    assert len([r for r in out["records"] if r["solver"] == "casadi-ipopt"]) == len(hs)
+    for p in hs:
+        res = bench.casadi_ipopt(p)
+        if res["status"] == "solved":
+            # IPOPT's point, measured here from the problem's data: within IPOPT's own
+            # constraint tolerance (1e-10) up to rounding.
+            assert _violation(p, np.asarray(res["z"], dtype=float)) <= 1e-8, p.id
+    s = {x["solver"]: x for x in out["summary"]}["casadi-ipopt"]
+    # Measured: every problem at every accuracy (without the bound relaxation IPOPT's
+    # points sit 1e-8 outside inequality rows, failing the high accuracy on 15 of 24).
+    for a in s["accuracies"]:
+        assert a["success_rate"] >= 0.9, a
+
+
+@casadi
+def test_casadi_ipopt_on_step_problems_agrees_with_the_backends(paper, doubles):
+    sample = paper[:14] + [p for p in doubles if p.infeasible]
+    out = bench.run(sample, {"casadi-ipopt": bench.casadi_ipopt}, backends=["sqp-clarabel"],
+                    repeats=1, time_limit=60.0)
+    recs = {(r["problem"], r["solver"]): r for r in out["records"]}
+    for p in paper[:14]:
+        c, s = recs[(p.id, "casadi-ipopt")], recs[(p.id, "sqp-clarabel")]
+        assert c["success"][1], (p.id, c)
+        # Both optimal: the objectives agree to the medium tolerance.
+        assert abs(c["objective"] - s["objective"]) <= 1e-6 * max(abs(s["objective"]), 1e-6), p.id
+    s = {x["solver"]: x for x in out["summary"]}["casadi-ipopt"]
+    assert s["problems"] == len(sample)
+    # A claimed solution on an infeasible problem is never a success.
+    for p in sample:
+        if p.infeasible:
+            r = recs[(p.id, "casadi-ipopt")]
+            assert r["success"][0] == (r["claimed_status"] == "infeasible"), r

@@ -14,8 +14,9 @@ use truss_ctl::bench::suite::problem::TrussCache;
 use truss_ctl::bench::suite::report::{evaluate, report_of};
 use truss_ctl::bench::suite::stats::profile_at;
 use truss_ctl::bench::suite::{
-    build_subset, fill_best_known, no_progress, performance_profile, run_rollouts, wins, Cell, LibraryOptions,
-    ProblemFile, Record, RolloutOptions, RunOptions, SuiteError, ACCURACIES, SUITE_VERSION,
+    build_subset, fill_best_known, no_progress, performance_profile, run_rollouts, wins, Cell,
+    LibraryOptions, ProblemFile, Record, RolloutOptions, RunOptions, SuiteError, ACCURACIES,
+    SUITE_VERSION,
 };
 use truss_ctl::cli::{execute, parse_from};
 
@@ -71,8 +72,14 @@ fn files() -> &'static (Vec<ProblemFile>, TrussCache) {
         let mut b = backends();
         for f in &mut files {
             trusses.load_for(&f.problems, 100).expect("trusses");
-            fill_best_known(&mut f.problems, &trusses, &mut b, &run_options(), &no_progress)
-                .expect("best");
+            fill_best_known(
+                &mut f.problems,
+                &trusses,
+                &mut b,
+                &run_options(),
+                &no_progress,
+            )
+            .expect("best");
         }
         (files, trusses)
     })
@@ -415,8 +422,20 @@ fn two_runs_give_the_same_success_table() -> TestResult {
             })
             .collect()
     };
-    let a = evaluate(files, trusses, &mut backends(), &run_options(), &no_progress)?;
-    let b = evaluate(files, trusses, &mut backends(), &run_options(), &no_progress)?;
+    let a = evaluate(
+        files,
+        trusses,
+        &mut backends(),
+        &run_options(),
+        &no_progress,
+    )?;
+    let b = evaluate(
+        files,
+        trusses,
+        &mut backends(),
+        &run_options(),
+        &no_progress,
+    )?;
     assert_eq!(table(&a), table(&b));
     // And the real backends do solve this library: every counted problem is solved at the
     // low accuracy by at least one backend (its best known came from one).
@@ -581,7 +600,11 @@ fn infeasible_failure_sets_carry_a_certificate_that_holds_independently() -> Tes
                     assert!(aty.abs() <= 1e-12 * ynorm, "{}: (Aᵀy)_{j} = {aty}", p.id);
                 }
                 // The least-squares residual of the equalities is at least the margin.
-                let z = a.clone().svd(true, true).solve(b, 1e-12).map_err(|e| e.to_string())?;
+                let z = a
+                    .clone()
+                    .svd(true, true)
+                    .solve(b, 1e-12)
+                    .map_err(|e| e.to_string())?;
                 assert!((a * &z - b).amax() >= cert.margin, "{}", p.id);
                 // Every backend reports it infeasible, which is its success there; a
                 // backend claiming a solution fails at every accuracy.
@@ -607,17 +630,26 @@ fn infeasible_failure_sets_carry_a_certificate_that_holds_independently() -> Tes
                 assert!(r.claimed_unverified.iter().all(|c| *c), "{}", p.id);
             }
             (Some(best), None) => {
-                assert!(!inconsistent, "{}: a reference on inconsistent equalities", p.id);
+                assert!(
+                    !inconsistent,
+                    "{}: a reference on inconsistent equalities",
+                    p.id
+                );
                 assert!(best.max_violation <= 1e-6, "{}", p.id);
             }
             other => return Err(format!("{}: {other:?}", p.id).into()),
         }
     }
     // R1+R5 at the nominal pose: both rollers of the motion's only direction held.
-    assert!(certified >= 1, "no infeasible failure set at the nominal pose");
+    assert!(
+        certified >= 1,
+        "no infeasible failure set at the nominal pose"
+    );
     let id = "paper/testbed-2d/square-0/R1+R5";
     assert!(
-        file.problems.iter().any(|p| p.id == id && p.infeasible.is_some()),
+        file.problems
+            .iter()
+            .any(|p| p.id == id && p.infeasible.is_some()),
         "{id} not certified"
     );
     Ok(())
@@ -684,17 +716,34 @@ fn the_time_limit_stops_a_solve_and_carries_to_the_larger_trusses_of_a_family() 
         time_limit: std::time::Duration::ZERO,
         ..run_options()
     };
-    let files = [file];
+    // strip-5 again in another subset: the carry stays within a subset.
+    let mut other = file.clone();
+    other.subset = "other".into();
+    other.problems.retain(|p| p.id == "scale/strip-5/nominal");
+    for p in &mut other.problems {
+        p.subset = "other".into();
+        p.id = "other/strip-5".into();
+    }
+    let files = [file, other];
     let records = evaluate(&files, &trusses, &mut backends(), &zero, &no_progress)?;
-    assert_eq!(records.len(), 3 * backends().len());
+    assert_eq!(records.len(), 4 * backends().len());
     for r in &records {
         assert!(r.over_time_limit && r.success.iter().all(|s| !s), "{r:?}");
-        let not_run = r.reason.as_deref().is_some_and(|s| s.starts_with("not run"));
-        // strip-5 is the only larger truss of a family already over the limit.
+        let not_run = r
+            .reason
+            .as_deref()
+            .is_some_and(|s| s.starts_with("not run"));
+        // strip-5 of the scale subset is the only larger truss of a family already over
+        // the limit in its subset.
         assert_eq!(not_run, r.problem == "scale/strip-5/nominal", "{r:?}");
         assert!(r.counted(), "{r:?}");
     }
     // Charged the limit: the report's shifted geometric mean is the limit itself (0).
+    let files = [files[0].clone()];
+    let records: Vec<Record> = records
+        .into_iter()
+        .filter(|r| r.subset == "scale")
+        .collect();
     let report = report_of(&files, records, &solvers_names(), &zero);
     for b in &report.backends {
         assert_eq!(b.over_time_limit, 3);
@@ -780,7 +829,12 @@ fn one_ray_finds_the_margins_the_per_margin_search_finds() -> TestResult {
                 }
                 (None, None) => {}
                 (a, b) => {
-                    return Err(format!("ray {:?} vs per-margin {:?}", a.map(|p| p.1), b.map(|p| p.1)).into())
+                    return Err(format!(
+                        "ray {:?} vs per-margin {:?}",
+                        a.map(|p| p.1),
+                        b.map(|p| p.1)
+                    )
+                    .into())
                 }
             }
         }

@@ -15,8 +15,9 @@ use super::control_args::{
 use super::{write_output_file, CommonArgs, Table};
 use crate::bench::suite::stats::profile_at;
 use crate::bench::suite::{
-    run_suite_with, write_suite_files, Progress, AccuracySummary, BackendSummary, LibraryOptions, RolloutOptions,
-    RolloutSummary, RunOptions, SubsetSummary, SuiteError, SuiteOptions, SuiteReport, SUBSETS,
+    run_suite_with, write_suite_files, AccuracySummary, BackendSummary, LibraryOptions, Progress,
+    RolloutOptions, RolloutSummary, RunOptions, SubsetSummary, SuiteError, SuiteOptions,
+    SuiteReport, SUBSETS,
 };
 use crate::bench::{
     run_bench, run_scaling, write_scaling_figures, BenchOptions, BenchReport, Family,
@@ -648,9 +649,9 @@ fn run_suite_cli(
             } else {
                 ProgressBar::new(total as u64)
             };
-            if let Ok(style) =
-                ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} ({elapsed}) {msg}")
-            {
+            if let Ok(style) = ProgressStyle::with_template(
+                "{prefix:>14} [{bar:30}] {pos}/{len} ({elapsed}) {msg}",
+            ) {
                 new.set_style(style.progress_chars("=> "));
             }
             new.set_prefix(name.to_string());

@@ -357,7 +357,7 @@ pub const BOUNDARY_DIRECTIONS: usize = 64;
 
 /// Relative accuracy of σ_crit at a boundary pose: the bisection along a ray stops once
 /// σ_crit is within this of the target (from above).
-const MARGIN_RTOL: f64 = 1e-6;
+pub const MARGIN_RTOL: f64 = 1e-6;
 
 /// The pose at roller displacements `d`, realised from the nearby pose `warm` (the fixed
 /// coordinates are the same on every pose, so the result is the realisation on the branch
@@ -504,7 +504,10 @@ fn boundary_poses(
         }
         dir /= norm;
         let open: Vec<usize> = (0..margins.len()).filter(|&i| found[i].is_none()).collect();
-        let targets: Vec<f64> = open.iter().map(|&i| margins[i] * config.sigma_min).collect();
+        let targets: Vec<f64> = open
+            .iter()
+            .map(|&i| margins[i] * config.sigma_min)
+            .collect();
         for (&i, pose) in open.iter().zip(ray_poses(truss, &dir, &targets, 0.02)) {
             let Some((x, s)) = pose else { continue };
             let Some(ahead) = realise_near(truss, &(&dir * (s + 1e-3)), &x) else {

@@ -5,10 +5,12 @@
 //!
 //! - [`solvers::truss_opt::hs`]: the 24 Hock–Schittkowski problems (shared with the
 //!   conformance suite), re-exported here.
-//! - [`problem`]: the problem files (JSON): [`SuiteProblem`], [`ProblemFile`].
+//! - [`problem`]: the problem files (JSON): [`SuiteProblem`], [`ProblemFile`], and the
+//!   infeasibility certificates of problems no backend can solve ([`Infeasibility`]).
 //! - [`library`]: the deterministic subsets `paper`, `boundary`, `scale`, `hs`.
-//! - [`run`]: one backend on one problem ([`Record`]), the success rule at three accuracies,
-//!   and the best known objectives ([`fill_best_known`]).
+//! - [`run`]: one backend on one problem ([`Record`]), the success rule at three accuracies
+//!   ([`verdict`]), the time limit ([`run::Deadline`], [`run::OverLimit`]), and the best
+//!   known objectives ([`fill_best_known`]).
 //! - [`stats`]: shifted geometric means, Dolan–Moré performance profiles, wins.
 //! - [`rollout`]: every backend driving the simulated plant with failures injected mid-run.
 //! - [`report`]: the whole run ([`run_suite`]) and its files (CSV, profile figures).
@@ -27,8 +29,8 @@ pub use problem::{
     BestKnown, HsSpec, Infeasibility, ProblemFile, ProblemSpec, StepSpec, SuiteProblem,
 };
 pub use report::{
-    run_suite, run_suite_with, write_suite_files, AccuracySummary, BackendSummary,
-    SubsetSummary, SuiteOptions, SuiteReport,
+    run_suite, run_suite_with, write_suite_files, AccuracySummary, BackendSummary, SubsetSummary,
+    SuiteOptions, SuiteReport,
 };
 pub use rollout::{run_rollouts, RolloutOptions, RolloutSummary};
 pub use run::{fill_best_known, run_problem, verdict, Record, RunOptions};
@@ -39,6 +41,10 @@ use thiserror::Error;
 
 /// Version of the problem library and of its file format. Bump it when a subset's
 /// definition or the file layout changes, so that old results are not compared with new.
+///
+/// Version 2: boundary poses from one warm-started ray per direction serving every margin
+/// (other poses than version 1's), and infeasibility certificates in the files
+/// ([`problem::Infeasibility`]).
 pub const SUITE_VERSION: u32 = 2;
 
 /// The three accuracies: (name, tolerance). A solve succeeds at one when every constraint

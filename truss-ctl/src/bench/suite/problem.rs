@@ -146,11 +146,7 @@ impl Infeasibility {
     /// The barrier kind's margin for the point `z0`, or why it does not hold: z₀ solves
     /// the equalities, R(x_k) is zero on their null space, and the barrier is violated at
     /// z₀ by the returned amount. The null space is recomputed here (SVD of A_eq).
-    fn barrier_margin(
-        problem: &Problem<'_>,
-        r: &DMatrix<f64>,
-        z0: &[f64],
-    ) -> Result<f64, String> {
+    fn barrier_margin(problem: &Problem<'_>, r: &DMatrix<f64>, z0: &[f64]) -> Result<f64, String> {
         let (a, b) = (problem.a_eq(), problem.b_eq());
         let n = problem.num_vars();
         if z0.len() != n || z0.iter().any(|v| !v.is_finite()) {
@@ -185,7 +181,13 @@ impl Infeasibility {
         Ok(violations
             .iter()
             .filter(|v| v.piece == "barrier")
-            .map(|v| if v.worst.is_nan() { f64::INFINITY } else { v.worst })
+            .map(|v| {
+                if v.worst.is_nan() {
+                    f64::INFINITY
+                } else {
+                    v.worst
+                }
+            })
             .fold(0.0, f64::max))
     }
 
@@ -234,7 +236,11 @@ impl Infeasibility {
                 let Some(rows) = problem.piece_rows(k) else {
                     continue;
                 };
-                if rows.eq.clone().any(|i| y.get(i).is_some_and(|v| v.abs() > big)) {
+                if rows
+                    .eq
+                    .clone()
+                    .any(|i| y.get(i).is_some_and(|v| v.abs() > big))
+                {
                     pieces.push(piece.name().to_string());
                 }
             }
@@ -287,8 +293,8 @@ impl Infeasibility {
             }
             other => {
                 return Err(format!(
-                    "unknown infeasibility certificate kind {other:?} (known: {EQUALITIES}, {BARRIER})"
-                ))
+                "unknown infeasibility certificate kind {other:?} (known: {EQUALITIES}, {BARRIER})"
+            ))
             }
         };
         if margin >= CERTIFICATE_MIN_MARGIN {

@@ -10,19 +10,23 @@
 //! **Success at tolerance tol**: the measured violation is at most tol and the objective is
 //! at most f* + tol · max(|f*|, floor), with f* the best known objective (a lower objective
 //! only comes with a violation, which the first test bounds), and the backend's call took
-//! at most the time limit. The backend's own status is recorded beside it; a backend that
-//! claimed a success that fails the rule is counted as *claimed but unverified*.
+//! at most the time limit. On a problem proven infeasible ([`Infeasibility`]) the rule is
+//! instead that the backend reported `infeasible`. The backend's own status is recorded
+//! beside it; a backend that claimed a success that fails the rule is counted as *claimed
+//! but unverified*.
+//!
+//! **Time limit**: the backend sees the problem behind a [`Deadline`] (its nonlinear
+//! callbacks fail once the limit has passed, which stops every backend soon after), and
+//! [`OverLimit`] carries an over-limit solve to the larger trusses of the same family.
 
 use std::time::{Duration, Instant};
 
+use nalgebra::DMatrix;
 use nalgebra::DVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use nalgebra::DMatrix;
-use solvers::truss_opt::{
-    NlpProblem, NlpSolver, OptError, Prediction, Problem, Solution, Status,
-};
+use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Prediction, Problem, Solution, Status};
 use truss_model::Truss;
 
 use super::problem::{
@@ -344,17 +348,15 @@ pub fn verdict(
 ) -> Vec<bool> {
     ACCURACIES
         .iter()
-        .map(|&(_, tol)| match (&problem.best_known, &problem.infeasible) {
-            (Some(best), _) => meets(
-                objective,
-                max_violation,
-                best,
-                problem.objective_floor,
-                tol,
-            ),
-            (None, Some(_)) => claimed == Status::Infeasible,
-            (None, None) => false,
-        })
+        .map(
+            |&(_, tol)| match (&problem.best_known, &problem.infeasible) {
+                (Some(best), _) => {
+                    meets(objective, max_violation, best, problem.objective_floor, tol)
+                }
+                (None, Some(_)) => claimed == Status::Infeasible,
+                (None, None) => false,
+            },
+        )
         .collect()
 }
 
@@ -528,13 +530,14 @@ pub fn family(problem: &SuiteProblem) -> Option<(&str, usize)> {
 }
 
 /// The time limit carried across sizes: once a backend's solve takes longer than the
-/// limit on a truss of a family, the larger trusses of that family are not run for it and
-/// are charged as failures at the time limit (a solve cannot be interrupted, and the step
-/// time grows with the truss, docs/benchmarks.md).
+/// limit on a truss of a family, the larger trusses of that family in the same subset are
+/// not run for it and are charged as failures at the time limit (a solve cannot be
+/// interrupted, and the step time grows with the truss, docs/benchmarks.md). Subsets are
+/// kept apart: a near-boundary pose is harder than the nominal step of a larger truss.
 #[derive(Debug, Default, Clone)]
 pub struct OverLimit {
-    /// (backend, family, triangles, problem id) of the first solve over the limit.
-    seen: Vec<(String, String, usize, String)>,
+    /// (backend, subset, family, triangles, problem id) of the first solve over the limit.
+    seen: Vec<(String, String, String, usize, String)>,
 }
 
 impl OverLimit {
@@ -542,20 +545,27 @@ impl OverLimit {
     pub fn note(&mut self, solver: &str, problem: &SuiteProblem) {
         if let Some((fam, size)) = family(problem) {
             if self.skip(solver, problem).is_none() {
-                self.seen
-                    .push((solver.into(), fam.into(), size, problem.id.clone()));
+                self.seen.push((
+                    solver.into(),
+                    problem.subset.clone(),
+                    fam.into(),
+                    size,
+                    problem.id.clone(),
+                ));
             }
         }
     }
 
-    /// Why `solver` is not run on `problem` (a smaller truss of its family went over the
-    /// limit), or None.
+    /// Why `solver` is not run on `problem` (a smaller truss of its family in its subset
+    /// went over the limit), or None.
     pub fn skip(&self, solver: &str, problem: &SuiteProblem) -> Option<String> {
         let (fam, size) = family(problem)?;
         self.seen
             .iter()
-            .find(|(s, f, k, _)| s == solver && f == fam && *k < size)
-            .map(|(_, _, _, id)| format!("not run: over the time limit on {id}"))
+            .find(|(s, sub, f, k, _)| {
+                s == solver && *sub == problem.subset && f == fam && *k < size
+            })
+            .map(|(_, _, _, _, id)| format!("not run: over the time limit on {id}"))
     }
 }
 
