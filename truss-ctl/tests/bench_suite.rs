@@ -842,3 +842,25 @@ fn one_ray_finds_the_margins_the_per_margin_search_finds() -> TestResult {
     assert!(compared >= 4, "only {compared} margins reached");
     Ok(())
 }
+
+#[test]
+fn the_shipped_problem_files_read_back_with_their_certificates() -> TestResult {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/benchmarks/problems");
+    for subset in ["paper", "boundary", "scale", "hs"] {
+        // Reading checks the version, rebuilds every problem within its recorded pieces and
+        // re-verifies every infeasibility certificate from the problem's data.
+        let file = ProblemFile::read(&dir.join(format!("{subset}.json")))?;
+        assert_eq!(file.subset, subset);
+        for p in &file.problems {
+            assert!(
+                !(p.best_known.is_some() && p.infeasible.is_some()),
+                "{}: both a reference and a certificate",
+                p.id
+            );
+            if let Some(b) = &p.best_known {
+                assert!(b.max_violation <= 1e-6, "{}", p.id);
+            }
+        }
+    }
+    Ok(())
+}
