@@ -164,7 +164,7 @@ pub struct BenchArgs {
     /// Suite: leave out the closed-loop rollouts
     #[arg(long = "no-rollouts")]
     pub no_rollouts: bool,
-    /// Suite: no progress bar on stderr
+    /// Hide the progress bar (of --suite, on stderr)
     #[arg(long)]
     pub quiet: bool,
 }
