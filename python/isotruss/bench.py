@@ -13,6 +13,8 @@ reports the problem as unsupported (not failed).
 The point is then measured by truss-opt (``problem.measure``) and judged by the suite's
 rule (``problem.success``): every constraint within the tolerance and the objective within
 it, relatively, of the best known, at 1e-3, 1e-6 and 1e-9, the call within the time limit.
+On a problem proven infeasible (``problem.infeasible``: its file carries a certificate,
+checked when loaded) the rule is instead that the solver returned status ``"infeasible"``.
 
 Example::
 
