@@ -13,6 +13,8 @@ reports the problem as unsupported (not failed).
 The point is then measured by truss-opt (``problem.measure``) and judged by the suite's
 rule (``problem.success``): every constraint within the tolerance and the objective within
 it, relatively, of the best known, at 1e-3, 1e-6 and 1e-9, the call within the time limit.
+On a problem proven infeasible (``problem.infeasible``: its file carries a certificate,
+checked when loaded) the rule is instead that the solver returned status ``"infeasible"``.
 
 Example::
 
@@ -75,7 +77,7 @@ def run_callable(problem: Any, name: str, solver: Solver, repeats: int = 3,
                  time_limit: float = 1.0) -> Dict[str, Any]:
     """One Python solver on one problem, as the suite runs a backend: one untimed call,
     ``repeats`` timed ones (median recorded), the first timed point measured and judged."""
-    if problem.best_known is None:
+    if problem.best_known is None and not problem.infeasible:
         return _record(problem, name, "no-reference", "no backend found a verified solution")
     results, times = [], []
     for _ in range(max(repeats, 1) + 1):
@@ -97,7 +99,7 @@ def run_callable(problem: Any, name: str, solver: Solver, repeats: int = 3,
     claimed = str(first.get("status", "numerical_failure"))
     objective, violation = problem.measure(z) if z.shape == (problem.num_vars,) else (np.inf, np.inf)
     over = time_us > time_limit * 1e6
-    success = [not over and s for s in problem.success(objective, violation)]
+    success = [not over and s for s in problem.success(objective, violation, claimed)]
     rec = _record(problem, name, "ran", "over the time limit" if over else None)
     rec.update(
         claimed_status=claimed,
@@ -239,7 +241,8 @@ def casadi_ipopt(problem: Any, max_iter: int = 100, tol: float = 1e-9) -> Dict[s
         g.append(he(z)); lbg += [0.0] * d["num_eq"]; ubg += [0.0] * d["num_eq"]
     nlp = {"x": z, "f": f, "g": ca.vertcat(*g) if g else ca.MX(0, 1)}
     opts = {"ipopt.max_iter": max_iter, "ipopt.tol": tol, "ipopt.print_level": 0, "print_time": False,
-            "ipopt.hessian_approximation": "limited-memory"}
+            "ipopt.hessian_approximation": "limited-memory", "ipopt.bound_relax_factor": 0.0,
+            "ipopt.constr_viol_tol": 1e-10}
     solver = ca.nlpsol("s", "ipopt", nlp, opts)
     res = solver(x0=problem.start, lbg=lbg, ubg=ubg)
     stats = solver.stats()
