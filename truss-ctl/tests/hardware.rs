@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use truss_ctl::cli::{self, Command};
-use truss_ctl::hardware::{serve, EmulatorReport, HardwareError};
+use truss_ctl::hardware::{serve, serve_pty, EmulatorReport, HardwareError, PtyDevice};
 
 /// Device seconds per wall second in these tests: slow enough that the wall-clock jitter of
 /// a loaded machine (a few ms) stays a small fraction of the 0.5 s period.
@@ -30,6 +30,23 @@ fn tmp(name: &str) -> PathBuf {
 
 /// Start an in-process emulator with the given `truss emulate` options; returns its port.
 fn emulator(options: &[&str]) -> (u16, JoinHandle<Result<EmulatorReport, HardwareError>>) {
+    let (endpoint, handle) = emulator_on(Link::Tcp, options);
+    let port = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    (port, handle)
+}
+
+/// What an in-process emulator serves on.
+#[derive(Clone, Copy, Debug)]
+enum Link {
+    Tcp,
+    Pty,
+}
+
+/// Start an in-process emulator on `link`; returns the endpoint for `truss run --plant`.
+fn emulator_on(
+    link: Link,
+    options: &[&str],
+) -> (String, JoinHandle<Result<EmulatorReport, HardwareError>>) {
     let mut argv = vec![
         "truss",
         "emulate",
@@ -44,25 +61,37 @@ fn emulator(options: &[&str]) -> (u16, JoinHandle<Result<EmulatorReport, Hardwar
     };
     let truss = args.common.truss.load().unwrap();
     let config = cli::emulator_config(&args, &truss).unwrap();
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
-    let handle = std::thread::spawn(move || {
-        static NEVER: AtomicBool = AtomicBool::new(false);
-        serve(&listener, &truss, &config, &NEVER)
-    });
-    (port, handle)
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    match link {
+        Link::Tcp => {
+            let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+            let port = listener.local_addr().unwrap().port();
+            let handle = std::thread::spawn(move || serve(&listener, &truss, &config, &NEVER));
+            (format!("tcp:127.0.0.1:{port}"), handle)
+        }
+        Link::Pty => {
+            let device = PtyDevice::open(None).unwrap();
+            let endpoint = format!("serial:{}", device.path());
+            let handle = std::thread::spawn(move || serve_pty(device, &truss, &config, &NEVER));
+            (endpoint, handle)
+        }
+    }
 }
 
 /// `truss run --json` against `port` with the given options; the report or the error line.
 fn run(port: u16, log: &Path, options: &[&str]) -> Result<Value, String> {
-    let plant = format!("tcp:127.0.0.1:{port}");
+    run_on(&format!("tcp:127.0.0.1:{port}"), log, options)
+}
+
+/// `truss run --json --plant ENDPOINT` with the given options; the report or the error line.
+fn run_on(plant: &str, log: &Path, options: &[&str]) -> Result<Value, String> {
     let log = log.display().to_string();
     let mut argv = vec![
         "truss",
         "run",
         "--json",
         "--plant",
-        &plant,
+        plant,
         "--time-scale",
         SCALE,
         "--log",
@@ -189,6 +218,9 @@ fn table_one() -> Vec<(
         ),
     ]
 }
+
+/// Largest relative RMSE difference between two transports, or a transport and `track`.
+const TCP_BOUND: f64 = 0.05;
 
 /// Seeds of the simulated robot per scenario: the emulator draws its encoder noise in
 /// another order than the in-process plant (it samples at every tick and poll), so single
@@ -488,6 +520,8 @@ fn bad_endpoints_and_maps_are_one_line_errors() {
         ("udp:1.2.3.4:5", "expected tcp:HOST:PORT"),
         ("tcp:localhost", "expected tcp:HOST:PORT"),
         ("serial:/nonexistent/tty@9600", "/nonexistent/tty"),
+        // Not a terminal: the serial port refuses it (no termios error is tolerated).
+        ("serial:/dev/null", "/dev/null"),
     ] {
         let argv = ["truss", "run", "--plant", plant, "--log", &log];
         let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
@@ -514,4 +548,181 @@ fn bad_endpoints_and_maps_are_one_line_errors() {
     let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
     assert!(e.to_string().contains("roller 9 does not exist"), "{e}");
     em.join().unwrap().unwrap();
+}
+
+/// A child process killed when dropped, so that no test path leaves one behind.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Start `truss emulate --pty` (the built binary) with `options`; returns the process and
+/// the first line it printed on stderr.
+#[cfg(unix)]
+fn pty_emulator_process(options: &[&str]) -> (Child, String) {
+    let mut child = Child(
+        Process::new(env!("CARGO_BIN_EXE_truss"))
+            .args(["emulate", "--pty", "--time-scale", SCALE])
+            .args(options)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut line = String::new();
+    BufReader::new(child.0.stderr.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    (child, line.trim().to_string())
+}
+
+#[cfg(unix)]
+#[test]
+fn the_pty_emulator_announces_its_slave_links_it_and_removes_the_link() {
+    let link = tmp("announce-link");
+    let link_s = link.display().to_string();
+    // No client: the session ends at the accept time-out, an error, and the link goes.
+    let (mut emu, line) =
+        pty_emulator_process(&["--json", "--link", &link_s, "--accept-timeout", "1"]);
+    let announced: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{line}: {e}"));
+    let path = announced["pty"].as_str().unwrap().to_string();
+    assert!(path.starts_with("/dev/"), "{announced}");
+    assert_eq!(announced["listening"], format!("serial:{path}"));
+    assert_eq!(announced["link"], link_s.as_str());
+    assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(&path));
+    let status = emu.0.wait().unwrap();
+    assert!(!status.success());
+    assert!(
+        std::fs::symlink_metadata(&link).is_err(),
+        "the link outlived the emulator"
+    );
+    // A regular file in the link's place is not replaced: a one-line error, before serving.
+    let file = tmp("not-a-link");
+    std::fs::write(&file, "keep me").unwrap();
+    let out = Process::new(env!("CARGO_BIN_EXE_truss"))
+        .args(["emulate", "--pty", "--link"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("not a symlink"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
+}
+
+#[cfg(unix)]
+#[test]
+fn the_loop_over_a_pty_gives_the_rmse_of_the_loop_over_tcp() {
+    // All rollers on, open and closed loop: the serial transport on a pty against the TCP
+    // transport, the same emulator behind both; the bound is the TCP test's against `track`.
+    let clearance = ["--clearance", "0.05"];
+    let mut jobs = Vec::new();
+    for (k, mode) in ["open", "closed"].into_iter().enumerate() {
+        for link in [Link::Pty, Link::Tcp] {
+            jobs.push(std::thread::spawn(move || {
+                let (endpoint, em) = emulator_on(link, &["--seed", "1"]);
+                let log = tmp(&format!("pty-vs-tcp-{k}-{link:?}.jsonl"));
+                let got = run_on(
+                    &endpoint,
+                    &log,
+                    &[&["--mode", mode][..], &clearance].concat(),
+                );
+                let report = em.join().unwrap().unwrap();
+                (mode, link, got, report, log)
+            }));
+        }
+    }
+    let mut rmse = Vec::new();
+    for job in jobs {
+        let (mode, link, got, report, log) = job.join().unwrap();
+        let got = got.unwrap_or_else(|e| panic!("{mode} over {link:?}: {e}"));
+        assert_eq!(got["completed"], true, "{mode} over {link:?}: {got}");
+        assert_eq!(got["link"]["corrupt"], 0, "{got}");
+        assert_eq!(got["link"]["seq_gaps"], 0, "{got}");
+        let plant = got["plant"].as_str().unwrap();
+        match link {
+            Link::Pty => assert!(plant.starts_with("serial:/dev/"), "{plant}"),
+            Link::Tcp => assert!(plant.starts_with("tcp:"), "{plant}"),
+        }
+        assert!(report.ended.contains("closed"), "{}", report.ended);
+        check_log(
+            &log_lines(&log),
+            got["halted_steps"].as_u64().unwrap() as usize,
+        );
+        rmse.push((mode, f(&got, "rmse_mm")));
+    }
+    for pair in rmse.chunks(2) {
+        let (mode, pty) = pair[0];
+        let tcp = pair[1].1;
+        eprintln!("{mode} loop: pty {pty:.3} mm, TCP {tcp:.3} mm");
+        assert!(
+            (pty / tcp - 1.0).abs() <= TCP_BOUND,
+            "{mode} loop: pty {pty} mm, TCP {tcp} mm"
+        );
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn the_pty_emulator_killed_mid_run_makes_run_stop_and_exit_non_zero() {
+    let link = tmp("killed-link");
+    let link_s = link.display().to_string();
+    let (mut emu, line) = pty_emulator_process(&["--link", &link_s, "--accept-timeout", "20"]);
+    let path = line.strip_prefix("listening on ").unwrap().to_string();
+    assert_eq!(std::fs::read_link(&link).unwrap(), Path::new(&path));
+    let log = tmp("killed-pty.jsonl");
+    let run = Child(
+        Process::new(env!("CARGO_BIN_EXE_truss"))
+            .args([
+                "run",
+                "--plant",
+                &format!("serial:{link_s}"),
+                "--time-scale",
+                SCALE,
+                "--log",
+            ])
+            .arg(&log)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_lines(&log, 10);
+    emu.0.kill().unwrap();
+    emu.0.wait().unwrap();
+    let mut run = run;
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = run.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "run did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(status.code(), Some(2));
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut run.0.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: ") && stderr.contains("closed"),
+        "{stderr}"
+    );
+    let lines = log_lines(&log);
+    let last = lines.last().unwrap();
+    assert_eq!(last["event"], "error", "{last}");
+    let steps = check_log(&lines, 0);
+    assert!(steps.len() >= 10);
+    assert!(
+        f(last, "t_s") - f(steps.last().unwrap(), "t_s") <= 2.0 * 0.5,
+        "{last}"
+    );
+    let _ = std::fs::remove_file(&link);
 }

@@ -1,8 +1,9 @@
-//! `truss emulate`: the roller-firmware emulator on TCP (docs/hardware.md): a simulated robot
-//! behind the wire protocol, with injectable faults.
+//! `truss emulate`: the roller-firmware emulator on TCP or a pseudo-terminal pair
+//! (docs/hardware.md): a simulated robot behind the wire protocol, with injectable faults.
 
 use std::io::Write;
 use std::net::TcpListener;
+use std::path::PathBuf;
 
 use clap::Args;
 
@@ -11,7 +12,7 @@ use super::{parse_degrade, CommonArgs, BROKEN_HELP};
 use crate::analysis::table_one::{scenario_plant, Condition};
 use crate::cli::CliError;
 use crate::control::plant::{SpeedFactor, TimedFailure};
-use crate::hardware::{serve, EmulatorConfig, Faults};
+use crate::hardware::{serve, serve_pty, EmulatorConfig, EmulatorReport, Faults, PtyDevice};
 
 /// Arguments of `truss emulate`.
 #[derive(Debug, Clone, Args)]
@@ -25,6 +26,13 @@ pub struct EmulateArgs {
     /// Address to listen on (port 0 picks a free port; the address is printed on stderr)
     #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7878")]
     pub listen: String,
+    /// Serve on a pseudo-terminal pair instead of TCP (unix): its slave's path is printed on
+    /// stderr, for `truss run --plant serial:PATH`
+    #[arg(long, conflicts_with = "listen")]
+    pub pty: bool,
+    /// With --pty: also make a symlink PATH to the slave (replacing a stale symlink there)
+    #[arg(long, value_name = "PATH", requires = "pty")]
+    pub link: Option<PathBuf>,
     /// Device seconds per wall second (`truss run` must use the same)
     #[arg(
         long = "time-scale",
@@ -176,25 +184,66 @@ pub fn emulator_config(
     })
 }
 
+/// The `--json` report of `truss emulate`: the session's report and where it was served.
+#[derive(Debug, Clone, serde::Serialize)]
+struct SessionReport<'a> {
+    #[serde(flatten)]
+    report: &'a EmulatorReport,
+    /// `tcp:ADDR` or `serial:PTY`: what `truss run --plant` takes.
+    endpoint: String,
+    /// The pty's slave path (with --pty).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pty: Option<String>,
+    /// The symlink to the slave (with --link).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    link: Option<String>,
+}
+
 /// Run `truss emulate`: serve one session, then report it.
 pub fn run(args: &EmulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let truss = args.common.truss.load()?;
     let config = emulator_config(args, &truss)?;
     // Bad settings are refused before a port is bound or anything is printed.
     crate::hardware::emulator::validate(&truss, &config)?;
-    let listener = TcpListener::bind(&args.listen).map_err(|e| CliError::Input {
-        message: format!("--listen {}: {e}", args.listen),
-    })?;
-    let addr = listener
-        .local_addr()
-        .map_or_else(|_| args.listen.clone(), |a| a.to_string());
-    // The address goes to stderr so that stdout holds only the report.
-    eprintln!("listening on {addr}");
     let stop = super::run::interrupt_flag();
-    let report = serve(&listener, &truss, &config, stop)?;
-    args.common.print(out, &report, || {
+    let (report, endpoint, pty, link) = if args.pty {
+        let device = PtyDevice::open(args.link.as_deref())?;
+        let path = device.path().to_string();
+        let link = device.link().map(|l| l.display().to_string());
+        // The path goes to stderr so that stdout holds only the report; with --json as a
+        // JSON object, so that a script can read it before the session.
+        if args.common.json {
+            eprintln!(
+                "{}",
+                serde_json::json!({"listening": format!("serial:{path}"), "pty": path, "link": link})
+            );
+        } else {
+            eprintln!("listening on {path}");
+        }
+        let report = serve_pty(device, &truss, &config, stop)?;
+        (report, format!("serial:{path}"), Some(path), link)
+    } else {
+        let listener = TcpListener::bind(&args.listen).map_err(|e| CliError::Input {
+            message: format!("--listen {}: {e}", args.listen),
+        })?;
+        let addr = listener
+            .local_addr()
+            .map_or_else(|_| args.listen.clone(), |a| a.to_string());
+        // The address goes to stderr so that stdout holds only the report.
+        eprintln!("listening on {addr}");
+        let report = serve(&listener, &truss, &config, stop)?;
+        (report, format!("tcp:{addr}"), None, None)
+    };
+    let json = SessionReport {
+        report: &report,
+        endpoint,
+        pty,
+        link,
+    };
+    args.common.print(out, &json, || {
         format!(
-            "emulator session ended after {:.1} s: {}; {} frames sent ({} lost, {} corrupted), {} setpoint and {} stop-all frames applied, {} received frames dropped, {} corrupted, {} corrupt lines counted\n",
+            "emulator session on {} ended after {:.1} s: {}; {} frames sent ({} lost, {} corrupted), {} setpoint and {} stop-all frames applied, {} received frames dropped, {} corrupted, {} corrupt lines counted\n",
+            json.endpoint,
             report.time_s,
             report.ended,
             report.frames_sent,

@@ -20,8 +20,8 @@
 //! from loss and corruption.
 
 use std::collections::VecDeque;
-use std::io::{ErrorKind, Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::io::ErrorKind;
+use std::net::TcpListener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -34,6 +34,7 @@ use super::protocol::{
     encode, Flags, FrameReader, Message, ReaderCounters, RollerId, MAX_LINE, SETPOINT_UNIT,
     TRUTH_UNIT,
 };
+use super::transport::{Received, TcpTransport, Transport};
 use super::{positive, HardwareError};
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig, TimedFailure};
 
@@ -129,7 +130,7 @@ struct Session<'a> {
     plant: SimulatedPlant,
     addresses: Vec<u8>,
     rng: ChaCha8Rng,
-    stream: TcpStream,
+    link: Box<dyn Transport>,
     reader: FrameReader,
     seq: u16,
     command: Vec<f64>,
@@ -230,19 +231,9 @@ pub fn serve(
             Ok((s, _)) => break s,
             Err(e) if e.kind() == ErrorKind::WouldBlock => {
                 if stop.load(Ordering::Relaxed) {
-                    return Ok(EmulatorReport {
-                        ended: "stopped before a client connected".into(),
-                        ..EmulatorReport::default()
-                    });
+                    return Ok(not_connected());
                 }
-                if config
-                    .accept_timeout
-                    .is_some_and(|t| waited.elapsed().as_secs_f64() > t)
-                {
-                    return Err(HardwareError::Handshake(
-                        "no client connected within the accept time-out".into(),
-                    ));
-                }
+                check_accept_timeout(config, waited)?;
                 std::thread::sleep(Duration::from_millis(2));
             }
             Err(e) => return Err(io("accept", e)),
@@ -250,8 +241,44 @@ pub fn serve(
     };
     stream
         .set_nonblocking(false)
-        .and_then(|()| stream.set_nodelay(true))
         .map_err(|e| io("configure the connection", e))?;
+    let link = TcpTransport::from_stream(stream)?;
+    run_session(Box::new(link), Vec::new(), truss, config, stop)
+}
+
+/// The report of a session that never started.
+pub(crate) fn not_connected() -> EmulatorReport {
+    EmulatorReport {
+        ended: "stopped before a client connected".into(),
+        ..EmulatorReport::default()
+    }
+}
+
+/// Fail once the accept time-out has passed since `waited`.
+pub(crate) fn check_accept_timeout(
+    config: &EmulatorConfig,
+    waited: Instant,
+) -> Result<(), HardwareError> {
+    if config
+        .accept_timeout
+        .is_some_and(|t| waited.elapsed().as_secs_f64() > t)
+    {
+        return Err(HardwareError::Handshake(
+            "no client connected within the accept time-out".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Emulate one session over `link`, whose client has just appeared (`first` holds bytes it
+/// already sent, if any): device time starts now.
+pub(crate) fn run_session(
+    link: Box<dyn Transport>,
+    first: Vec<u8>,
+    truss: &Truss,
+    config: &EmulatorConfig,
+    stop: &AtomicBool,
+) -> Result<EmulatorReport, HardwareError> {
     let mut plant_config = config.plant.clone();
     plant_config.substeps = 1;
     for s in &config.faults.stalls {
@@ -280,7 +307,7 @@ pub fn serve(
         plant,
         addresses,
         rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
-        stream,
+        link,
         reader: FrameReader::new(),
         seq: 0,
         command: vec![0.0; m],
@@ -292,12 +319,14 @@ pub fn serve(
         report: EmulatorReport::default(),
         start: Instant::now(),
     };
+    if !first.is_empty() {
+        s.incoming(&first);
+    }
     let ended = s.run(stop)?;
     s.report.ended = ended;
     s.report.time_s = s.plant.time();
     s.report.reader = s.reader.counters();
     s.report.final_command = s.command.clone();
-    let _ = s.stream.shutdown(std::net::Shutdown::Both);
     Ok(s.report)
 }
 
@@ -342,39 +371,15 @@ impl Session<'_> {
                 wake = wake.min(*due);
             }
             let wait = ((wake - self.now()) / self.config.time_scale).max(1e-5);
-            self.stream
-                .set_read_timeout(Some(Duration::from_secs_f64(wait)))
-                .map_err(|e| HardwareError::Io {
-                    what: "set read time-out".into(),
-                    message: e.to_string(),
-                })?;
-            match self.stream.read(&mut buf) {
-                Ok(0) => return Ok("the client closed the connection".into()),
-                Ok(n) => {
+            match self.link.recv(&mut buf, Duration::from_secs_f64(wait))? {
+                Received::Closed => return Ok("the client closed the connection".into()),
+                Received::Data(n) => {
                     let bytes = buf[..n].to_vec();
                     self.incoming(&bytes);
                     let now = self.now();
                     self.process_inbox(now);
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                    ) => {}
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted
-                    ) =>
-                {
-                    return Ok("the client reset the connection".into())
-                }
-                Err(e) => {
-                    return Err(HardwareError::Io {
-                        what: "receive".into(),
-                        message: e.to_string(),
-                    })
-                }
+                Received::Timeout => {}
             }
         }
     }
@@ -504,24 +509,10 @@ impl Session<'_> {
             let Some((_, line)) = self.outbox.pop_front() else {
                 break;
             };
-            match self.stream.write_all(&line) {
+            match self.link.send(&line) {
                 Ok(()) => self.report.frames_sent += 1,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::BrokenPipe
-                            | ErrorKind::ConnectionReset
-                            | ErrorKind::ConnectionAborted
-                    ) =>
-                {
-                    return Ok(false)
-                }
-                Err(e) => {
-                    return Err(HardwareError::Io {
-                        what: "send".into(),
-                        message: e.to_string(),
-                    })
-                }
+                Err(HardwareError::Closed) => return Ok(false),
+                Err(e) => return Err(e),
             }
         }
         Ok(true)

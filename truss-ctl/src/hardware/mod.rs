@@ -8,12 +8,14 @@
 //! - [`map`]: which bus address drives which roller, counts per metre, direction;
 //! - [`plant`]: [`HardwarePlant`];
 //! - [`realtime`]: the paced loop with its halts and its JSON-lines log;
-//! - [`emulator`]: [`SimulatedPlant`](crate::SimulatedPlant) behind the protocol, with faults.
+//! - [`emulator`]: [`SimulatedPlant`](crate::SimulatedPlant) behind the protocol, with faults;
+//! - [`pty`]: the emulator on a pseudo-terminal pair (unix), for the serial transport.
 
 pub mod emulator;
 pub mod map;
 pub mod plant;
 pub mod protocol;
+pub mod pty;
 pub mod realtime;
 pub mod transport;
 
@@ -22,6 +24,7 @@ use thiserror::Error;
 pub use emulator::{serve, EmulatorConfig, EmulatorReport, Faults};
 pub use map::{RollerChannel, RollerMapEntry, RollerMapFile};
 pub use plant::{HardwareConfig, HardwarePlant, LinkCounters};
+pub use pty::{serve_pty, PtyDevice};
 pub use realtime::{run_realtime, HaltCause, RealtimeHalt, RealtimeRecord, RealtimeSettings};
 pub use transport::{Endpoint, Received, Transport};
 

@@ -218,7 +218,11 @@ impl Transport for SerialTransport {
         self.port
             .write_all(bytes)
             .and_then(|()| self.port.flush())
-            .map_err(|e| io_error("send", &e))
+            .map_err(|e| match e.kind() {
+                // The other end hung up: a USB adapter pulled out, the emulator's pty closed.
+                ErrorKind::BrokenPipe => HardwareError::Closed,
+                _ => io_error("send", &e),
+            })
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
         self.port
@@ -241,5 +245,77 @@ impl Transport for SerialTransport {
     }
     fn describe(&self) -> String {
         format!("serial:{}@{}", self.path, self.baud)
+    }
+}
+
+/// The master side of a pseudo-terminal pair, as the emulator serves it (`truss emulate
+/// --pty`, [`super::pty`]). A hang-up (the client closed the slave) reads as
+/// [`Received::Closed`]: on Linux the master's poll reports `POLLHUP` and a read `EIO`.
+#[cfg(unix)]
+pub struct PtyMaster {
+    port: serialport::TTYPort,
+    path: String,
+}
+
+#[cfg(unix)]
+impl std::fmt::Debug for PtyMaster {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PtyMaster")
+            .field("slave", &self.path)
+            .finish()
+    }
+}
+
+#[cfg(unix)]
+impl PtyMaster {
+    /// Wrap the master `port` of the pair whose slave is `slave_path`.
+    pub fn new(port: serialport::TTYPort, slave_path: &str) -> Self {
+        Self {
+            port,
+            path: slave_path.to_string(),
+        }
+    }
+}
+
+#[cfg(unix)]
+impl Transport for PtyMaster {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), HardwareError> {
+        use serialport::SerialPort as _;
+        // A client that stops reading fills the slave's input queue; wait up to 1 s for room.
+        self.port
+            .set_timeout(Duration::from_secs(1))
+            .map_err(|e| HardwareError::Io {
+                what: "set pty time-out".into(),
+                message: e.to_string(),
+            })?;
+        self.port.write_all(bytes).map_err(|e| match e.kind() {
+            ErrorKind::BrokenPipe | ErrorKind::Other => HardwareError::Closed,
+            _ => io_error("send", &e),
+        })
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
+        use serialport::SerialPort as _;
+        self.port
+            .set_timeout(timeout.max(Duration::from_micros(1)))
+            .map_err(|e| HardwareError::Io {
+                what: "set pty time-out".into(),
+                message: e.to_string(),
+            })?;
+        match self.port.read(buf) {
+            Ok(0) => Ok(Received::Closed),
+            Ok(n) => Ok(Received::Data(n)),
+            Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
+                Ok(Received::Timeout)
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => Ok(Received::Timeout),
+            // POLLHUP (BrokenPipe) or EIO (Other): no process has the slave open any more.
+            Err(e) if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::Other) => {
+                Ok(Received::Closed)
+            }
+            Err(e) => Err(io_error("receive", &e)),
+        }
+    }
+    fn describe(&self) -> String {
+        format!("pty:{}", self.path)
     }
 }
