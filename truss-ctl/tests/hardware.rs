@@ -47,11 +47,20 @@ fn emulator_on(
     link: Link,
     options: &[&str],
 ) -> (String, JoinHandle<Result<EmulatorReport, HardwareError>>) {
+    emulator_at(link, SCALE, options)
+}
+
+/// [`emulator_on`] at time scale `scale`.
+fn emulator_at(
+    link: Link,
+    scale: &str,
+    options: &[&str],
+) -> (String, JoinHandle<Result<EmulatorReport, HardwareError>>) {
     let mut argv = vec![
         "truss",
         "emulate",
         "--time-scale",
-        SCALE,
+        scale,
         "--accept-timeout",
         "20",
     ];
@@ -85,6 +94,11 @@ fn run(port: u16, log: &Path, options: &[&str]) -> Result<Value, String> {
 
 /// `truss run --json --plant ENDPOINT` with the given options; the report or the error line.
 fn run_on(plant: &str, log: &Path, options: &[&str]) -> Result<Value, String> {
+    run_at(plant, SCALE, log, options)
+}
+
+/// [`run_on`] at time scale `scale`.
+fn run_at(plant: &str, scale: &str, log: &Path, options: &[&str]) -> Result<Value, String> {
     let log = log.display().to_string();
     let mut argv = vec![
         "truss",
@@ -93,7 +107,7 @@ fn run_on(plant: &str, log: &Path, options: &[&str]) -> Result<Value, String> {
         "--plant",
         plant,
         "--time-scale",
-        SCALE,
+        scale,
         "--log",
         &log,
     ];
@@ -113,6 +127,69 @@ fn track(options: &[&str]) -> Value {
     let mut out = Vec::new();
     cli::execute(&cli::parse_from(argv).unwrap(), &mut out).unwrap();
     serde_json::from_slice(&out).unwrap()
+}
+
+/// An in-process run's periods from `truss track --out`: the true and the estimated target
+/// after each period (m), and the square's corners in visiting order.
+struct Periods {
+    truth: Vec<[f64; 2]>,
+    estimate: Vec<[f64; 2]>,
+    corners: Vec<[f64; 2]>,
+}
+
+/// `truss track --json --out DIR` with the given options: the report and its periods.
+fn track_with_periods(options: &[&str], dir: &Path) -> (Value, Periods) {
+    let dir_s = dir.display().to_string();
+    let report = track(&[options, &["--out", &dir_s]].concat());
+    let rows = |file: &str| -> Vec<Vec<String>> {
+        std::fs::read_to_string(dir.join(file))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect()
+    };
+    let num = |s: &str| s.parse::<f64>().unwrap();
+    let periods = rows("track-periods.csv");
+    let corners = rows("track.csv")
+        .into_iter()
+        .filter(|r| r[0] == "reference")
+        .map(|r| [num(&r[3]), num(&r[4])])
+        .collect();
+    let pick = |c: usize| {
+        periods
+            .iter()
+            .map(|r| [num(&r[c]), num(&r[c + 1])])
+            .collect()
+    };
+    let p = Periods {
+        truth: pick(1),
+        estimate: pick(3),
+        corners,
+    };
+    (report, p)
+}
+
+/// The first period after which the corner decision of the loop (goal reached when the
+/// estimate is within `tolerance` of it) was closer than `knife` to going the other way: the
+/// estimate's distance to the current corner within `knife` of the tolerance. `None` if no
+/// decision was that close.
+fn knife_edge(p: &Periods, tolerance: f64, knife: f64) -> Option<(usize, f64)> {
+    let dist = |e: &[f64; 2], c: &[f64; 2]| ((e[0] - c[0]).powi(2) + (e[1] - c[1]).powi(2)).sqrt();
+    let mut goal = 0;
+    for (k, e) in p.estimate.iter().enumerate() {
+        while goal < p.corners.len() {
+            let d = dist(e, &p.corners[goal]);
+            if (d - tolerance).abs() < knife {
+                return Some((k, d));
+            }
+            if d > tolerance {
+                break;
+            }
+            goal += 1;
+        }
+    }
+    None
 }
 
 fn log_lines(path: &Path) -> Vec<Value> {
@@ -219,18 +296,32 @@ fn table_one() -> Vec<(
     ]
 }
 
+/// Time scale of the Table I comparison: what is left between a run over the wire and its
+/// in-process twin is the time the PC needs between the poll and the new setpoints (the
+/// previous command stays in force meanwhile: a few ms of wall clock, more on a loaded
+/// machine), and its share of the period grows with the time scale.
+const TABLE_SCALE: &str = "1";
+
 /// Largest relative RMSE difference between two transports, or a transport and `track`.
 const TCP_BOUND: f64 = 0.05;
 
-/// Seeds of the simulated robot per scenario: the emulator draws its encoder noise in
-/// another order than the in-process plant (it samples at every tick and poll), so single
-/// runs differ by their noise realisation; the mean over seeds compares the loops.
+/// A corner decision within this distance of the corner tolerance (one encoder count of the
+/// emulator, 0.1 mm) can go either way between a run over the wire and its in-process twin.
+const KNIFE_EDGE: f64 = 1e-4;
+
+/// Largest distance between the true paths of a run over the wire and its in-process twin
+/// before a knife-edge decision (m): 1 mm, a fifth of the corner tolerance.
+const PATH_BOUND: f64 = 1e-3;
+
+/// Seeds of the simulated robot per scenario: each seed's run over TCP is compared with the
+/// in-process run of the same seed.
 const SEEDS: [&str; 3] = ["1", "2", "3"];
 
 #[test]
 fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
-    // Every scenario and seed at once: each run sleeps most of its period. Both sides keep
-    // the same clearance (on by default in `truss run`).
+    // Every scenario and seed at once: each run sleeps most of its period. Device time runs
+    // at TABLE_SCALE × wall time here (see there). Both sides keep the same clearance (on by
+    // default in `truss run`).
     let clearance = ["--clearance", "0.05"];
     let mut jobs = Vec::new();
     for (k, (name, t, e, r)) in table_one().into_iter().enumerate() {
@@ -241,19 +332,21 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
                 [t.as_slice(), &clearance, &["--seed", seed]].concat(),
             );
             jobs.push(std::thread::spawn(move || {
-                let (port, em) = emulator(&e);
+                let (endpoint, em) = emulator_at(Link::Tcp, TABLE_SCALE, &e);
                 let log = tmp(&format!("table-{k}-{seed}.jsonl"));
-                let got = run(port, &log, &r);
+                let got = run_at(&endpoint, TABLE_SCALE, &log, &r);
                 let report = em.join().unwrap().unwrap();
-                (name, t, got, report, log)
+                (name, seed, t, got, report, log)
             }));
         }
     }
-    let mut results: Vec<(&str, f64, f64)> = Vec::new();
-    for job in jobs {
-        let (name, t, got, report, log) = job.join().unwrap();
+    let finished: Vec<_> = jobs.into_iter().map(|j| j.join().unwrap()).collect();
+    let mut results: Vec<(&str, &str, f64, f64, Option<(usize, f64)>)> = Vec::new();
+    let tolerance = truss_ctl::control::tracking::TrackConfig::default().corner_tolerance;
+    for (k, (name, seed, t, got, report, log)) in finished.into_iter().enumerate() {
         let got = got.unwrap_or_else(|e| panic!("{name}: {e}"));
-        let want = track(&t);
+        let (want, periods) = track_with_periods(&t, &tmp(&format!("track-{k}")));
+        let knife = knife_edge(&periods, tolerance, KNIFE_EDGE);
         assert_eq!(got["rmse_source"], "truth");
         assert_eq!(got["completed"], want["completed"], "{name}");
         for key in [
@@ -278,42 +371,65 @@ fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
             &log_lines(&log),
             got["halted_steps"].as_u64().unwrap() as usize,
         );
-        results.push((name, f(&got, "rmse_mm"), f(&want, "rmse_mm")));
-    }
-    // Each side draws its own encoder noise, so the two means over the seeds differ by
-    // sampling error as well: the bound is 5 % (the target) or three standard errors
-    // of the difference of the means, whichever is larger; the worst relative difference is
-    // printed either way.
-    let mut report = String::new();
-    let mut worst: f64 = 0.0;
-    let mut beyond = Vec::new();
-    for chunk in results.chunks(SEEDS.len()) {
-        let n = chunk.len() as f64;
-        let a = chunk.iter().map(|c| c.1).sum::<f64>() / n;
-        let b = chunk.iter().map(|c| c.2).sum::<f64>() / n;
-        let var = |m: f64, k: usize| {
-            chunk
-                .iter()
-                .map(|c| [c.1, c.2][k] - m)
-                .map(|d| d * d)
-                .sum::<f64>()
-                / (n - 1.0)
-        };
-        let se = (var(a, 0) / n + var(b, 1) / n).sqrt();
-        worst = worst.max((a / b - 1.0).abs());
-        if (a - b).abs() > (0.05 * b).max(3.0 * se) {
-            beyond.push(chunk[0].0);
+        if let Some((period, _)) = knife {
+            // A corner decision this close may go either way over the wire: up to it the
+            // two runs must trace the same path; after it they may part by a period.
+            let lines = log_lines(&log);
+            let steps: Vec<&Value> = lines.iter().filter(|l| l.get("event").is_none()).collect();
+            for (j, want) in periods.truth.iter().enumerate().take(period + 1) {
+                let got = &steps[j]["true_target_m"];
+                let apart = ((got[0].as_f64().unwrap() - want[0]).powi(2)
+                    + (got[1].as_f64().unwrap() - want[1]).powi(2))
+                .sqrt();
+                assert!(
+                    apart < PATH_BOUND,
+                    "{name} seed {seed}, period {j}: the paths are {apart:.2e} m apart"
+                );
+            }
         }
-        report += &format!(
-            "{}: TCP {a:.2} mm, in process {b:.2} mm (SE {se:.2}); ",
-            chunk[0].0
-        );
+        results.push((name, seed, f(&got, "rmse_mm"), f(&want, "rmse_mm"), knife));
     }
+    // The emulator draws the encoder noise of the in-process plant of the same seed
+    // (hardware/encoders.rs), so each run is compared with its own twin: what is left is the
+    // wire's rounding (int16 setpoints, integer counts) and the wall clock's timing. A run
+    // whose corner decision was on a knife edge is compared by its path up to that decision
+    // (above) instead of its RMSE, which depends on the side the decision fell on.
+    let mut report = String::new();
+    let mut worst: (f64, &str, &str) = (0.0, "", "");
+    let mut beyond = Vec::new();
+    let mut knife_edges = Vec::new();
+    for (name, seed, tcp, local, knife) in &results {
+        let d = (tcp / local - 1.0).abs();
+        report += &format!("{name} seed {seed}: TCP {tcp:.3} mm, in process {local:.3} mm");
+        if let Some((period, distance)) = knife {
+            knife_edges.push(format!("{name} seed {seed}"));
+            report += &format!(
+                " (knife edge after period {period}: {:.3} mm from the corner, {:.1} % apart)",
+                distance * 1e3,
+                d * 100.0
+            );
+        } else {
+            if d > worst.0 {
+                worst = (d, name, seed);
+            }
+            if d > TCP_BOUND {
+                beyond.push(format!("{name} seed {seed}"));
+            }
+        }
+        report += "; ";
+    }
+    eprintln!(
+        "worst difference {:.2} % ({} seed {}), knife edges {knife_edges:?}: {report}",
+        worst.0 * 100.0,
+        worst.1,
+        worst.2
+    );
     assert!(
         beyond.is_empty(),
-        "mean RMSE differs beyond 5 % and 3 SE in {beyond:?}: {report}"
+        "RMSE over TCP differs from track by more than 5 % in {beyond:?}: {report}"
     );
-    eprintln!("worst difference {:.1} %: {report}", worst * 100.0);
+    // Knife edges are rare, or the comparison would say little.
+    assert!(knife_edges.len() <= 3, "{knife_edges:?}");
 }
 
 #[test]

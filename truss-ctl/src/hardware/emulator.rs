@@ -30,6 +30,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use truss_model::Truss;
 
+use super::encoders::EncoderSampler;
 use super::protocol::{
     encode, Flags, FrameReader, Message, ReaderCounters, RollerId, MAX_LINE, SETPOINT_UNIT,
     TRUTH_UNIT,
@@ -128,6 +129,7 @@ pub struct EmulatorReport {
 struct Session<'a> {
     config: &'a EmulatorConfig,
     plant: SimulatedPlant,
+    encoders: EncoderSampler,
     addresses: Vec<u8>,
     rng: ChaCha8Rng,
     link: Box<dyn Transport>,
@@ -281,6 +283,11 @@ pub(crate) fn run_session(
 ) -> Result<EmulatorReport, HardwareError> {
     let mut plant_config = config.plant.clone();
     plant_config.substeps = 1;
+    // The plant runs noise-free; the sampler applies the encoder noise and quantisation, one
+    // draw per poll, as the in-process plant draws one per period (super::encoders).
+    let encoders = EncoderSampler::new(&config.plant, truss.num_rollers());
+    plant_config.encoder_noise = 0.0;
+    plant_config.encoder_step = 0.0;
     for s in &config.faults.stalls {
         match plant_config
             .failures_at
@@ -305,6 +312,7 @@ pub(crate) fn run_session(
     let mut s = Session {
         config,
         plant,
+        encoders,
         addresses,
         rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
         link,
@@ -436,7 +444,10 @@ impl Session<'_> {
             if self.over_current {
                 flags |= Flags::OVER_CURRENT;
             }
-            let counts = (self.plant.encoders()[i] * f64::from(self.config.counts_per_metre))
+            let reading = self
+                .encoders
+                .reading(i, self.plant.motor_displacements()[i]);
+            let counts = (reading * f64::from(self.config.counts_per_metre))
                 .round()
                 .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
             let m = Message::Telemetry {
@@ -582,6 +593,7 @@ impl Session<'_> {
             Message::Heartbeat { .. } => {
                 // A poll: every node samples now and answers at once.
                 self.advance_to(t);
+                self.encoders.poll();
                 let now = self.now().max(t);
                 self.telemetry(now);
             }

@@ -9,9 +9,11 @@
 //! - [`plant`]: [`HardwarePlant`];
 //! - [`realtime`]: the paced loop with its halts and its JSON-lines log;
 //! - [`emulator`]: [`SimulatedPlant`](crate::SimulatedPlant) behind the protocol, with faults;
+//! - [`encoders`]: the emulator's encoder noise, drawn as the in-process plant draws it;
 //! - [`pty`]: the emulator on a pseudo-terminal pair (unix), for the serial transport.
 
 pub mod emulator;
+pub mod encoders;
 pub mod map;
 pub mod plant;
 pub mod protocol;

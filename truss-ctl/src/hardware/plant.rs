@@ -3,7 +3,9 @@
 //! Each call of [`Plant::apply`] is one control period on the wall clock: the setpoints are
 //! sent at once and repeated every [`HardwareConfig::resend_interval`] (so a lost frame delays
 //! a command by a fraction of a period, and the nodes' watchdog stays fed), telemetry is
-//! collected until the period's deadline; at the deadline the plant polls (a heartbeat,
+//! collected until shortly before the period's deadline, the rest of the period is slept (a
+//! sleep keeps time, a socket's read time-out does not: [`PRECISE_TAIL`]); at the deadline the
+//! plant polls (a heartbeat,
 //! which every node answers with a fresh sample) and waits at most
 //! [`HardwareConfig::poll_timeout`] for the answers, so the encoders the controller reads were
 //! sampled at the period boundary. The encoders are the latest count of each roller divided by
@@ -23,6 +25,15 @@ use super::protocol::{RollerId, SETPOINT_UNIT};
 use super::transport::{Received, Transport};
 use super::{positive, HardwareError};
 use crate::control::plant::{Plant, PlantError};
+
+/// The last stretch of a period (wall clock) that is slept rather than spent in a read with a
+/// time-out: a socket's read time-out (`SO_RCVTIMEO`) counts in scheduler ticks, and on a
+/// 250 Hz kernel a 1 ms time-out returned 5–11 ms late, which moved the poll, and with it the
+/// encoder sample, by up to 4 % of a time-scaled period. A sleep ends within tens of µs.
+const PRECISE_TAIL: Duration = Duration::from_millis(20);
+
+/// Most non-blocking reads that empty the receive buffer before a poll (each takes up to 4 KiB).
+const MAX_DRAIN_READS: usize = 64;
 
 /// Time-outs and pacing of a [`HardwarePlant`]; times are device seconds (wall seconds ×
 /// time scale).
@@ -106,12 +117,15 @@ pub struct HardwarePlant {
     coords: usize,
     encoders: DVector<f64>,
     truth: Option<DVector<f64>>,
+    truth_seen: Option<Instant>,
     start: Instant,
     deadline: Instant,
     last_frame: Instant,
     counters: LinkCounters,
     setpoints: Vec<i16>,
     applied: f64,
+    last_sample: Instant,
+    interval: f64,
     buf: Vec<u8>,
 }
 
@@ -148,12 +162,15 @@ impl HardwarePlant {
             coords,
             encoders: DVector::zeros(rollers),
             truth: None,
+            truth_seen: None,
             start: now,
             deadline: now,
             last_frame: now,
             counters: LinkCounters::default(),
             setpoints: vec![0; rollers],
             applied: 0.0,
+            last_sample: now,
+            interval: 0.0,
             buf: vec![0; 4096],
         };
         let ident = p.identify()?;
@@ -193,7 +210,7 @@ impl HardwarePlant {
             p.receive((give_up - now).min(config.wall(config.resend_interval)))?;
         }
         p.start = Instant::now();
-        p.poll()?;
+        p.last_sample = p.poll()?;
         p.update_encoders();
         let now = Instant::now();
         p.start = now;
@@ -210,7 +227,7 @@ impl HardwarePlant {
             let until = (Instant::now() + retry).min(give_up);
             while Instant::now() < until {
                 let wait = until.saturating_duration_since(Instant::now());
-                for f in self.read_frames(wait)? {
+                for f in self.read_frames(wait)?.0 {
                     if let Message::Ident(ids) = f.message {
                         return Ok(ids);
                     }
@@ -234,26 +251,29 @@ impl HardwarePlant {
         Ok(())
     }
 
-    fn read_frames(&mut self, wait: Duration) -> Result<Vec<Frame>, HardwareError> {
+    /// Read for at most `wait`: the frames decoded, and whether any bytes arrived.
+    fn read_frames(&mut self, wait: Duration) -> Result<(Vec<Frame>, bool), HardwareError> {
         let mut frames = Vec::new();
-        match self.link.recv(&mut self.buf, wait)? {
+        let got = match self.link.recv(&mut self.buf, wait)? {
             Received::Data(n) => {
                 let bytes = &self.buf[..n];
                 self.reader.feed(bytes, |f| frames.push(f));
+                true
             }
-            Received::Timeout => {}
+            Received::Timeout => false,
             Received::Closed => return Err(HardwareError::Closed),
-        }
+        };
         self.counters.reader = self.reader.counters();
         if !frames.is_empty() {
             self.last_frame = Instant::now();
         }
-        Ok(frames)
+        Ok((frames, got))
     }
 
-    /// Receive and handle frames for at most `wait`.
-    fn receive(&mut self, wait: Duration) -> Result<(), HardwareError> {
-        for f in self.read_frames(wait)? {
+    /// Receive and handle frames for at most `wait`; whether any bytes arrived.
+    fn receive(&mut self, wait: Duration) -> Result<bool, HardwareError> {
+        let (frames, got) = self.read_frames(wait)?;
+        for f in frames {
             match f.message {
                 Message::Telemetry {
                     address,
@@ -276,11 +296,12 @@ impl HardwarePlant {
                         self.coords,
                         positions_um.iter().map(|&p| f64::from(p) * TRUTH_UNIT),
                     ));
+                    self.truth_seen = Some(Instant::now());
                 }
                 _ => {}
             }
         }
-        Ok(())
+        Ok(got)
     }
 
     fn update_encoders(&mut self) {
@@ -372,12 +393,21 @@ impl HardwarePlant {
                 self.send(&message)?;
                 last_send = now;
             }
-            let wait = (self.deadline - now).min(resend.saturating_sub(now - last_send));
+            let left = self.deadline - now;
+            if left <= PRECISE_TAIL {
+                // The last stretch is slept, which is precise; what arrives meanwhile waits in
+                // the buffer and is read by the poll.
+                std::thread::sleep(left);
+                break;
+            }
+            let wait = (left - PRECISE_TAIL).min(resend.saturating_sub(now - last_send));
             self.receive(wait)?;
             self.check_silence()?;
         }
         let sampled = self.poll()?;
         self.applied = (sampled - first_send).as_secs_f64() * self.config.time_scale;
+        self.interval = (sampled - self.last_sample).as_secs_f64() * self.config.time_scale;
+        self.last_sample = sampled;
         self.check_silence()?;
         self.update_encoders();
         Ok(())
@@ -390,21 +420,40 @@ impl HardwarePlant {
         self.applied
     }
 
+    /// Device seconds between the sampling of the encoders that started the last period and
+    /// of those that ended it: [`last_applied`](Self::last_applied) plus the time the
+    /// previous command (or stop-all) was still in force while the PC solved, before the new
+    /// setpoints went out. The encoder differences the estimator reads span this interval.
+    pub fn last_interval(&self) -> f64 {
+        self.interval
+    }
+
     /// Poll every node (a heartbeat) and wait until each roller that is not lost has answered
-    /// or the poll time-out has passed; returns when the poll was sent (the sampling instant,
+    /// (and, from a device that sends `TRUTH` frames, the truth of the same instant) or the
+    /// poll time-out has passed; returns when the poll was sent (the sampling instant,
     /// up to half the round trip).
     fn poll(&mut self) -> Result<Instant, HardwareError> {
+        // Read what has already arrived first: a tick's telemetry (or truth) still in the
+        // buffer must not pass for an answer to this poll.
+        for _ in 0..MAX_DRAIN_READS {
+            if !self.receive(Duration::ZERO)? {
+                break;
+            }
+        }
         let time_ms = (self.time() * 1e3).round() as u32;
         let sent = Instant::now();
         self.send(&Message::Heartbeat { time_ms })?;
         let give_up = sent + self.config.wall(self.config.poll_timeout);
         let lost = self.lost_rollers();
         loop {
+            // A device that reports truth answers a poll with it too (after the telemetry):
+            // wait for it, or the pose recorded for the period would be an older tick's.
             let fresh = self
                 .rollers
                 .iter()
                 .enumerate()
-                .all(|(i, r)| lost.contains(&i) || r.seen.is_some_and(|t| t >= sent));
+                .all(|(i, r)| lost.contains(&i) || r.seen.is_some_and(|t| t >= sent))
+                && self.truth_seen.is_none_or(|t| t >= sent);
             let now = Instant::now();
             if fresh || now >= give_up {
                 return Ok(sent);

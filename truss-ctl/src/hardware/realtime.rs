@@ -12,9 +12,14 @@
 //!    that took longer than [`RealtimeSettings::solve_budget`] of the period is a halt
 //!    (`missed-period`): its command would arrive too late to be the one planned;
 //! 4. a halted period commands stop-all (repeated through the period), any other the
-//!    setpoints; then the estimator and detector read the encoders, integrating over the
-//!    measured time the command was in force ([`HardwarePlant::last_applied`]), which is Δt
-//!    up to the jitter of the wall clock.
+//!    setpoints; then the estimator and detector read the encoders. Between the two samples
+//!    that bound the period ([`HardwarePlant::last_interval`], Δt up to the jitter of the wall
+//!    clock) two commands were in force: the previous one (or stop-all) while the PC solved,
+//!    until the new setpoints went out, then the new one until the poll
+//!    ([`HardwarePlant::last_applied`]). The estimator and detector are given the interval and
+//!    the time-weighted mean of the two commands, which is what the robot did; integrating the
+//!    new command alone over its own time would lose the solve gap every period (about 1 % of
+//!    the motion of an open-loop run at time scale 2).
 //!
 //! Every period appends one JSON line to the log and flushes it, so a crash loses nothing.
 //! On any error, and when `interrupt` is set, stop-all is sent before returning.
@@ -209,6 +214,9 @@ fn run_inner(
         failed[i] = true;
     }
     let mut consecutive_halts = 0;
+    // The command in force before this period's setpoints go out (stop-all at the start).
+    let mut previous_xdot = DVector::zeros(truss.num_coords());
+    let mut previous_command = DVector::zeros(m);
     while r.steps < limits.max_steps {
         *step_out = r.steps;
         if interrupt.load(Ordering::Relaxed) {
@@ -314,12 +322,20 @@ fn run_inner(
             None => plant.run_period(Some(&command), dt),
         }
         .map_err(|e| crate::Error::Plant(e.into()))?;
-        // The command was in force for the measured time, not exactly Δt.
-        let applied = plant.last_applied();
-        let applied = if applied > 0.0 { applied } else { dt };
-        estimator.update(&xdot, plant.encoders(), applied)?;
+        // Between the two samples the previous command ran during the solve gap, this one
+        // for the measured time it was in force: integrate their time-weighted mean over the
+        // interval (both measured, not exactly Δt).
+        let interval = plant.last_interval();
+        let interval = if interval > 0.0 { interval } else { dt };
+        let applied = plant.last_applied().clamp(0.0, interval);
+        let (w_now, w_before) = (applied / interval, 1.0 - applied / interval);
+        let mean_xdot = &xdot * w_now + &previous_xdot * w_before;
+        let mean_command = &command * w_now + &previous_command * w_before;
+        previous_xdot.copy_from(&xdot);
+        previous_command.copy_from(&command);
+        estimator.update(&mean_xdot, plant.encoders(), interval)?;
         if let Some(d) = detector.as_deref_mut() {
-            for detection in d.update(&command, plant.encoders(), applied)? {
+            for detection in d.update(&mean_command, plant.encoders(), interval)? {
                 failed[detection.roller] = true;
                 controller.add_failure(detection.roller)?;
                 events.push(json!({"roller": Truss::roller_label(detection.roller),
@@ -349,6 +365,7 @@ fn run_inner(
                 "step": r.steps,
                 "t_s": plant.time(),
                 "applied_s": applied,
+                "interval_s": interval,
                 "goal": r.goals_reached,
                 "estimate_target_m": vec_of(&est_target),
                 "estimate_m": vec_of(estimator.estimate()),

@@ -25,7 +25,8 @@ pub enum Received {
 pub trait Transport: Send {
     /// Write all of `bytes`.
     fn send(&mut self, bytes: &[u8]) -> Result<(), HardwareError>;
-    /// Read what is available, waiting at most `timeout` (a zero time-out is raised to 1 µs).
+    /// Read what is available, waiting at most `timeout`; a zero time-out does not wait (it
+    /// reads what is already buffered, else reports [`Received::Timeout`]).
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError>;
     /// A one-line description (`tcp:127.0.0.1:7000`, `serial:/dev/ttyUSB0@115200`).
     fn describe(&self) -> String;
@@ -153,10 +154,24 @@ impl Transport for TcpTransport {
         })
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
-        self.stream
-            .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))
-            .map_err(|e| io_error("set read time-out", &e))?;
-        match self.stream.read(buf) {
+        // A read time-out of zero means "for ever" to the socket: read without blocking.
+        let now_only = timeout.is_zero();
+        if now_only {
+            self.stream
+                .set_nonblocking(true)
+                .map_err(|e| io_error("set non-blocking", &e))?;
+        } else {
+            self.stream
+                .set_read_timeout(Some(timeout))
+                .map_err(|e| io_error("set read time-out", &e))?;
+        }
+        let got = self.stream.read(buf);
+        if now_only {
+            self.stream
+                .set_nonblocking(false)
+                .map_err(|e| io_error("set blocking", &e))?;
+        }
+        match got {
             Ok(0) => Ok(Received::Closed),
             Ok(n) => Ok(Received::Data(n)),
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
@@ -225,8 +240,9 @@ impl Transport for SerialTransport {
             })
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
+        // serialport waits in ppoll/poll, so a zero time-out returns at once.
         self.port
-            .set_timeout(timeout.max(Duration::from_micros(1)))
+            .set_timeout(timeout)
             .map_err(|e| HardwareError::Io {
                 what: "set serial time-out".into(),
                 message: e.to_string(),
@@ -296,7 +312,7 @@ impl Transport for PtyMaster {
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
         use serialport::SerialPort as _;
         self.port
-            .set_timeout(timeout.max(Duration::from_micros(1)))
+            .set_timeout(timeout)
             .map_err(|e| HardwareError::Io {
                 what: "set pty time-out".into(),
                 message: e.to_string(),
