@@ -178,3 +178,53 @@ fn no_pose_of_a_closed_loop_run_with_the_piece_comes_closer_than_the_clearance()
     assert!(closest < CLEARANCE + 0.01, "closest approach {closest} m");
     eprintln!("closest approach {closest:.5} m");
 }
+
+/// The reachability program along `angle_deg` from the nominal pose, with or without a
+/// clearance: the certified pose of its best result.
+fn reach_pose(clearance: Option<f64>, angle_deg: f64) -> Option<(f64, DVector<f64>)> {
+    use truss_ctl::analysis::{reach_direction, ReachConfig, ReachSource, ReachStart};
+    let truss = testbed();
+    let config = ReachConfig {
+        clearance,
+        ..ReachConfig::default()
+    };
+    let start = ReachStart {
+        source: ReachSource::Nominal,
+        rollers: DVector::zeros(truss.num_rollers()),
+        pose: truss.nominal_pose().clone(),
+    };
+    let a = angle_deg.to_radians();
+    let d = reach_direction(
+        &truss,
+        &config,
+        &[],
+        angle_deg,
+        (a.cos(), a.sin()),
+        &[start],
+    )
+    .unwrap();
+    d.best.map(|b| (d.reach, b.pose))
+}
+
+#[test]
+fn the_reachability_program_with_the_clearance_keeps_the_tubes_apart() {
+    let truss = testbed();
+    for angle in [230.0, 250.0] {
+        // The control experiment: without the rows the farthest pose has tubes closer than c.
+        let (free_reach, x) = reach_pose(None, angle).unwrap();
+        let (d, i, j) = min_clearance(&truss, &x);
+        assert!(
+            d < CLEARANCE,
+            "{angle}° without clearance: edges {i} and {j} keep {d} m"
+        );
+        // With them every pair of edges sharing no joint keeps c, up to the certification
+        // tolerance (1e-6), measured here by a formula independent of the program's.
+        let (reach, x) = reach_pose(Some(CLEARANCE), angle).unwrap();
+        let (d, i, j) = min_clearance(&truss, &x);
+        assert!(
+            d >= CLEARANCE - 1e-6,
+            "{angle}°: edges {i} and {j} are {d:.6} m apart"
+        );
+        eprintln!("{angle}°: reach {free_reach:.3} m without the clearance, {reach:.3} m with it (closest pair {d:.4} m)");
+    }
+}

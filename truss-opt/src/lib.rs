@@ -24,9 +24,9 @@ pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};
 pub use pieces::{
-    closest_parameters, edge_distance, non_adjacent_pairs, Barrier, BrokenRollers, Clearance,
-    EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody, RollerSpeedLimit, SoftMotion,
-    UnknownPrediction, DEFAULT_CLEARANCE,
+    closest_parameters, edge_distance, linearisation_error_bound, non_adjacent_pairs, Barrier,
+    BrokenRollers, Clearance, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
+    RollerSpeedLimit, SoftMotion, UnknownPrediction, DEFAULT_CLEARANCE,
 };
 pub use problem::{PieceRows, Problem};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};

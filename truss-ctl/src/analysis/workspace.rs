@@ -154,6 +154,7 @@ impl WorkspaceConfig {
             vertical: self.sweep.vertical,
             length_bounds: self.sweep.length_bounds,
             max_distance: self.sweep.max_distance,
+            clearance: self.sweep.clearance,
             ..self.reach.clone()
         }
     }

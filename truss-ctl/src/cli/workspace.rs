@@ -92,8 +92,8 @@ pub struct WorkspaceArgs {
     /// Add the roller speed limit |ḋ| ≤ ḋ_max to every sweep step
     #[arg(long = "speed-limit")]
     pub speed_limit: bool,
-    /// Keep non-adjacent tubes at least this far apart (m) in every sweep step (the
-    /// clearance piece; the reachability program does not model it)
+    /// Keep non-adjacent tubes at least this far apart (m): in every sweep step (the
+    /// clearance piece) and in every configuration of the reachability program
     #[arg(long, value_name = "M", allow_negative_numbers = true)]
     pub clearance: Option<f64>,
     /// Stop a direction at this distance (m) [default: a bound no configuration exceeds:

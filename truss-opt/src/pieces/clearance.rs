@@ -12,7 +12,33 @@
 //! second-order error of one step, h settles at −e/γ rather than 0 when the motion presses
 //! the pair together. The piece therefore aims at c + m, m = [`DEFAULT_MARGIN`] (5 mm) unless
 //! set: on testbed-2d at the default speeds the measured undershoot of the aim is up to 2.4 mm
-//! (docs/results.md), so the tubes keep c. The margin is measured, not proven.
+//! (docs/results.md), so the tubes keep c. The margin is measured, not proven; the bound
+//! below says why it cannot be proven from the speeds alone.
+//!
+//! **Linearisation error** ([`linearisation_error_bound`]). Let every joint move by at most δ
+//! in the step (δ ≤ Δt times the largest joint speed). In the plane the distance of two
+//! disjoint segments is that of an endpoint to the other segment, in one of two regimes:
+//!
+//! - endpoint to endpoint: d = ‖w‖ with w linear in the joints; a norm is convex, so the
+//!   distance after the step is never below its linearisation (the error has the safe sign);
+//! - endpoint y to the interior of segment (a, b), of length L: with foot F, unit direction u
+//!   and normal n, the segment turns by φ with sin φ ≤ 2δ/L, y moves relative to the foot by
+//!   Δr with |Δr| ≤ 2δ, and the distance to the moved line is
+//!   d⁺ = d cos φ + cos φ (n·Δr) − sin φ (u·Δr), while the row predicts d + n·Δr. Hence
+//!
+//!   d⁺ ≥ d + n·Δr − e,   e = (d + 2δ)(1 − cos φ) + 2δ sin φ ≈ 4δ²/L + 2δ²(d + 2δ)/L²,
+//!
+//!   the second-order term: |Δ|² times the curvature the rotation gives the distance.
+//!
+//! The bound holds while the same endpoint and segment stay closest. Where two candidates
+//! tie (parallel edges) the closest points jump and the row, which follows one of them, can
+//! be wrong at first order: this the bound does not cover. With the margin m the tubes keep c
+//! as long as e ≤ γ m (h settles at −e/γ): at γ = 0.2 that is e ≤ 1 mm, i.e. δ ≤ 5.5 mm on
+//! a 0.15 m edge (L_min) and δ ≤ 10.8 mm on a 0.5 m one. The target alone moves up to 25 mm
+//! per period at 0.05 m/s (e = 22.7 mm on a 0.15 m edge, 5.5 mm on a 0.5 m one, at
+//! d = 55 mm), so the speeds do not prove the 5 mm margin; it holds on testbed-2d
+//! because near a pair that presses together the relative motion is mostly along n (that
+//! part is exact) and the turn of the edges is small (measured undershoot 2.4 mm).
 //!
 //! With closest points P = a + s(b − a) on e = (a, b) and Q = p + t(q − p) on f = (p, q) and
 //! n = (P − Q)/‖P − Q‖, the gradient is ∂d/∂a = (1 − s) n, ∂d/∂b = s n, ∂d/∂p = −(1 − t) n,
@@ -88,6 +114,17 @@ impl Clearance {
     pub fn rate(&self) -> f64 {
         self.rate
     }
+}
+
+/// Bound e (m) on how far the distance d (m) from a point to a segment of length `length` (m)
+/// can fall below its linearisation in one step in which every joint moves by at most
+/// `step` (m): e = (d + 2δ)(1 − cos φ) + 2δ sin φ, sin φ = min(1, 2δ/L) (module
+/// documentation, "Linearisation error"). Endpoint-to-endpoint distances need no bound (their
+/// error has the safe sign).
+pub fn linearisation_error_bound(step: f64, distance: f64, length: f64) -> f64 {
+    let sin = (2.0 * step / length).min(1.0);
+    let cos = (1.0 - sin * sin).sqrt();
+    (distance + 2.0 * step) * (1.0 - cos) + 2.0 * step * sin
 }
 
 /// The pairs of edges (by index, i < j) of `truss` that share no joint.
@@ -237,6 +274,59 @@ mod tests {
         let (s, t) =
             closest_parameters(&v(&[0., 0.]), &v(&[1., 0.]), &v(&[2., -1.]), &v(&[2., 1.]));
         assert_eq!((s, t), (1.0, 0.5));
+    }
+
+    /// Distance from y to the line through a and b, measured directly.
+    fn line_distance(y: &DVector<f64>, a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+        let u = b - a;
+        let r = y - a;
+        (u[0] * r[1] - u[1] * r[0]).abs() / u.norm()
+    }
+
+    #[test]
+    fn the_linearisation_error_bound_holds_and_is_not_loose() {
+        // A small deterministic generator (xorshift64*): uniform in [lo, hi).
+        struct Uniform(u64);
+        impl Uniform {
+            fn gen_range(&mut self, r: std::ops::Range<f64>) -> f64 {
+                self.0 ^= self.0 >> 12;
+                self.0 ^= self.0 << 25;
+                self.0 ^= self.0 >> 27;
+                let u =
+                    (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64;
+                r.start + (r.end - r.start) * u
+            }
+        }
+        let mut rng = Uniform(0x9E37_79B9_7F4A_7C15);
+        let mut worst: f64 = 0.0;
+        for _ in 0..20000 {
+            let length = rng.gen_range(0.15..1.0);
+            let a = v(&[0.0, 0.0]);
+            let b = v(&[length, 0.0]);
+            let foot = rng.gen_range(0.2..0.8) * length;
+            let d = rng.gen_range(0.02..0.3);
+            let y = v(&[foot, d]);
+            let delta = rng.gen_range(0.001..0.2) * length;
+            let mut step = || {
+                let (r, t): (f64, f64) = (rng.gen_range(0.0..1.0), rng.gen_range(0.0..6.3));
+                v(&[delta * r.sqrt() * t.cos(), delta * r.sqrt() * t.sin()])
+            };
+            let (da, db, dy) = (step(), step(), step());
+            // The piece's gradient at the start: n on y, −(1 − s) n on a, −s n on b.
+            let s = foot / length;
+            let n = v(&[0.0, 1.0]);
+            let predicted = d + n.dot(&(&dy - &da * (1.0 - s) - &db * s));
+            let actual = line_distance(&(&y + &dy), &(&a + &da), &(&b + &db));
+            let bound = linearisation_error_bound(delta, d, length);
+            assert!(
+                predicted - actual <= bound + 1e-12,
+                "error {} > bound {bound} (δ {delta}, d {d}, L {length})",
+                predicted - actual
+            );
+            worst = worst.max((predicted - actual) / bound);
+        }
+        // Random steps come within a factor 2 of the bound: it is not vacuous.
+        assert!(worst > 0.5, "largest error / bound {worst}");
     }
 
     #[test]

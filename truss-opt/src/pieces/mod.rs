@@ -13,7 +13,8 @@ mod speed_limit;
 pub use barrier::{Barrier, Prediction, UnknownPrediction};
 pub use broken::BrokenRollers;
 pub use clearance::{
-    closest_parameters, edge_distance, non_adjacent_pairs, Clearance, DEFAULT_CLEARANCE,
+    closest_parameters, edge_distance, linearisation_error_bound, non_adjacent_pairs, Clearance,
+    DEFAULT_CLEARANCE,
 };
 pub use length_bounds::EdgeLengthBounds;
 pub use loop_closure::LoopClosure;

@@ -34,7 +34,7 @@ pub(super) fn certify(
     let (holds, sigma) = setup.holds(&pose)?;
     if !holds {
         return Err(format!(
-            "σ_crit {sigma:.6}, a length or a triangle margin violates the limits"
+            "σ_crit {sigma:.6}, a length, a triangle margin or the clearance violates the limits"
         ));
     }
     let p = truss.target_position(&pose);

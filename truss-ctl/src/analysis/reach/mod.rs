@@ -13,6 +13,7 @@
 //!                L_e(x) ≥ L_min                  (when length bounds are on)
 //!                L_a + L_b − L_c ≥ margin        (triangle inequality, every corner)
 //!                det K(x) / det K(x₀) ≥ 0         (K = [R; A_fixed] square: the nominal branch)
+//!                d_ef(x) ≥ c                     (edges sharing no joint, with a clearance c)
 //!
 //! Every feasible x is a configuration of the tubes with d = (Bᵀ)⁺(L(x) − L₀), d_F = 0, that
 //! holds rigid with margin σ_min: a failure adds equality rows, so the feasible set can only

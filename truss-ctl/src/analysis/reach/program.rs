@@ -3,7 +3,7 @@
 //! triangle margins, branch row) and the measurements its certification reuses.
 
 use nalgebra::{DMatrix, DVector};
-use solvers::truss_opt::{GenericNlp, VectorFn};
+use solvers::truss_opt::{edge_distance, non_adjacent_pairs, GenericNlp, VectorFn};
 use truss_model::{RigiditySpectrum, Truss};
 
 use super::types::ReachConfig;
@@ -150,8 +150,10 @@ impl<'a> Setup<'a> {
         (m, f)
     }
 
-    /// g(z) = [σ_j − σ_min; L − L_min; L_a + L_b − L_c − margin] ≥ 0 with Jacobians.
-    /// `extra` raises every bound (σ_min, L_min, the margin) by that much.
+    /// g(z) = [σ_j − σ_min; L − L_min; L_a + L_b − L_c − margin; branch; d_ef − c] ≥ 0 with
+    /// Jacobians, the last block (the distance of every pair of edges sharing no joint) when
+    /// a clearance c is set. `extra` raises every bound (σ_min, L_min, the margin, c) by that
+    /// much.
     pub(super) fn inequality_rows(&self, xs: &DVector<f64>, extra: f64) -> (usize, VectorFn) {
         let truss = self.truss.clone();
         let count = truss.num_edges().min(truss.num_coords()) - truss.num_rigid_modes();
@@ -164,7 +166,13 @@ impl<'a> Setup<'a> {
         let n_tri = 3 * truss.num_triangles();
         // The branch row: sign(det K(x)) = sign(det K(x₀)), K = [R; A_fixed] (square trusses).
         let branch = branch_reference(&truss);
-        let m = k + n_len + n_tri + usize::from(branch.is_some());
+        let pairs = match self.config.clearance {
+            Some(_) => non_adjacent_pairs(&truss),
+            None => Vec::new(),
+        };
+        let clearance = self.config.clearance.unwrap_or(0.0) + extra;
+        let first_pair = k + n_len + n_tri + usize::from(branch.is_some());
+        let m = first_pair + pairs.len();
         let sigma_min = self.config.sigma_min + extra;
         let l_min = truss.limits().length_min + extra;
         let margin = self.config.triangle_margin + extra;
@@ -215,8 +223,32 @@ impl<'a> Setup<'a> {
                     None => g[row] = f64::NAN,
                 }
             }
+            // ∂d/∂a = (1 − s) n, ∂d/∂b = s n, ∂d/∂p = −(1 − t) n, ∂d/∂q = −t n (the piece's
+            // gradient, truss_opt::Clearance).
+            let dim = truss.dim();
+            for (row, &(i, j)) in (first_pair..).zip(&pairs) {
+                let (d, s, t, nrm) = edge_distance(&truss, &x, i, j);
+                g[row] = d - clearance;
+                jac.view_mut((row, 0), (1, n)).fill(0.0);
+                let (e, f) = (truss.edges()[i], truss.edges()[j]);
+                for (v, w) in [(e.a, 1.0 - s), (e.b, s), (f.a, -(1.0 - t)), (f.b, -t)] {
+                    for c in 0..dim {
+                        jac[(row, v * dim + c)] += w * nrm[c];
+                    }
+                }
+            }
         });
         (m, f)
+    }
+
+    /// The smallest distance between two edges sharing no joint at `x` (m), when a
+    /// clearance is set.
+    pub(super) fn closest_pair(&self, x: &DVector<f64>) -> Option<f64> {
+        self.config.clearance?;
+        non_adjacent_pairs(self.truss)
+            .into_iter()
+            .map(|(i, j)| edge_distance(self.truss, x, i, j).0)
+            .reduce(f64::min)
     }
 
     /// Roller displacements of pose `x`, d = (Bᵀ)⁺(L(x) − L₀), with d_F set to exactly 0.
@@ -241,8 +273,8 @@ impl<'a> Setup<'a> {
             .map_err(|e| e.to_string())
     }
 
-    /// Whether pose `x` satisfies σ_crit ≥ σ_min, the length bounds and the triangle margins
-    /// within tolerance; with σ_crit.
+    /// Whether pose `x` satisfies σ_crit ≥ σ_min, the length bounds, the triangle margins and
+    /// the clearance (when set) within tolerance; with σ_crit.
     pub(super) fn holds(&self, x: &DVector<f64>) -> Result<(bool, f64), String> {
         let tol = self.config.tolerance;
         let sigma = self.truss.sigma_crit(x).map_err(|e| e.to_string())?;
@@ -254,8 +286,12 @@ impl<'a> Setup<'a> {
                 a + b - o < self.config.triangle_margin - tol
             })
         });
+        let close = match (self.config.clearance, self.closest_pair(x)) {
+            (Some(c), Some(d)) => d < c - tol,
+            _ => false,
+        };
         Ok((
-            sigma >= self.config.sigma_min - tol && !short && !flat,
+            sigma >= self.config.sigma_min - tol && !short && !flat && !close,
             sigma,
         ))
     }

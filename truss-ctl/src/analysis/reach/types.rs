@@ -45,6 +45,10 @@ pub struct ReachConfig {
     pub random_starts: usize,
     /// Half-width of the random roller displacements (m). Default 0.5.
     pub random_scale: f64,
+    /// Non-adjacent tubes keep at least this distance (m) in every certified configuration,
+    /// as the clearance piece keeps them in a sweep; `None`: tubes may pass through each
+    /// other, as in the model. Default `None`.
+    pub clearance: Option<f64>,
 }
 
 impl Default for ReachConfig {
@@ -64,6 +68,7 @@ impl Default for ReachConfig {
             rounds: 3,
             random_starts: 8,
             random_scale: 0.5,
+            clearance: None,
         }
     }
 }
@@ -104,6 +109,14 @@ impl ReachConfig {
                 return Err(AnalysisError::config(
                     "max_distance",
                     format!("{d} m must be positive"),
+                ));
+            }
+        }
+        if let Some(c) = self.clearance {
+            if !(c.is_finite() && c > 0.0) {
+                return Err(AnalysisError::config(
+                    "clearance",
+                    format!("{c} m must be positive"),
                 ));
             }
         }
