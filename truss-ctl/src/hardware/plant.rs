@@ -4,7 +4,7 @@
 //! sent at once and repeated every [`HardwareConfig::resend_interval`] (so a lost frame delays
 //! a command by a fraction of a period, and the nodes' watchdog stays fed), telemetry is
 //! collected until shortly before the period's deadline, the rest of the period is slept (a
-//! sleep keeps time, a socket's read time-out does not: [`PRECISE_TAIL`]); at the deadline the
+//! sleep keeps time, a socket's read time-out does not); at the deadline the
 //! plant polls (a heartbeat,
 //! which every node answers with a fresh sample) and waits at most
 //! [`HardwareConfig::poll_timeout`] for the answers, so the encoders the controller reads were
