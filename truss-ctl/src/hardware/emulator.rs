@@ -20,8 +20,8 @@
 //! from loss and corruption.
 
 use std::collections::VecDeque;
-use std::io::{ErrorKind, Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::io::ErrorKind;
+use std::net::TcpListener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -30,10 +30,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use truss_model::Truss;
 
+use super::encoders::EncoderSampler;
 use super::protocol::{
     encode, Flags, FrameReader, Message, ReaderCounters, RollerId, MAX_LINE, SETPOINT_UNIT,
     TRUTH_UNIT,
 };
+use super::transport::{Received, TcpTransport, Transport};
 use super::{positive, HardwareError};
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig, TimedFailure};
 
@@ -127,9 +129,10 @@ pub struct EmulatorReport {
 struct Session<'a> {
     config: &'a EmulatorConfig,
     plant: SimulatedPlant,
+    encoders: EncoderSampler,
     addresses: Vec<u8>,
     rng: ChaCha8Rng,
-    stream: TcpStream,
+    link: Box<dyn Transport>,
     reader: FrameReader,
     seq: u16,
     command: Vec<f64>,
@@ -230,19 +233,9 @@ pub fn serve(
             Ok((s, _)) => break s,
             Err(e) if e.kind() == ErrorKind::WouldBlock => {
                 if stop.load(Ordering::Relaxed) {
-                    return Ok(EmulatorReport {
-                        ended: "stopped before a client connected".into(),
-                        ..EmulatorReport::default()
-                    });
+                    return Ok(not_connected());
                 }
-                if config
-                    .accept_timeout
-                    .is_some_and(|t| waited.elapsed().as_secs_f64() > t)
-                {
-                    return Err(HardwareError::Handshake(
-                        "no client connected within the accept time-out".into(),
-                    ));
-                }
+                check_accept_timeout(config, waited)?;
                 std::thread::sleep(Duration::from_millis(2));
             }
             Err(e) => return Err(io("accept", e)),
@@ -250,10 +243,51 @@ pub fn serve(
     };
     stream
         .set_nonblocking(false)
-        .and_then(|()| stream.set_nodelay(true))
         .map_err(|e| io("configure the connection", e))?;
+    let link = TcpTransport::from_stream(stream)?;
+    run_session(Box::new(link), Vec::new(), truss, config, stop)
+}
+
+/// The report of a session that never started.
+pub(crate) fn not_connected() -> EmulatorReport {
+    EmulatorReport {
+        ended: "stopped before a client connected".into(),
+        ..EmulatorReport::default()
+    }
+}
+
+/// Fail once the accept time-out has passed since `waited`.
+pub(crate) fn check_accept_timeout(
+    config: &EmulatorConfig,
+    waited: Instant,
+) -> Result<(), HardwareError> {
+    if config
+        .accept_timeout
+        .is_some_and(|t| waited.elapsed().as_secs_f64() > t)
+    {
+        return Err(HardwareError::Handshake(
+            "no client connected within the accept time-out".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Emulate one session over `link`, whose client has just appeared (`first` holds bytes it
+/// already sent, if any): device time starts now.
+pub(crate) fn run_session(
+    link: Box<dyn Transport>,
+    first: Vec<u8>,
+    truss: &Truss,
+    config: &EmulatorConfig,
+    stop: &AtomicBool,
+) -> Result<EmulatorReport, HardwareError> {
     let mut plant_config = config.plant.clone();
     plant_config.substeps = 1;
+    // The plant runs noise-free; the sampler applies the encoder noise and quantisation, one
+    // draw per poll, as the in-process plant draws one per period (super::encoders).
+    let encoders = EncoderSampler::new(&config.plant, truss.num_rollers());
+    plant_config.encoder_noise = 0.0;
+    plant_config.encoder_step = 0.0;
     for s in &config.faults.stalls {
         match plant_config
             .failures_at
@@ -278,9 +312,10 @@ pub fn serve(
     let mut s = Session {
         config,
         plant,
+        encoders,
         addresses,
         rng: ChaCha8Rng::seed_from_u64(config.faults.seed),
-        stream,
+        link,
         reader: FrameReader::new(),
         seq: 0,
         command: vec![0.0; m],
@@ -292,12 +327,14 @@ pub fn serve(
         report: EmulatorReport::default(),
         start: Instant::now(),
     };
+    if !first.is_empty() {
+        s.incoming(&first);
+    }
     let ended = s.run(stop)?;
     s.report.ended = ended;
     s.report.time_s = s.plant.time();
     s.report.reader = s.reader.counters();
     s.report.final_command = s.command.clone();
-    let _ = s.stream.shutdown(std::net::Shutdown::Both);
     Ok(s.report)
 }
 
@@ -342,39 +379,15 @@ impl Session<'_> {
                 wake = wake.min(*due);
             }
             let wait = ((wake - self.now()) / self.config.time_scale).max(1e-5);
-            self.stream
-                .set_read_timeout(Some(Duration::from_secs_f64(wait)))
-                .map_err(|e| HardwareError::Io {
-                    what: "set read time-out".into(),
-                    message: e.to_string(),
-                })?;
-            match self.stream.read(&mut buf) {
-                Ok(0) => return Ok("the client closed the connection".into()),
-                Ok(n) => {
+            match self.link.recv(&mut buf, Duration::from_secs_f64(wait))? {
+                Received::Closed => return Ok("the client closed the connection".into()),
+                Received::Data(n) => {
                     let bytes = buf[..n].to_vec();
                     self.incoming(&bytes);
                     let now = self.now();
                     self.process_inbox(now);
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-                    ) => {}
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted
-                    ) =>
-                {
-                    return Ok("the client reset the connection".into())
-                }
-                Err(e) => {
-                    return Err(HardwareError::Io {
-                        what: "receive".into(),
-                        message: e.to_string(),
-                    })
-                }
+                Received::Timeout => {}
             }
         }
     }
@@ -431,7 +444,10 @@ impl Session<'_> {
             if self.over_current {
                 flags |= Flags::OVER_CURRENT;
             }
-            let counts = (self.plant.encoders()[i] * f64::from(self.config.counts_per_metre))
+            let reading = self
+                .encoders
+                .reading(i, self.plant.motor_displacements()[i]);
+            let counts = (reading * f64::from(self.config.counts_per_metre))
                 .round()
                 .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
             let m = Message::Telemetry {
@@ -504,24 +520,10 @@ impl Session<'_> {
             let Some((_, line)) = self.outbox.pop_front() else {
                 break;
             };
-            match self.stream.write_all(&line) {
+            match self.link.send(&line) {
                 Ok(()) => self.report.frames_sent += 1,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::BrokenPipe
-                            | ErrorKind::ConnectionReset
-                            | ErrorKind::ConnectionAborted
-                    ) =>
-                {
-                    return Ok(false)
-                }
-                Err(e) => {
-                    return Err(HardwareError::Io {
-                        what: "send".into(),
-                        message: e.to_string(),
-                    })
-                }
+                Err(HardwareError::Closed) => return Ok(false),
+                Err(e) => return Err(e),
             }
         }
         Ok(true)
@@ -591,6 +593,7 @@ impl Session<'_> {
             Message::Heartbeat { .. } => {
                 // A poll: every node samples now and answers at once.
                 self.advance_to(t);
+                self.encoders.poll();
                 let now = self.now().max(t);
                 self.telemetry(now);
             }

@@ -25,7 +25,8 @@ pub enum Received {
 pub trait Transport: Send {
     /// Write all of `bytes`.
     fn send(&mut self, bytes: &[u8]) -> Result<(), HardwareError>;
-    /// Read what is available, waiting at most `timeout` (a zero time-out is raised to 1 µs).
+    /// Read what is available, waiting at most `timeout`; a zero time-out does not wait (it
+    /// reads what is already buffered, else reports [`Received::Timeout`]).
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError>;
     /// A one-line description (`tcp:127.0.0.1:7000`, `serial:/dev/ttyUSB0@115200`).
     fn describe(&self) -> String;
@@ -153,10 +154,24 @@ impl Transport for TcpTransport {
         })
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
-        self.stream
-            .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))
-            .map_err(|e| io_error("set read time-out", &e))?;
-        match self.stream.read(buf) {
+        // A read time-out of zero means "for ever" to the socket: read without blocking.
+        let now_only = timeout.is_zero();
+        if now_only {
+            self.stream
+                .set_nonblocking(true)
+                .map_err(|e| io_error("set non-blocking", &e))?;
+        } else {
+            self.stream
+                .set_read_timeout(Some(timeout))
+                .map_err(|e| io_error("set read time-out", &e))?;
+        }
+        let got = self.stream.read(buf);
+        if now_only {
+            self.stream
+                .set_nonblocking(false)
+                .map_err(|e| io_error("set blocking", &e))?;
+        }
+        match got {
             Ok(0) => Ok(Received::Closed),
             Ok(n) => Ok(Received::Data(n)),
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
@@ -218,11 +233,16 @@ impl Transport for SerialTransport {
         self.port
             .write_all(bytes)
             .and_then(|()| self.port.flush())
-            .map_err(|e| io_error("send", &e))
+            .map_err(|e| match e.kind() {
+                // The other end hung up: a USB adapter pulled out, the emulator's pty closed.
+                ErrorKind::BrokenPipe => HardwareError::Closed,
+                _ => io_error("send", &e),
+            })
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
+        // serialport waits in ppoll/poll, so a zero time-out returns at once.
         self.port
-            .set_timeout(timeout.max(Duration::from_micros(1)))
+            .set_timeout(timeout)
             .map_err(|e| HardwareError::Io {
                 what: "set serial time-out".into(),
                 message: e.to_string(),
@@ -241,5 +261,77 @@ impl Transport for SerialTransport {
     }
     fn describe(&self) -> String {
         format!("serial:{}@{}", self.path, self.baud)
+    }
+}
+
+/// The master side of a pseudo-terminal pair, as the emulator serves it (`truss emulate
+/// --pty`, [`super::pty`]). A hang-up (the client closed the slave) reads as
+/// [`Received::Closed`]: on Linux the master's poll reports `POLLHUP` and a read `EIO`.
+#[cfg(unix)]
+pub struct PtyMaster {
+    port: serialport::TTYPort,
+    path: String,
+}
+
+#[cfg(unix)]
+impl std::fmt::Debug for PtyMaster {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PtyMaster")
+            .field("slave", &self.path)
+            .finish()
+    }
+}
+
+#[cfg(unix)]
+impl PtyMaster {
+    /// Wrap the master `port` of the pair whose slave is `slave_path`.
+    pub fn new(port: serialport::TTYPort, slave_path: &str) -> Self {
+        Self {
+            port,
+            path: slave_path.to_string(),
+        }
+    }
+}
+
+#[cfg(unix)]
+impl Transport for PtyMaster {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), HardwareError> {
+        use serialport::SerialPort as _;
+        // A client that stops reading fills the slave's input queue; wait up to 1 s for room.
+        self.port
+            .set_timeout(Duration::from_secs(1))
+            .map_err(|e| HardwareError::Io {
+                what: "set pty time-out".into(),
+                message: e.to_string(),
+            })?;
+        self.port.write_all(bytes).map_err(|e| match e.kind() {
+            ErrorKind::BrokenPipe | ErrorKind::Other => HardwareError::Closed,
+            _ => io_error("send", &e),
+        })
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, HardwareError> {
+        use serialport::SerialPort as _;
+        self.port
+            .set_timeout(timeout)
+            .map_err(|e| HardwareError::Io {
+                what: "set pty time-out".into(),
+                message: e.to_string(),
+            })?;
+        match self.port.read(buf) {
+            Ok(0) => Ok(Received::Closed),
+            Ok(n) => Ok(Received::Data(n)),
+            Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
+                Ok(Received::Timeout)
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => Ok(Received::Timeout),
+            // POLLHUP (BrokenPipe) or EIO (Other): no process has the slave open any more.
+            Err(e) if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::Other) => {
+                Ok(Received::Closed)
+            }
+            Err(e) => Err(io_error("receive", &e)),
+        }
+    }
+    fn describe(&self) -> String {
+        format!("pty:{}", self.path)
     }
 }
