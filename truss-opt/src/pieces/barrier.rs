@@ -19,6 +19,9 @@ use truss_model::RigiditySpectrum;
 
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
+/// Speed scale (m/s) of the barrier's value where the prediction has no valid pose.
+const FALLBACK_SPEED: f64 = 0.01;
+
 /// How the barrier predicts the next pose x⁺ from ẋ.
 ///
 /// One setting for every caller (controller, analyses, command line), named `kinematic` and
@@ -231,11 +234,16 @@ impl ConstraintSet for Barrier {
             Ok(v) => v,
             Err(OptError::Model(_)) => {
                 // No valid next pose (zero-length edge, no realisation): treat as σ = 0, which
-                // violates the barrier, with a gradient pointing back towards ẋ = 0.
+                // violates the barrier, less c‖ẋ‖²/ρ² (ρ = FALLBACK_SPEED): value and gradient
+                // agree, and the linearised row asks to go back half-way towards ẋ = 0 (always
+                // realisable), so a line search from here sees the violation shrink; a
+                // constant value would stall it.
+                let rho2 = FALLBACK_SPEED * FALLBACK_SPEED;
+                let fall = c * xdot.norm_squared() / rho2;
                 for j in 0..k {
-                    g[j] = -c;
+                    g[j] = -c - fall;
                     for i in 0..n {
-                        jac[(j, vars.xdot.start + i)] = -xdot[i];
+                        jac[(j, vars.xdot.start + i)] = -2.0 * c * xdot[i] / rho2;
                     }
                 }
                 return Ok(());
