@@ -71,13 +71,15 @@
 //! QP Solved and checked. [`Status::AlmostSolved`]: the same with the last QP SolvedInaccurate
 //! or failing the check. [`Status::Infeasible`]: inconsistent linear equalities (least-squares
 //! residual of A_eq z = b_eq by SVD, before any QP); OSQP PrimalInfeasible(Inaccurate) on the
-//! relaxation or on a QP without an elastic form (inconsistent linear rows, or h rows); or a
-//! concluded local infeasibility — the violation, above 1e3·`feas_tol`, fell by less than 1 %
-//! over 10 accepted steps, or no step length decreases the merit from a point that violates the
-//! constraints. [`Status::IterationLimit`]: `max_iter` QPs, or OSQP MaxIterationsReached /
+//! relaxation or on a QP without an elastic form (inconsistent linear rows, or h rows).
+//! [`Status::IterationLimit`]: `max_iter` QPs, or OSQP MaxIterationsReached /
 //! TimeLimitReached on one QP. [`Status::NumericalFailure`]: OSQP DualInfeasible (unbounded
-//! QP) or NonConvex, NaN from a callback or from OSQP, a failed line search at a feasible
-//! point, or a panic inside the osqp wrapper (it panics on C error codes; caught).
+//! QP) or NonConvex, NaN from a callback or from OSQP, a failed line search, or a panic inside
+//! the osqp wrapper (it panics on C error codes; caught); also a local infeasibility of the
+//! nonlinear rows — the violation, above 1e3·`feas_tol`, fell by less than 1 % over 10
+//! accepted steps, or no step length decreases the merit from a point that violates the
+//! constraints — which is a stationary point of the violation, not a proof that the
+//! nonconvex rows cannot hold elsewhere, so it is never reported as `Infeasible`.
 //!
 //! **Reuse.** The OSQP workspace is kept between calls and updated in place (P, q, A, l, u)
 //! while the shape (n and the row counts) is unchanged and the stored sparsity pattern covers

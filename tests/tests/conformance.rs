@@ -39,17 +39,12 @@ solvers::conformance_suite!(
         ..Default::default()
     }
 );
-// Known defect: on one barrier-active octahedron step nlopt-slsqp claims a success at a
-// feasible point whose KKT residual is 3.1e-5 (tolerance 1e-5), which both barrier-active
-// properties refuse. Not yet known whether SLSQP stops early there or the measure's
-// active-row tolerance misses a nearly repeated σ_crit. Lattices skipped as for argmin
-// (minutes per barrier-active lattice step).
+// Lattices skipped as for argmin (minutes per barrier-active lattice step).
 solvers::conformance_suite!(
     nlopt_slsqp,
     || isotruss_tests::make(solvers::NLOPT_SLSQP),
     solvers::conformance::Suite {
         skip_trusses: &["lattice"],
-        known_failures: &["liveness", "optimality_with_barrier"],
         ..Default::default()
     }
 );

@@ -320,15 +320,11 @@ impl OsqpLinearised {
                 y_max.max(0.5 * (mu + y_max))
             };
             let Some((t, full_ratio)) = self.step_length(problem, &z, &d, mu)? else {
-                // No step decreases the merit. From a point that violates the constraints this
-                // is local infeasibility (no direction reduces the violation); from a feasible
-                // one, a breakdown.
-                let status = if self.violation(problem, &z) > self.settings.feas_tol {
-                    Status::Infeasible
-                } else {
-                    Status::NumericalFailure
-                };
-                return Ok(raw(&z, status, k, Some(self.multipliers())));
+                // No step decreases the merit: from a point that violates the constraints,
+                // local infeasibility (no direction reduces the violation here), which proves
+                // nothing about the nonconvex rows elsewhere; from a feasible one, a
+                // breakdown. Either way a numerical failure, never `Infeasible`.
+                return Ok(raw(&z, Status::NumericalFailure, k, Some(self.multipliers())));
             };
             let kkt = if t == 1.0 {
                 self.kkt_residual(&d, rho)
@@ -363,7 +359,8 @@ impl OsqpLinearised {
                     && violation >= (1.0 - STALL_DECREASE) * w[0]
             });
             if stalled {
-                return Ok(raw(&z, Status::Infeasible, k, Some(self.multipliers())));
+                // Local infeasibility of the nonlinear rows: not a proof (see above).
+                return Ok(raw(&z, Status::NumericalFailure, k, Some(self.multipliers())));
             }
             // Secant pair of the step for the metric: the rows at z_k are now in `trial`.
             let (y_g, y_h) = self.data.y[s.linear_rows()..].split_at(s.m_g);

@@ -153,6 +153,11 @@ impl Point {
             .max
     }
 
+    /// ℓ1 violation of the nonlinear rows alone.
+    pub(super) fn nonlinear_violation(&self) -> f64 {
+        Violation::new().at_least_zero(&self.g).equalities(&self.h).sum
+    }
+
     /// ℓ1 violation of the constraints linearised here, at z + d.
     pub(super) fn linearised_violation(&self, problem: &dyn NlpProblem, d: &DVector<f64>) -> f64 {
         // The four groups summed separately, then added.

@@ -156,8 +156,18 @@ impl SqpClarabel {
         ws.h0.copy_from(&ws.h);
         // Phase 0b and 0c (not counted): project the start onto the linear rows; prefer the
         // projected zero vector when it is the better start.
+        let (unprojected, nonlinear_before) = (self.ws.cur.z.clone(), self.ws.cur.nonlinear_violation());
         if let Err(status) = self.project_onto_linear_rows(problem, false) {
             return ControlFlow::Break(self.finish(status, done, false));
+        }
+        if self.ws.cur.nonlinear_violation() > nonlinear_before + self.settings.feas_tol {
+            // The projection broke the nonlinear rows (e.g. the barrier's prediction folds
+            // the truss there): start from the given point instead, where their linearisation
+            // is informative; the first QP step satisfies the linear rows anyway.
+            self.ws.cur.z.copy_from(&unprojected);
+            if !self.ws.cur.evaluate(problem) {
+                return ControlFlow::Break(self.finish(Status::NumericalFailure, done, false));
+            }
         }
         if start.iter().any(|&v| v != 0.0) {
             self.prefer_zero_start(problem);

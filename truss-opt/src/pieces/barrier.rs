@@ -19,7 +19,12 @@ use truss_model::RigiditySpectrum;
 
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
-/// Speed scale (m/s) of the barrier's value where the prediction has no valid pose.
+/// Length scale (m) of the barrier's value where the predicted lengths fold a tube
+/// ([`Barrier::fold_fallback`]): a fold of this size doubles the violation.
+const FOLD_SCALE: f64 = 0.01;
+
+/// Speed scale (m/s) of the barrier's value where the predicted lengths have no pose near
+/// the continuation path ([`Barrier::fold_fallback`]).
 const FALLBACK_SPEED: f64 = 0.01;
 
 /// How the barrier predicts the next pose x⁺ from ẋ.
@@ -171,6 +176,45 @@ impl Barrier {
         Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min)
     }
 
+    /// The barrier row's value and gradient (w.r.t. ẋ) where the kinematic prediction's
+    /// lengths L⁺ = L(x_k) + Δt R(x_k) ẋ have no realisation; both below −c, as if σ = 0.
+    ///
+    /// - Some tube breaks the triangle inequality (or an edge has no positive length): the
+    ///   total fold deficit D = Σ_t max(0, max_k(l_k − l_i − l_j)) (m) is linear in ẋ piecewise,
+    ///   g = −c − c·D/FOLD_SCALE with its exact gradient, which unfolds the tubes.
+    /// - Otherwise (Newton found no pose near the continuation path; the lengths at ẋ = 0 are
+    ///   realisable): g = −c·(1 + ‖ẋ‖²/ρ²), ρ = FALLBACK_SPEED, gradient −2cẋ/ρ², whose
+    ///   linearisation asks to go back half-way towards ẋ = 0.
+    ///
+    /// A constant value (with any gradient) would stall every line search on this set.
+    fn fold_fallback(&self, ctx: &StepContext, xdot: &DVector<f64>, c: f64) -> (f64, DVector<f64>) {
+        let n = xdot.len();
+        let rate = &ctx.rigidity * xdot;
+        let lengths = &ctx.lengths + &rate * ctx.dt;
+        let mut deficit = 0.0;
+        let mut grad = DVector::zeros(n);
+        for t in 0..lengths.len() / 3 {
+            let l = [lengths[3 * t], lengths[3 * t + 1], lengths[3 * t + 2]];
+            // The worst of the three inequalities l_k ≤ l_i + l_j of this tube.
+            let (k, worst) = (0..3)
+                .map(|k| (k, l[k] - l[(k + 1) % 3] - l[(k + 2) % 3]))
+                .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+            if worst > 0.0 {
+                deficit += worst;
+                let rows = [3 * t + k, 3 * t + (k + 1) % 3, 3 * t + (k + 2) % 3];
+                for (row, sign) in rows.into_iter().zip([1.0, -1.0, -1.0]) {
+                    grad.axpy(sign * ctx.dt, &ctx.rigidity.row(row).transpose(), 1.0);
+                }
+            }
+        }
+        if deficit > 0.0 {
+            let scale = c / FOLD_SCALE;
+            return (-c - scale * deficit, grad * -scale);
+        }
+        let rho2 = FALLBACK_SPEED * FALLBACK_SPEED;
+        (-c * (1.0 + xdot.norm_squared() / rho2), xdot * (-2.0 * c / rho2))
+    }
+
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
         Ok(ctx.spectrum()?.cluster(self.cluster_tol))
     }
@@ -232,18 +276,26 @@ impl ConstraintSet for Barrier {
         });
         let (xp, spectrum) = match predicted {
             Ok(v) => v,
-            Err(OptError::Model(_)) => {
-                // No valid next pose (zero-length edge, no realisation): treat as σ = 0, which
-                // violates the barrier, less c‖ẋ‖²/ρ² (ρ = FALLBACK_SPEED): value and gradient
-                // agree, and the linearised row asks to go back half-way towards ẋ = 0 (always
-                // realisable), so a line search from here sees the violation shrink; a
-                // constant value would stall it.
-                let rho2 = FALLBACK_SPEED * FALLBACK_SPEED;
-                let fall = c * xdot.norm_squared() / rho2;
+            Err(OptError::Model(_)) if self.prediction == Prediction::Kinematic => {
+                // The predicted lengths have no realisation: the row is violated by more than
+                // c, by an amount with an exact gradient that leads back to realisable
+                // lengths (fold_fallback), so that a line search sees the violation shrink.
+                let (value, grad) = self.fold_fallback(ctx, &xdot, c);
                 for j in 0..k {
-                    g[j] = -c - fall;
+                    g[j] = value;
                     for i in 0..n {
-                        jac[(j, vars.xdot.start + i)] = -2.0 * c * xdot[i] / rho2;
+                        jac[(j, vars.xdot.start + i)] = grad[i];
+                    }
+                }
+                return Ok(());
+            }
+            Err(OptError::Model(_)) => {
+                // No valid next pose (zero-length edge): treat as σ = 0, which violates the
+                // barrier, with a gradient pointing back towards ẋ = 0.
+                for j in 0..k {
+                    g[j] = -c;
+                    for i in 0..n {
+                        jac[(j, vars.xdot.start + i)] = -xdot[i];
                     }
                 }
                 return Ok(());
