@@ -228,3 +228,85 @@ fn repeated_evaluations_equal_fresh_ones_and_follow_the_state() {
     assert_eq!(at_x2, fresh(&x2, &z1));
     assert_ne!(at_x2.0, fresh(&x1, &z1).0);
 }
+
+/// Kinds of candidate ẋ whose predicted lengths L + Δt R ẋ have no realisation.
+#[derive(Debug, PartialEq)]
+enum NoPose {
+    /// Some tube breaks the triangle inequality; the fold deficit (m).
+    Fold(f64),
+    /// Every tube satisfies it, but Newton finds no pose.
+    Newton,
+}
+
+fn no_pose_kind(t: &Truss, x: &DVector<f64>, xdot: &DVector<f64>) -> Option<NoPose> {
+    let r = t.rigidity_matrix(x).unwrap();
+    let l = t.edge_lengths(x).unwrap() + r * xdot * 0.5;
+    if t.realise(&l, x).is_ok() {
+        return None;
+    }
+    let deficit: f64 = (0..l.len() / 3)
+        .map(|k| {
+            let e = [l[3 * k], l[3 * k + 1], l[3 * k + 2]];
+            (0..3)
+                .map(|i| e[i] - e[(i + 1) % 3] - e[(i + 2) % 3])
+                .fold(0.0_f64, f64::max)
+        })
+        .sum();
+    Some(if deficit > 0.0 {
+        NoPose::Fold(deficit)
+    } else {
+        NoPose::Newton
+    })
+}
+
+#[test]
+fn without_a_realisable_prediction_the_row_is_violated_with_an_exact_gradient() {
+    // Along several directions, grow ẋ until the predicted lengths have no pose; there the
+    // row must lie below −c (as if σ = 0) and its Jacobian must match central differences,
+    // so that a line search sees the violation change (a constant value would stall it).
+    let t = testbed_2d();
+    let x = generic_pose(&t);
+    let b = Barrier::default();
+    let p = problem_at(&t, x.clone(), b);
+    let c = b.bound(p.context().unwrap()).unwrap();
+    let (mut folds, mut newtons) = (0, 0);
+    for k in 0..8 {
+        let dir = DVector::from_fn(12, |i, _| ((i * 7 + k * 13) as f64 * 0.77).sin());
+        let Some((z, kind)) = (1..400).find_map(|s| {
+            let z = &dir * (0.01 * s as f64);
+            no_pose_kind(&t, &x, &z).map(|kind| (z, kind))
+        }) else {
+            continue;
+        };
+        let (g, j) = eval(&p, &z);
+        match kind {
+            NoPose::Fold(d) => {
+                folds += 1;
+                // The fold deficit is measured here, independently of the piece.
+                let want = -c - c * d / 0.01;
+                assert!(
+                    (g[0] - want).abs() < 1e-12 * want.abs().max(1.0),
+                    "{} vs {want}",
+                    g[0]
+                );
+            }
+            NoPose::Newton => {
+                newtons += 1;
+                assert!(g[0] < -c, "{} ≥ −c = {}", g[0], -c);
+            }
+        }
+        // Piecewise smooth: the difference step must stay on one piece (both ends without a
+        // pose, same kind), which holds a step of 1e-6 away from the first failing scale.
+        let fd = fd_row0(&p, &z);
+        let err = (j.row(0).transpose() - &fd).amax();
+        assert!(
+            err < 1e-6 * fd.amax().max(1.0),
+            "direction {k}: |J − FD| = {err}"
+        );
+    }
+    eprintln!("no pose: {folds} folds, {newtons} Newton failures");
+    assert!(
+        folds > 0 && newtons > 0,
+        "both kinds must be met (folds {folds}, Newton {newtons})"
+    );
+}

@@ -324,7 +324,12 @@ impl OsqpLinearised {
                 // local infeasibility (no direction reduces the violation here), which proves
                 // nothing about the nonconvex rows elsewhere; from a feasible one, a
                 // breakdown. Either way a numerical failure, never `Infeasible`.
-                return Ok(raw(&z, Status::NumericalFailure, k, Some(self.multipliers())));
+                return Ok(raw(
+                    &z,
+                    Status::NumericalFailure,
+                    k,
+                    Some(self.multipliers()),
+                ));
             };
             let kkt = if t == 1.0 {
                 self.kkt_residual(&d, rho)
@@ -360,7 +365,12 @@ impl OsqpLinearised {
             });
             if stalled {
                 // Local infeasibility of the nonlinear rows: not a proof (see above).
-                return Ok(raw(&z, Status::NumericalFailure, k, Some(self.multipliers())));
+                return Ok(raw(
+                    &z,
+                    Status::NumericalFailure,
+                    k,
+                    Some(self.multipliers()),
+                ));
             }
             // Secant pair of the step for the metric: the rows at z_k are now in `trial`.
             let (y_g, y_h) = self.data.y[s.linear_rows()..].split_at(s.m_g);

@@ -155,7 +155,10 @@ impl Point {
 
     /// ℓ1 violation of the nonlinear rows alone.
     pub(super) fn nonlinear_violation(&self) -> f64 {
-        Violation::new().at_least_zero(&self.g).equalities(&self.h).sum
+        Violation::new()
+            .at_least_zero(&self.g)
+            .equalities(&self.h)
+            .sum
     }
 
     /// ℓ1 violation of the constraints linearised here, at z + d.

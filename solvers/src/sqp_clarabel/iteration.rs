@@ -156,7 +156,8 @@ impl SqpClarabel {
         ws.h0.copy_from(&ws.h);
         // Phase 0b and 0c (not counted): project the start onto the linear rows; prefer the
         // projected zero vector when it is the better start.
-        let (unprojected, nonlinear_before) = (self.ws.cur.z.clone(), self.ws.cur.nonlinear_violation());
+        let (unprojected, nonlinear_before) =
+            (self.ws.cur.z.clone(), self.ws.cur.nonlinear_violation());
         if let Err(status) = self.project_onto_linear_rows(problem, false) {
             return ControlFlow::Break(self.finish(status, done, false));
         }

@@ -212,7 +212,10 @@ impl Barrier {
             return (-c - scale * deficit, grad * -scale);
         }
         let rho2 = FALLBACK_SPEED * FALLBACK_SPEED;
-        (-c * (1.0 + xdot.norm_squared() / rho2), xdot * (-2.0 * c / rho2))
+        (
+            -c * (1.0 + xdot.norm_squared() / rho2),
+            xdot * (-2.0 * c / rho2),
+        )
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
