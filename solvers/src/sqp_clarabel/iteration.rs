@@ -109,19 +109,45 @@ enum Decision {
 impl SqpClarabel {
     /// Evaluate the start, run phase 0 and the SQP loop; `ws` fits `problem`.
     pub(super) fn run(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> RawSolution {
-        match self.phase0(problem, start) {
-            ControlFlow::Continue(done) => self.iterate(problem, done),
-            ControlFlow::Break(answer) => answer,
+        let (done, second_start) = match self.phase0(problem, start) {
+            ControlFlow::Continue(v) => v,
+            ControlFlow::Break(answer) => return answer,
+        };
+        let first = self.iterate(problem, done);
+        let Some(z0) = second_start else {
+            return first;
+        };
+        if first.status.is_solved() || first.iterations >= self.settings.max_iter {
+            return first;
+        }
+        // The projected start broke the nonlinear rows (e.g. the barrier's prediction folds
+        // the truss there) and the run from it failed: once more from the given start, where
+        // the nonlinear rows' linearisation is informative (the first QP step satisfies the
+        // linear rows), with the remaining iterations and a fresh quasi-Newton model.
+        let ws = &mut self.ws;
+        ws.cur.z.copy_from(&z0);
+        if !ws.cur.evaluate(problem) {
+            return first;
+        }
+        ws.h.copy_from(&ws.h0);
+        let retry = self.iterate(problem, first.iterations);
+        if retry.status.is_solved() {
+            retry
+        } else {
+            RawSolution {
+                iterations: retry.iterations,
+                ..first
+            }
         }
     }
 
-    /// The start and phase 0 (module docs): `Continue` with the iterations used, or `Break`
-    /// with the answer.
+    /// The start and phase 0 (module docs): `Continue` with the iterations used (and the
+    /// second start, if any), or `Break` with the answer.
     fn phase0(
         &mut self,
         problem: &dyn NlpProblem,
         start: &DVector<f64>,
-    ) -> ControlFlow<RawSolution, usize> {
+    ) -> ControlFlow<RawSolution, (usize, Option<DVector<f64>>)> {
         let ws = &mut self.ws;
         ws.cur.z.copy_from(start);
         if problem.b_ineq().iter().any(|&v| v == f64::NEG_INFINITY) {
@@ -156,24 +182,18 @@ impl SqpClarabel {
         ws.h0.copy_from(&ws.h);
         // Phase 0b and 0c (not counted): project the start onto the linear rows; prefer the
         // projected zero vector when it is the better start.
+        // The given start is kept as a second start when the projection breaks the
+        // nonlinear rows that held there ([`Self::run`]).
         let (unprojected, nonlinear_before) =
             (self.ws.cur.z.clone(), self.ws.cur.nonlinear_violation());
         if let Err(status) = self.project_onto_linear_rows(problem, false) {
             return ControlFlow::Break(self.finish(status, done, false));
         }
-        if self.ws.cur.nonlinear_violation() > nonlinear_before + self.settings.feas_tol {
-            // The projection broke the nonlinear rows (e.g. the barrier's prediction folds
-            // the truss there): start from the given point instead, where their linearisation
-            // is informative; the first QP step satisfies the linear rows anyway.
-            self.ws.cur.z.copy_from(&unprojected);
-            if !self.ws.cur.evaluate(problem) {
-                return ControlFlow::Break(self.finish(Status::NumericalFailure, done, false));
-            }
-        }
         if start.iter().any(|&v| v != 0.0) {
             self.prefer_zero_start(problem);
         }
-        ControlFlow::Continue(done)
+        let broke = self.ws.cur.nonlinear_violation() > nonlinear_before + self.settings.feas_tol;
+        ControlFlow::Continue((done, broke.then_some(unprojected)))
     }
 
     /// The SQP loop after `done` phase-0 iterations.
