@@ -8,9 +8,9 @@
 //! evaluation a Newton realisation run to its continuation cap): argmin is tested on the
 //! planar testbed and strip only.
 
-// Known defect: on barrier-active octahedron steps with two failed rollers that nlopt-slsqp
-// solves, sqp-clarabel stops at its iteration limit or a numerical failure (27 of 30
-// eligible steps solved, 90 % < 95 %).
+// Known defect: on two barrier-active octahedron steps that nlopt-slsqp solves, sqp-clarabel
+// ends in a numerical failure at a feasible, non-stationary point (36 of 38 eligible steps
+// solved, 94.7 % < 95 %).
 solvers::conformance_suite!(
     sqp_clarabel,
     || isotruss_tests::make(solvers::SQP_CLARABEL),
@@ -19,9 +19,9 @@ solvers::conformance_suite!(
         ..Default::default()
     }
 );
-// Known defects: osqp-linearised reports `Infeasible` on 2 barrier-active octahedron steps
-// that nlopt-slsqp solves (its "concluded local infeasibility" of the linearised rows is not
-// a proof), and stops with a numerical failure on HS39 from the standard start.
+// Known defects: osqp-linearised fails the same two octahedron steps and stops at a local
+// minimiser of the violation on a third (35 of 38, 92 %), and stops with a numerical failure
+// on HS39 from the standard start.
 solvers::conformance_suite!(
     osqp_linearised,
     || isotruss_tests::make(solvers::OSQP_LINEARISED),

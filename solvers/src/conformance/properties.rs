@@ -647,7 +647,7 @@ pub fn liveness(make: MakeSolver, suite: &Suite) -> Outcome {
             P,
             suite,
             format!(
-                "solved {solved} of {eligible} barrier-active steps ({:.0} % < {:.0} %); misses:\n  {}",
+                "solved {solved} of {eligible} barrier-active steps ({:.1} % < {:.0} %); misses:\n  {}",
                 100.0 * share,
                 100.0 * LIVENESS_SHARE,
                 misses.join("\n  ")
@@ -732,7 +732,7 @@ pub fn optimality_with_barrier(make: MakeSolver, suite: &Suite) -> Outcome {
             P,
             suite,
             format!(
-                "objective at most the best other on {agree} of {compared} steps ({:.0} % < {:.0} %); misses:\n  {}",
+                "objective at most the best other on {agree} of {compared} steps ({:.1} % < {:.0} %); misses:\n  {}",
                 100.0 * share,
                 100.0 * OPTIMALITY_SHARE,
                 misses.join("\n  ")
