@@ -20,6 +20,16 @@
 //! replaced by the projected zero vector when that violates the nonlinear rows less, or as
 //! little with a lower objective.
 //!
+//! **Fast path.** Before phase 0a, the equality-constrained QP (the linear equalities alone)
+//! is solved directly by two Cholesky factorisations; when its solution leaves every linear
+//! inequality and every nonlinear row (the barrier) inactive with a margin, and passes the
+//! KKT test, it is the unique global minimiser of the whole problem and is returned without
+//! calling Clarabel (the proof is in module `fast`). Otherwise the method above runs
+//! unchanged. It applies without a nonlinear objective term or nonlinear equalities, below
+//! 100 variables (dense, it is slower than Clarabel's sparse solve beyond: strip-101, 306
+//! variables, 31.7 ms against 18.5 ms), i.e. on the small trusses' steps where the barrier
+//! does not bind.
+//!
 //! **Globalisation.** Backtracking Armijo search on the ℓ1 merit φ = F + ρ‖c(z)‖₁, with
 //! ρ ≥ 1.5 max|y| and large enough for d to descend on φ. One second-order correction (the
 //! QP re-solved with the nonlinear rows evaluated at z + d) counters the Maratos effect. The
@@ -49,6 +59,7 @@
 
 mod bfgs;
 mod eval;
+mod fast;
 mod input;
 mod iteration;
 mod qp;
@@ -72,6 +83,10 @@ pub struct SqpClarabel {
     elastic: CachedQp,
     linear: CachedQp,
     ws: Workspace,
+    /// Solves answered by the fast path (module `fast`).
+    fast_path_taken: usize,
+    /// Whether the fast path is tried (default true).
+    fast_path: bool,
 }
 
 impl std::fmt::Debug for SqpClarabel {
@@ -94,7 +109,23 @@ impl SqpClarabel {
             elastic: CachedQp::new(qp::clarabel_settings()),
             linear: CachedQp::new(qp::clarabel_settings()),
             ws: Workspace::empty(),
+            fast_path_taken: 0,
+            fast_path: true,
         }
+    }
+
+    /// With the fast path on (the default) or off; off, every solve runs the full method
+    /// (the reference the fast path is tested against).
+    pub fn with_fast_path(mut self, on: bool) -> Self {
+        self.fast_path = on;
+        self
+    }
+
+    /// Solves so far answered by the fast path: the equality-constrained QP solved directly
+    /// and accepted, without Clarabel, because it leaves every inequality and the barrier
+    /// inactive (see **Fast path** above).
+    pub fn fast_path_solves(&self) -> usize {
+        self.fast_path_taken
     }
 
     /// Clarabel setups so far (regular, elastic and linear-rows QPs): a measure of

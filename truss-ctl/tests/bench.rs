@@ -273,3 +273,62 @@ fn scaling_study_fits_and_skips_over_budget() -> TestResult {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+/// strip-101 at the defaults' σ_min (½ σ_crit(nominal), the nominal pose violating 0.05): the
+/// benchmark ends without error, and each near-boundary case is either timed with the barrier
+/// active at the reference solution — at its own σ_min when the fixed 1.2·σ_min margin gives no
+/// binding pose, which the notes say — or listed as not applicable with a reason.
+#[test]
+fn cli_bench_on_strip_101_has_a_near_boundary_case_or_says_why() -> TestResult {
+    let args = [
+        "truss",
+        "bench",
+        "--preset",
+        "strip-101",
+        "--solver",
+        "sqp-clarabel",
+        "--steps",
+        "1",
+        "--runs",
+        "1",
+        "--repeats",
+        "1",
+        "--warmup",
+        "0",
+        "--json",
+    ];
+    let mut out = Vec::new();
+    execute(&parse_from(args)?, &mut out)?;
+    let v: serde_json::Value = serde_json::from_slice(&out)?;
+    let fixed = v["backends"][0]["fixed"]
+        .as_array()
+        .ok_or("no fixed cases")?;
+    let notes = v["notes"].as_array().ok_or("no notes")?;
+    for label in ["near-boundary", "near-boundary R1 broken"] {
+        let timed = fixed.iter().find(|c| c["case"] == label);
+        let note = notes.iter().find(|n| n["case"] == label);
+        match (timed, note) {
+            (Some(c), n) => {
+                assert_eq!(c["barrier_active"], true, "{label}: {c}");
+                assert_eq!(c["status"], "solved", "{label}: {c}");
+                if let Some(n) = n {
+                    // A relative-margin case: its σ_min lies below σ_crit at its pose.
+                    let s = n["sigma_min"].as_f64().ok_or("note without σ_min")?;
+                    let sc = c["sigma_crit"].as_f64().ok_or("no σ_crit")?;
+                    assert!(n["applicable"] == true && s > 0.0 && s < sc, "{n} {c}");
+                }
+            }
+            (None, Some(n)) => {
+                assert_eq!(n["applicable"], false, "{n}");
+                assert!(
+                    n["note"]
+                        .as_str()
+                        .is_some_and(|s| s.starts_with("not applicable: ")),
+                    "{n}"
+                );
+            }
+            (None, None) => return Err(format!("{label}: neither timed nor noted").into()),
+        }
+    }
+    Ok(())
+}

@@ -308,8 +308,11 @@ impl TrussBuilder {
             nominal_lengths: DVector::zeros(0),
             roller_matrix: DMatrix::zeros(0, 0),
             roller_pinv: DMatrix::zeros(0, 0),
+            roller_blocks: crate::RollerBlocks::default(),
             fixed_matrix,
             limits: self.limits,
+            spectrum_method: crate::SpectrumMethod::default(),
+            pattern_cache: Default::default(),
         }
     }
 }
@@ -421,7 +424,9 @@ fn finish(mut truss: Truss) -> Result<Truss> {
         bt[(r.edge_out, i)] += 1.0;
         bt[(r.edge_in, i)] -= 1.0;
     }
-    truss.roller_pinv = pseudo_inverse(&bt);
+    // (Bᵀ)⁺ block by block (one small SVD per tube, crate::RollerBlocks), and dense from it.
+    truss.roller_blocks = crate::RollerBlocks::new(&truss.rollers, truss.edges.len());
+    truss.roller_pinv = truss.roller_blocks.to_dense();
     truss.roller_matrix = bt;
 
     let r = truss.rigidity_matrix(&truss.nominal)?;

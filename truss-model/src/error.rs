@@ -195,6 +195,12 @@ pub enum ModelError {
         /// Comma-separated valid names.
         valid: String,
     },
+    /// An unknown rigidity-spectrum method name.
+    #[error("unknown spectrum method {name:?}; valid methods: auto, dense, sparse")]
+    UnknownSpectrumMethod {
+        /// Name given.
+        name: String,
+    },
     /// A generator parameter is out of range.
     #[error("generator {generator}: {reason}")]
     BadGenerator {

@@ -131,12 +131,12 @@ impl Truss {
     ) -> Result<DVector<f64>> {
         self.check_velocity(xdot)?;
         let r = self.rigidity_matrix(x)?;
-        Ok(&self.roller_pinv * (r * xdot))
+        Ok(self.roller_blocks.apply(&(r * xdot)))
     }
 
     /// The matrix (Bᵀ)⁺ R(x) (active rollers × D·N) mapping ẋ to ḋ.
     pub fn inverse_kinematics_matrix(&self, x: &DVector<f64>) -> Result<DMatrix<f64>> {
-        Ok(&self.roller_pinv * self.rigidity_matrix(x)?)
+        Ok(self.roller_blocks.apply_matrix(&self.rigidity_matrix(x)?))
     }
 
     /// Loop-closure matrix A_loop (triangles × D·N): row t is the sum of triangle t's rows of R,

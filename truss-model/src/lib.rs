@@ -9,6 +9,8 @@ mod offset;
 mod presets;
 mod realise;
 mod rigidity;
+mod roller_blocks;
+pub mod sparse;
 mod truss;
 
 pub use builder::TrussBuilder;
@@ -20,7 +22,9 @@ pub use kinematics::{condition_number, manipulability, Jacobian};
 pub use nalgebra;
 pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
 pub use realise::RealiseOptions;
-pub use rigidity::{RigiditySpectrum, CLUSTER_TOL};
+pub use rigidity::{RigiditySpectrum, SpectrumOptions, CLUSTER_TOL};
+pub use roller_blocks::RollerBlocks;
+pub use sparse::{SpectrumMethod, SPARSE_CLUSTER_TOL, SPARSE_MIN_COORDS};
 pub use truss::{Edge, FixedCoord, PhysicalLimits, Roller, Triangle, Truss};
 
 /// Build a truss from a preset name or a generator spec: `testbed-2d`, `octahedron-3d`,

@@ -5,7 +5,7 @@
 //! moving the length target from L(x_start) to L* in as few continuation steps as converge
 //! (halving on failure). A half-converged pose is never returned.
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 use crate::{ModelError, Result, Truss};
 
@@ -120,6 +120,14 @@ impl Truss {
             }
             if f.amax() < opts.tol {
                 return Some(x);
+            }
+            if self.spectrum_method().resolve(n) == crate::SpectrumMethod::Sparse {
+                // Large trusses: the sparse LU of [R; A_fixed] (symbolic analysis cached).
+                let mut dx = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
+                if f.len() == n && self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
+                    x -= dx.column(0);
+                    continue;
+                }
             }
             let r = self.rigidity_matrix(&x).ok()?;
             let k = self.constraint_matrix(&r);

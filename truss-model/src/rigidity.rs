@@ -17,13 +17,48 @@
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
+use crate::sparse::{SpectrumMethod, SPARSE_CLUSTER_TOL};
 use crate::{ModelError, Result, Truss};
 
 /// Default relative width of a near-degenerate cluster: values within
 /// `CLUSTER_TOL · max(σ_crit, 1)` of σ_crit belong to it.
 pub const CLUSTER_TOL: f64 = 1e-6;
 
-/// The SVD of R(x) with σ sorted ascending and the structural zeros skipped.
+/// Options of a spectrum computation ([`RigiditySpectrum::with_options`]).
+#[derive(Debug, Clone, Copy)]
+pub struct SpectrumOptions<'a> {
+    /// Method; `None` follows the truss ([`Truss::spectrum_method`]).
+    pub method: Option<SpectrumMethod>,
+    /// The widest relative cluster width the result must be complete for (the sparse method
+    /// returns every value within `cluster_tol · max(σ_crit, 1)` of σ_crit and the first one
+    /// past it). Default [`SPARSE_CLUSTER_TOL`].
+    pub cluster_tol: f64,
+    /// A spectrum at a nearby pose whose vectors start the sparse iteration.
+    pub warm_start: Option<&'a RigiditySpectrum>,
+    /// The sparse method returns at least this many values (when the truss has them), even
+    /// past the cluster: the barrier asks for as many as it has rows. Default 0.
+    pub min_count: usize,
+}
+
+impl Default for SpectrumOptions<'_> {
+    fn default() -> Self {
+        Self {
+            method: None,
+            cluster_tol: SPARSE_CLUSTER_TOL,
+            warm_start: None,
+            min_count: 0,
+        }
+    }
+}
+
+/// The smallest non-structural singular values of R(x), ascending, with their singular
+/// vectors.
+///
+/// The dense method ([`SpectrumMethod::Dense`]) holds every non-structural value; the sparse
+/// one ([`SpectrumMethod::Sparse`], [`crate::sparse`]) holds the cluster at σ_crit for the
+/// requested width and the first value past it, so `sigma.len()` differs between them while
+/// σ_crit, [`Self::cluster`] (up to the width asked for), the gradients and the directional
+/// derivatives agree.
 #[derive(Debug, Clone)]
 pub struct RigiditySpectrum {
     /// Non-structural singular values, ascending: `sigma[0]` is σ_crit.
@@ -33,17 +68,73 @@ pub struct RigiditySpectrum {
     /// Right singular vectors (D·N entries each), matching `sigma`.
     pub v: Vec<DVector<f64>>,
     x: DVector<f64>,
+    method: SpectrumMethod,
+    complete_tol: f64,
 }
 
 impl RigiditySpectrum {
-    /// Compute the spectrum of R(x).
+    /// Compute the spectrum of R(x) with the truss's method ([`Truss::spectrum_method`]).
     pub fn new(truss: &Truss, x: &DVector<f64>) -> Result<Self> {
-        let r = truss.rigidity_matrix(x)?;
-        Self::from_matrix(truss, x, r)
+        Self::with_options(truss, x, &SpectrumOptions::default())
     }
 
-    /// Compute the spectrum from an already computed R(x).
+    /// Compute the spectrum of R(x) with explicit options.
+    pub fn with_options(
+        truss: &Truss,
+        x: &DVector<f64>,
+        options: &SpectrumOptions,
+    ) -> Result<Self> {
+        match Self::try_sparse(truss, x, options)? {
+            Some(s) => Ok(s),
+            None => {
+                let r = truss.rigidity_matrix(x)?;
+                Self::dense(truss, x, r)
+            }
+        }
+    }
+
+    /// Compute the spectrum from an already computed R(x) (used by the dense method; the
+    /// sparse one, when the truss selects it, works from x and ignores `r`).
     pub fn from_matrix(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
+        match Self::try_sparse(truss, x, &SpectrumOptions::default())? {
+            Some(s) => Ok(s),
+            None => Self::dense(truss, x, r),
+        }
+    }
+
+    fn try_sparse(
+        truss: &Truss,
+        x: &DVector<f64>,
+        options: &SpectrumOptions,
+    ) -> Result<Option<Self>> {
+        let method = options
+            .method
+            .unwrap_or(truss.spectrum_method())
+            .resolve(truss.num_coords());
+        if method != SpectrumMethod::Sparse {
+            return Ok(None);
+        }
+        truss.check_pose(x)?;
+        let tol = if options.cluster_tol.is_finite() && options.cluster_tol >= 0.0 {
+            options.cluster_tol
+        } else {
+            SPARSE_CLUSTER_TOL
+        };
+        let warm = options.warm_start.map(|w| w.v.as_slice());
+        Ok(
+            crate::sparse::sparse_triplets(truss, x, tol, options.min_count, warm)?.map(|t| Self {
+                sigma: DVector::from_vec(t.sigma),
+                u: t.u,
+                v: t.v,
+                x: x.clone(),
+                method: SpectrumMethod::Sparse,
+                complete_tol: tol,
+            }),
+        )
+    }
+
+    /// The full dense SVD of R.
+    fn dense(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
         let n = truss.num_coords();
         let m = r.nrows();
         let svd = r.svd(true, true);
@@ -66,7 +157,22 @@ impl RigiditySpectrum {
             u: kept.iter().map(|&k| u.column(k).into_owned()).collect(),
             v: kept.iter().map(|&k| v_t.row(k).transpose()).collect(),
             x: x.clone(),
+            method: SpectrumMethod::Dense,
+            complete_tol: f64::INFINITY,
         })
+    }
+
+    /// The method that produced this spectrum: [`SpectrumMethod::Dense`] or
+    /// [`SpectrumMethod::Sparse`] (never `Auto`; a sparse request that did not apply reports
+    /// `Dense`).
+    pub fn method(&self) -> SpectrumMethod {
+        self.method
+    }
+
+    /// True when [`Self::cluster`] with this width counts the whole cluster (always for the
+    /// dense method; up to the requested `cluster_tol` for the sparse one).
+    pub fn is_complete_for(&self, rel_tol: f64) -> bool {
+        rel_tol <= self.complete_tol
     }
 
     /// σ_crit (the rigidity margin).

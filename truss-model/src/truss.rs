@@ -88,8 +88,11 @@ pub struct Truss {
     pub(crate) nominal_lengths: DVector<f64>,
     pub(crate) roller_matrix: DMatrix<f64>,
     pub(crate) roller_pinv: DMatrix<f64>,
+    pub(crate) roller_blocks: crate::RollerBlocks,
     pub(crate) fixed_matrix: DMatrix<f64>,
     pub(crate) limits: PhysicalLimits,
+    pub(crate) spectrum_method: crate::SpectrumMethod,
+    pub(crate) pattern_cache: crate::sparse::PatternCache,
 }
 
 impl Truss {
@@ -161,6 +164,21 @@ impl Truss {
     pub fn limits(&self) -> &PhysicalLimits {
         &self.limits
     }
+    /// How [`crate::RigiditySpectrum::new`] computes the spectrum of this truss (default
+    /// [`crate::SpectrumMethod::Auto`]: dense below [`crate::SPARSE_MIN_COORDS`] coordinates).
+    pub fn spectrum_method(&self) -> crate::SpectrumMethod {
+        self.spectrum_method
+    }
+    /// Choose how the rigidity spectrum of this truss is computed (every caller of
+    /// [`crate::RigiditySpectrum::new`], the barrier included, follows it).
+    pub fn set_spectrum_method(&mut self, method: crate::SpectrumMethod) {
+        self.spectrum_method = method;
+    }
+    /// This truss with the given spectrum method ([`Self::set_spectrum_method`]).
+    pub fn with_spectrum_method(mut self, method: crate::SpectrumMethod) -> Self {
+        self.spectrum_method = method;
+        self
+    }
     /// Tube perimeter of triangle `t` (m): constant by construction.
     pub fn perimeter(&self, t: usize) -> f64 {
         (0..3).map(|k| self.nominal_lengths[3 * t + k]).sum()
@@ -172,6 +190,33 @@ impl Truss {
     /// Left pseudoinverse (Bᵀ)⁺ (N_active × N_L), so that ḋ = (Bᵀ)⁺ L̇ for any feasible L̇.
     pub fn roller_matrix_pinv(&self) -> &DMatrix<f64> {
         &self.roller_pinv
+    }
+    /// (Bᵀ)⁺ in block-diagonal form, one small block per tube ([`crate::RollerBlocks`]); the
+    /// dense [`Truss::roller_matrix_pinv`] is assembled from it.
+    pub fn roller_blocks(&self) -> &crate::RollerBlocks {
+        &self.roller_blocks
+    }
+    /// ḋ = (Bᵀ)⁺ v for an edge-length rate `v` (N_L), applied block by block.
+    pub fn roller_pinv_apply(&self, v: &DVector<f64>) -> crate::Result<DVector<f64>> {
+        if v.len() != self.num_edges() {
+            return Err(crate::ModelError::SizeMismatch {
+                what: "edge-length rate".into(),
+                expected: self.num_edges(),
+                got: v.len(),
+            });
+        }
+        Ok(self.roller_blocks.apply(v))
+    }
+    /// (Bᵀ)⁺ M for a matrix `m` with N_L rows (e.g. R(x)), applied block by block.
+    pub fn roller_pinv_times(&self, m: &DMatrix<f64>) -> crate::Result<DMatrix<f64>> {
+        if m.nrows() != self.num_edges() {
+            return Err(crate::ModelError::SizeMismatch {
+                what: "rows of the edge-space matrix".into(),
+                expected: self.num_edges(),
+                got: m.nrows(),
+            });
+        }
+        Ok(self.roller_blocks.apply_matrix(m))
     }
     /// Rigid-body matrix A_fixed (D(D+1)/2 × D·N): one unit row per fixed coordinate.
     pub fn fixed_matrix(&self) -> &DMatrix<f64> {

@@ -76,7 +76,8 @@ impl<'a> StepContext<'a> {
         }
         let rigidity = truss.rigidity_matrix(&input.x)?;
         let lengths = truss.edge_lengths(&input.x)?;
-        let inverse_kinematics = truss.roller_matrix_pinv() * &rigidity;
+        // (Bᵀ)⁺ R block by block: one small block per tube (truss_model::RollerBlocks).
+        let inverse_kinematics = truss.roller_pinv_times(&rigidity)?;
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
             Some(RigiditySpectrum::from_matrix(

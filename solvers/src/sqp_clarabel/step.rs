@@ -86,6 +86,11 @@ impl SqpClarabel {
     /// warm and cold solves then agree on every step where the barrier is not binding.
     /// Its infeasibility certificate proves the linear rows inconsistent.
     pub(super) fn relaxation(&mut self, problem: &dyn NlpProblem, linear_only: bool) -> Relaxation {
+        // The fast path: the equality-constrained QP, when it leaves every inequality inactive,
+        // is the relaxation's minimiser and the problem's (module `fast`).
+        if self.fast_path(problem) {
+            return Relaxation::Answer(Status::Solved);
+        }
         let ws = &mut self.ws;
         ws.stage_relaxation(problem);
         let status = self.linear.solve(ws.linear_qp(), false, &[]);

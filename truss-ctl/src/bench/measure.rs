@@ -67,6 +67,8 @@ pub fn time_case(
     warmup: usize,
     count: usize,
 ) -> Result<CaseTiming, BenchError> {
+    // The case's own σ_min, if it has one (a relative-margin near-boundary case).
+    let config = &case.controller(config);
     let mut problem = case.problem(truss, config)?;
     let input = case.input(config.dt);
     for _ in 0..warmup {

@@ -24,14 +24,14 @@ pub mod stats;
 pub mod suite;
 
 pub use cases::{
-    barrier_slack, near_boundary_case, nominal_case, PoseKind, StepCase, ACTIVE_SLACK,
-    NEAR_BOUNDARY_MARGIN,
+    barrier_slack, case_label, find_near_boundary_case, near_boundary_case, nominal_case,
+    relative_margin_case, NearBoundary, PoseKind, StepCase, ACTIVE_SLACK, NEAR_BOUNDARY_MARGIN,
 };
 pub use measure::{time_case, time_square_path, CaseTiming, PathTiming};
 pub use report::{
-    bench_cases, default_track, fill_ratios, reference_backend, run_bench,
-    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, PaperSpeedup, PaperTiming,
-    PAPER,
+    bench_cases, bench_cases_noted, default_track, fill_ratios, reference_backend, run_bench,
+    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, CaseNote, PaperSpeedup,
+    PaperTiming, PAPER,
 };
 pub use scaling::{
     run_scaling, write_scaling_figures, Family, GrowthFit, ScalingOptions, ScalingPoint,

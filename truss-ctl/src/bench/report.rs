@@ -5,7 +5,9 @@ use serde::Serialize;
 use solvers::truss_opt::NlpSolver;
 use truss_model::Truss;
 
-use super::cases::{near_boundary_case, nominal_case, StepCase};
+use super::cases::{
+    case_label, find_near_boundary_case, nominal_case, NearBoundary, PoseKind, StepCase,
+};
 use super::measure::{time_case, time_square_path, CaseTiming, PathTiming};
 use super::BenchError;
 use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
@@ -86,6 +88,22 @@ pub struct BenchReport {
     pub fastest: Option<String>,
     /// Per backend.
     pub backends: Vec<BackendBench>,
+    /// Remarks on the fixed cases: a near-boundary case with its own σ_min, or one that is
+    /// not applicable to this truss (and why).
+    pub notes: Vec<CaseNote>,
+}
+
+/// A remark on one fixed case of `truss bench`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CaseNote {
+    /// Case label ("near-boundary", "near-boundary R1 broken", …).
+    pub case: String,
+    /// Whether the case was timed (false: not applicable).
+    pub applicable: bool,
+    /// σ_min the case was solved with, when it is not the controller's.
+    pub sigma_min: Option<f64>,
+    /// One sentence.
+    pub note: String,
 }
 
 /// What `truss bench` measures.
@@ -135,31 +153,65 @@ pub fn default_track(truss: &Truss) -> TrackConfig {
 
 /// The fixed cases of `truss bench`: nominal and near-boundary, without failures and with
 /// `failures` (when non-empty); the near-boundary poses are checked active with
-/// `reference`.
+/// `reference`. A near-boundary case that cannot be built is left out ([`bench_cases_noted`]
+/// says why).
 pub fn bench_cases(
     truss: &Truss,
     options: &BenchOptions,
     reference: &mut dyn NlpSolver,
 ) -> Result<Vec<StepCase>, BenchError> {
+    Ok(bench_cases_noted(truss, options, reference)?.0)
+}
+
+/// [`bench_cases`], with a note for each near-boundary case that has its own σ_min or is not
+/// applicable.
+pub fn bench_cases_noted(
+    truss: &Truss,
+    options: &BenchOptions,
+    reference: &mut dyn NlpSolver,
+) -> Result<(Vec<StepCase>, Vec<CaseNote>), BenchError> {
     let mut sets = vec![Vec::new()];
     if !options.failures.is_empty() {
         sets.push(options.failures.clone());
     }
     let mut cases = Vec::new();
+    let mut notes = Vec::new();
     for f in &sets {
         cases.push(nominal_case(truss, f)?);
     }
     if options.track.controller.barrier {
+        let config = &options.track.controller;
         for f in &sets {
-            cases.push(near_boundary_case(
-                truss,
-                f,
-                &options.track.controller,
-                reference,
-            )?);
+            match find_near_boundary_case(truss, f, config, reference)? {
+                NearBoundary::Found(case) => {
+                    if let Some(s) = case.sigma_min {
+                        notes.push(CaseNote {
+                            case: case.label(),
+                            applicable: true,
+                            sigma_min: Some(s),
+                            note: format!(
+                                "relative margin: σ_min = {s:.6e} (σ_crit/σ_min = {:.6}), as \
+                                 no pose at σ_crit = 1.2·σ_min = {:.4e} makes the barrier bind",
+                                case.sigma_crit / s,
+                                1.2 * config.sigma_min
+                            ),
+                        });
+                    }
+                    cases.push(case);
+                }
+                NearBoundary::NotApplicable(reason) => {
+                    let label = case_label(PoseKind::NearBoundary, f);
+                    notes.push(CaseNote {
+                        case: label,
+                        applicable: false,
+                        sigma_min: None,
+                        note: format!("not applicable: {reason}"),
+                    });
+                }
+            }
         }
     }
-    Ok(cases)
+    Ok((cases, notes))
 }
 
 /// The reference backend that near-boundary cases are checked with: the default backend,
@@ -180,7 +232,7 @@ pub fn reference_backend() -> Result<Box<dyn NlpSolver>, BenchError> {
 pub fn run_bench(truss: &Truss, options: &BenchOptions) -> Result<BenchReport, BenchError> {
     truss.roller_indices(&options.failures.iter().map(|i| i + 1).collect::<Vec<_>>())?;
     let mut reference = reference_backend()?;
-    let cases = bench_cases(truss, options, reference.as_mut())?;
+    let (cases, notes) = bench_cases_noted(truss, options, reference.as_mut())?;
     let mut backends = Vec::with_capacity(options.solvers.len());
     for name in &options.solvers {
         let mut solver = solvers::backend(name)?;
@@ -222,6 +274,7 @@ pub fn run_bench(truss: &Truss, options: &BenchOptions) -> Result<BenchReport, B
         paper: PAPER,
         fastest,
         backends,
+        notes,
     })
 }
 

@@ -220,7 +220,7 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
     options.warmup = args.warmup;
     options.track.controller.barrier = !args.no_barrier;
     options.track.controller.prediction = args.prediction;
-    options.track.controller.sigma_min = args.sigma_min;
+    options.track.controller.sigma_min = bench_sigma_min(&truss, args.sigma_min)?;
     options.failures = if args.no_failures {
         Vec::new()
     } else {
@@ -231,6 +231,22 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
         write_output_file(dir, "bench.csv", &bench_csv(&report))?;
     }
     args.common.print(out, &report, || bench_text(&report))
+}
+
+/// σ_min of a bench run: `--sigma-min`, unless the truss's nominal pose already violates it
+/// (σ_crit(nominal) ≤ σ_min, e.g. the default 0.05 on strip-101 where σ_crit = 0.003): then
+/// ½ σ_crit(nominal), as the scaling study does, with a note on stderr.
+fn bench_sigma_min(truss: &truss_model::Truss, sigma_min: f64) -> Result<f64, CliError> {
+    let nominal = truss.sigma_crit(truss.nominal_pose())?;
+    if nominal > sigma_min {
+        return Ok(sigma_min);
+    }
+    eprintln!(
+        "note: σ_crit at the nominal pose ({nominal:.4e}) is below --sigma-min {sigma_min}; \
+         benchmarking with σ_min = ½ σ_crit(nominal) = {:.4e}",
+        0.5 * nominal
+    );
+    Ok(0.5 * nominal)
 }
 
 fn bench_error(e: crate::bench::BenchError) -> CliError {
@@ -373,6 +389,9 @@ pub fn bench_text(r: &BenchReport) -> String {
         }
     }
     s += &t.render(2);
+    for n in &r.notes {
+        s += &format!("  {}: {}\n", n.case, n.note);
+    }
     s += &format!(
         "\npaper (SciPy SLSQP): median {:.0} ms, mean {:.0} ms, p99 {:.0} ms per solve\n",
         PAPER.median_us / 1e3,

@@ -38,6 +38,16 @@ pub struct ControlArgs {
     /// Rigidity margin σ_min of the barrier ([`SIGMA_MIN_HELP`]).
     #[arg(long = "sigma-min", default_value_t = defaults::SIGMA_MIN, allow_negative_numbers = true, help = SIGMA_MIN_HELP)]
     pub sigma_min: f64,
+    /// σ_min relative to the nominal pose: σ_min = F · σ_crit(x_nominal); replaces
+    /// --sigma-min. Large trusses have small σ_crit (0.003 on strip-101), below the default
+    /// absolute margin.
+    #[arg(
+        long = "sigma-min-rel",
+        value_name = "F",
+        conflicts_with = "sigma_min",
+        allow_negative_numbers = true
+    )]
+    pub sigma_min_rel: Option<f64>,
     /// Barrier decay rate α ∈ (0, 1]
     #[arg(long, default_value_t = defaults::ALPHA, allow_negative_numbers = true)]
     pub alpha: f64,
@@ -78,6 +88,46 @@ impl ControlArgs {
         }
     }
 
+    /// The controller configuration for `truss`, with the margin resolved
+    /// ([`Self::margin`]) and the start pose `start` checked against it: a start pose inside
+    /// the forbidden set (σ_crit(start) ≤ σ_min) is reported on stderr at once, naming the fix,
+    /// instead of letting the steps grind through a hopeless recovery.
+    pub fn config_for(
+        &self,
+        truss: &Truss,
+        start: &nalgebra::DVector<f64>,
+    ) -> Result<ControllerConfig, CliError> {
+        let margin = self.margin(truss)?;
+        let mut config = self.config();
+        config.sigma_min = margin.sigma_min;
+        if config.barrier {
+            if let Some(warning) = start_pose_warning(truss, start, margin.sigma_min)? {
+                eprintln!("warning: {warning}");
+            }
+        }
+        Ok(config)
+    }
+
+    /// The margin σ_min these options give for `truss`: `--sigma-min` as is, or
+    /// `--sigma-min-rel F` times σ_crit at the nominal pose ([`relative_sigma_min`]).
+    pub fn margin(&self, truss: &Truss) -> Result<MarginReport, CliError> {
+        match self.sigma_min_rel {
+            None => Ok(MarginReport {
+                sigma_min: self.sigma_min,
+                sigma_min_rel: None,
+                sigma_crit_nominal: None,
+            }),
+            Some(f) => {
+                let sigma_crit = truss.sigma_crit(truss.nominal_pose())?;
+                Ok(MarginReport {
+                    sigma_min: relative_sigma_min(truss, f)?,
+                    sigma_min_rel: Some(f),
+                    sigma_crit_nominal: Some(sigma_crit),
+                })
+            }
+        }
+    }
+
     /// The broken rollers as 0-based indices, checked against the truss.
     pub fn broken(&self, truss: &Truss) -> Result<Vec<usize>, CliError> {
         Ok(truss.roller_indices(&self.broken)?)
@@ -110,4 +160,44 @@ pub fn prediction_parser() -> impl clap::builder::TypedValueParser<Value = Predi
     use clap::builder::TypedValueParser;
     clap::builder::PossibleValuesParser::new(Prediction::ALL.map(Prediction::name))
         .try_map(|s| s.parse::<Prediction>())
+}
+
+/// The margin a command used, for its `--json` report (present when `--sigma-min-rel` was
+/// given).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MarginReport {
+    /// σ_min used by the barrier.
+    pub sigma_min: f64,
+    /// F of `--sigma-min-rel F` (absent for an absolute `--sigma-min`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma_min_rel: Option<f64>,
+    /// σ_crit at the nominal pose, which F multiplies.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma_crit_nominal: Option<f64>,
+}
+
+/// σ_min = F · σ_crit(x_nominal), F in (0, 1) (the library equivalent is
+/// [`solvers::truss_opt::Barrier::relative_sigma_min`]).
+pub fn relative_sigma_min(truss: &Truss, fraction: f64) -> Result<f64, CliError> {
+    solvers::truss_opt::Barrier::relative_sigma_min(truss, fraction).map_err(|e| CliError::Input {
+        message: format!("--sigma-min-rel {fraction}: {e}"),
+    })
+}
+
+/// A one-line warning when `start` violates the barrier margin, naming the fix.
+pub fn start_pose_warning(
+    truss: &Truss,
+    start: &nalgebra::DVector<f64>,
+    sigma_min: f64,
+) -> Result<Option<String>, CliError> {
+    let sigma = truss.sigma_crit(start)?;
+    if sigma > sigma_min {
+        return Ok(None);
+    }
+    let nominal = truss.sigma_crit(truss.nominal_pose())?;
+    Ok(Some(format!(
+        "the start pose violates the rigidity barrier: σ_crit = {sigma:.4e} ≤ σ_min = {sigma_min:.4e} \
+         (σ_crit at the nominal pose is {nominal:.4e}); use --sigma-min-rel 0.5 for a margin \
+         relative to the nominal pose, or a --sigma-min below {sigma:.4e}"
+    )))
 }

@@ -25,8 +25,8 @@ mod workspace;
 pub use bench::{BenchArgs, ScalingJson};
 pub use calibrate::CalibrateArgs;
 pub use control_args::{
-    parse_degrade, prediction_parser, solver_help, ControlArgs, BROKEN_HELP, PREDICTION_HELP,
-    SIGMA_MIN_HELP,
+    parse_degrade, prediction_parser, relative_sigma_min, solver_help, start_pose_warning,
+    ControlArgs, MarginReport, BROKEN_HELP, PREDICTION_HELP, SIGMA_MIN_HELP,
 };
 pub use emulate::{emulator_config, EmulateArgs};
 pub use error::CliError;

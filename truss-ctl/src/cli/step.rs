@@ -79,6 +79,9 @@ pub struct StepReport {
     pub violations: Vec<(String, f64)>,
     /// Barrier values (null without the barrier).
     pub barrier: Option<BarrierReport>,
+    /// The margin used, when given relative to the nominal pose (`--sigma-min-rel`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub margin: Option<super::MarginReport>,
 }
 
 /// Read a pose file.
@@ -141,7 +144,8 @@ pub fn run(args: &StepArgs, out: &mut dyn Write) -> Result<(), CliError> {
             message: "--velocity must be finite".into(),
         });
     }
-    let config = args.control.config();
+    let config = args.control.config_for(&truss, &x)?;
+    let margin = args.control.margin(&truss)?;
     let failed = args.control.broken(&truss)?;
     let mut solver = solvers::backend(&args.control.solver)?;
     let mut problem = build_problem(&truss, &config, &failed)?;
@@ -180,6 +184,7 @@ pub fn run(args: &StepArgs, out: &mut dyn Write) -> Result<(), CliError> {
             .map(|v| (v.piece.clone(), v.worst))
             .collect(),
         barrier,
+        margin: margin.sigma_min_rel.map(|_| margin),
     };
     args.common.print(out, &report, || text(&truss, &report))
 }

@@ -15,7 +15,7 @@
 //! exact plant does, so the guarantee then holds on the plant and not only in the model.
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
-use truss_model::RigiditySpectrum;
+use truss_model::{RigiditySpectrum, SpectrumMethod, SpectrumOptions};
 
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
@@ -128,6 +128,26 @@ impl Barrier {
         self.cluster_tol = tol;
         Ok(self)
     }
+    /// σ_min relative to the nominal pose: `fraction` · σ_crit(x_nominal), `fraction` in
+    /// (0, 1). Large trusses have small σ_crit (0.003 on strip-101), below the default absolute
+    /// σ_min, whose nominal pose would then lie in the forbidden set.
+    pub fn relative_sigma_min(truss: &truss_model::Truss, fraction: f64) -> Result<f64> {
+        if !(fraction.is_finite() && fraction > 0.0 && fraction < 1.0) {
+            return Err(OptError::InvalidParameter {
+                name: "sigma_min_rel".into(),
+                value: fraction,
+                reason: "must lie in (0, 1): σ_min = F · σ_crit(nominal) below the nominal margin"
+                    .into(),
+            });
+        }
+        Ok(fraction * truss.sigma_crit(truss.nominal_pose())?)
+    }
+
+    /// The barrier with σ_min = `fraction` · σ_crit(x_nominal) ([`Self::relative_sigma_min`]).
+    pub fn relative(truss: &truss_model::Truss, fraction: f64, alpha: f64) -> Result<Self> {
+        Self::new(Self::relative_sigma_min(truss, fraction)?, alpha)
+    }
+
     /// σ_min.
     pub fn sigma_min(&self) -> f64 {
         self.sigma_min
@@ -162,14 +182,64 @@ impl Barrier {
         }
     }
 
-    /// h(x⁺) for a candidate ẋ, by a fresh SVD.
+    /// h(x⁺) for a candidate ẋ, by a fresh spectrum: the dense singular values alone on small
+    /// trusses, the sparse spectrum warm-started from x_k's on large ones
+    /// ([`truss_model::SpectrumMethod`]).
     pub fn h_next(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<f64> {
         let xp = self.predict(ctx, xdot)?;
-        Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min)
+        let method = ctx.truss.spectrum_method().resolve(ctx.truss.num_coords());
+        if method == SpectrumMethod::Dense {
+            return Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min);
+        }
+        Ok(self.spectrum_at(ctx, &xp)?.sigma_crit() - self.sigma_min)
+    }
+
+    /// The spectrum at a predicted pose, complete for this barrier's cluster width and
+    /// warm-started from the spectrum at x_k (the sparse method; the dense one ignores both).
+    fn spectrum_at(&self, ctx: &StepContext, xp: &DVector<f64>) -> Result<RigiditySpectrum> {
+        let rows = ctx
+            .spectrum
+            .as_ref()
+            .filter(|s| s.is_complete_for(self.cluster_tol))
+            .map_or(0, |s| s.cluster(self.cluster_tol));
+        let options = SpectrumOptions {
+            method: None,
+            cluster_tol: self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL),
+            warm_start: ctx.spectrum.as_ref(),
+            min_count: rows,
+        };
+        Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
+    }
+
+    /// ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (dense; least squares when not square).
+    fn prediction_jacobian(
+        &self,
+        ctx: &StepContext,
+        xp: &DVector<f64>,
+        n: usize,
+    ) -> Result<DMatrix<f64>> {
+        let r_next = ctx.truss.rigidity_matrix(xp)?;
+        let kmat = ctx.truss.constraint_matrix(&r_next);
+        let mut rhs = DMatrix::zeros(kmat.nrows(), n);
+        rhs.rows_mut(0, ctx.rigidity.nrows())
+            .copy_from(&(&ctx.rigidity * ctx.dt));
+        let sol = if kmat.nrows() == n {
+            kmat.lu().solve(&rhs)
+        } else {
+            kmat.svd(true, true).solve(&rhs, 1e-12).ok()
+        };
+        sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
+            sigma: 0.0,
+        }))
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
-        Ok(ctx.spectrum()?.cluster(self.cluster_tol))
+        let spectrum = ctx.spectrum()?;
+        if spectrum.is_complete_for(self.cluster_tol) {
+            return Ok(spectrum.cluster(self.cluster_tol));
+        }
+        // A sparse spectrum computed for a narrower width than this barrier's: recompute.
+        Ok(self.spectrum_at(ctx, &ctx.x)?.cluster(self.cluster_tol))
     }
 }
 
@@ -224,7 +294,7 @@ impl ConstraintSet for Barrier {
         let xdot = z.rows(vars.xdot.start, n).into_owned();
         let k = g.len();
         let predicted = self.predict(ctx, &xdot).and_then(|xp| {
-            let s = RigiditySpectrum::new(ctx.truss, &xp)?;
+            let s = self.spectrum_at(ctx, &xp)?;
             Ok((xp, s))
         });
         let (xp, spectrum) = match predicted {
@@ -242,39 +312,38 @@ impl ConstraintSet for Barrier {
             }
             Err(e) => return Err(e),
         };
-        let dx_dxdot = match self.prediction {
-            Prediction::Euler => None,
-            Prediction::Kinematic => {
-                let r_next = ctx.truss.rigidity_matrix(&xp)?;
-                let kmat = ctx.truss.constraint_matrix(&r_next);
-                let mut rhs = DMatrix::zeros(kmat.nrows(), n);
-                rhs.rows_mut(0, ctx.rigidity.nrows())
-                    .copy_from(&(&ctx.rigidity * ctx.dt));
-                let sol = if kmat.nrows() == n {
-                    kmat.lu().solve(&rhs)
+        let grads: Vec<DVector<f64>> = (0..k)
+            .map(|j| spectrum.value_gradient(ctx.truss, j.min(spectrum.sigma.len() - 1)))
+            .collect();
+        let sparse = ctx.truss.spectrum_method().resolve(n) == SpectrumMethod::Sparse;
+        let rows: Vec<DVector<f64>> = match self.prediction {
+            Prediction::Euler => grads.iter().map(|g| g * ctx.dt).collect(),
+            Prediction::Kinematic if sparse => {
+                // (∂x⁺/∂ẋ)ᵀ g = Δt [R(x_k); 0]ᵀ [R(x⁺); A_fixed]⁻ᵀ g: one transposed sparse
+                // solve per row instead of the n×n matrix ∂x⁺/∂ẋ.
+                let mut y = DMatrix::from_fn(n, k, |i, j| grads[j][i]);
+                if ctx.truss.solve_constraint_sparse(&xp, &mut y, true)? {
+                    let m = ctx.rigidity.nrows();
+                    (0..k)
+                        .map(|j| ctx.rigidity.tr_mul(&y.column(j).rows(0, m)) * ctx.dt)
+                        .collect()
                 } else {
-                    kmat.svd(true, true).solve(&rhs, 1e-12).ok()
-                };
-                Some(
-                    sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
-                        sigma: 0.0,
-                    }))?,
-                )
+                    let map = self.prediction_jacobian(ctx, &xp, n)?;
+                    grads.iter().map(|g| map.tr_mul(g)).collect()
+                }
+            }
+            Prediction::Kinematic => {
+                let map = self.prediction_jacobian(ctx, &xp, n)?;
+                grads.iter().map(|g| map.tr_mul(g)).collect()
             }
         };
-        for j in 0..k {
+        for (j, row) in rows.iter().enumerate() {
             let sigma = spectrum
                 .sigma
                 .get(j)
                 .copied()
                 .unwrap_or(spectrum.sigma[spectrum.sigma.len() - 1]);
             g[j] = sigma - c;
-            let jj = j.min(spectrum.sigma.len() - 1);
-            let grad = spectrum.value_gradient(ctx.truss, jj);
-            let row = match &dx_dxdot {
-                None => grad * ctx.dt,
-                Some(m) => m.tr_mul(&grad),
-            };
             for i in 0..n {
                 jac[(j, vars.xdot.start + i)] = row[i];
             }

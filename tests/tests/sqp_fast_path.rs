@@ -1,0 +1,86 @@
+//! The sqp-clarabel fast path (the equality-constrained QP accepted without Clarabel when it
+//! leaves every inequality and the barrier inactive) against the full method, on conformance
+//! scenarios drawn from the suite's own strategy with a fixed seed.
+//!
+//! Where the fast path is taken, both answers are the unique minimiser of a strictly convex
+//! QP (docs of `solvers::sqp_clarabel`): the full method reaches it through Clarabel, run to
+//! residuals of 1e-10, the fast path by a direct solve. They must agree to 1e-9 in ẋ
+//! (relative to max(1, ‖ẋ‖∞)) and in the objective (relative to 1 + |f|), and both must be
+//! Solved. Where the barrier binds (the scenario's `barrier_active`, decided by the exact
+//! KKT oracle), the fast path must never be taken.
+
+use proptest::strategy::{Strategy, ValueTree};
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+use solvers::conformance::{scenarios, Scenario};
+use solvers::sqp_clarabel::SqpClarabel;
+use solvers::truss_opt::{NlpSolver, SolverSettings, Status};
+
+/// Scenarios drawn. Of 120 drawn with this seed, 67 took the fast path and 53 had the
+/// barrier binding; the binding ones cost about a second each to solve, so only the first
+/// [`ACTIVE_CASES`] of them are solved.
+const CASES: usize = 60;
+/// Barrier-binding scenarios solved (each must not take the fast path).
+const ACTIVE_CASES: usize = 6;
+
+fn drawn() -> Vec<Scenario> {
+    let mut runner = TestRunner::new_with_rng(
+        Config::default(),
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[14; 32]),
+    );
+    let strategy = scenarios(2);
+    let mut out = Vec::new();
+    while out.len() < CASES {
+        if let Ok(tree) = strategy.new_tree(&mut runner) {
+            out.push(tree.current());
+        }
+    }
+    out
+}
+
+#[test]
+fn fast_path_equals_the_full_method_and_is_not_taken_when_the_barrier_binds(
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut fast = SqpClarabel::new(SolverSettings::default());
+    let mut full = SqpClarabel::new(SolverSettings::default()).with_fast_path(false);
+    let (mut taken, mut active, mut worst_z, mut worst_f) = (0, 0, 0.0_f64, 0.0_f64);
+    for s in drawn() {
+        if s.barrier_active && active >= ACTIVE_CASES {
+            continue;
+        }
+        let problem = s.problem()?;
+        let before = fast.fast_path_solves();
+        let a = fast.solve(&problem, None)?;
+        let used = fast.fast_path_solves() > before;
+        if s.barrier_active {
+            active += 1;
+            assert!(!used, "fast path taken with the barrier binding: {s:?}");
+            continue;
+        }
+        let b = full.solve(&problem, None)?;
+        assert_eq!(full.fast_path_solves(), 0);
+        if !used {
+            continue;
+        }
+        taken += 1;
+        assert_eq!(a.status, Status::Solved, "{s:?}");
+        assert_eq!(
+            b.status,
+            Status::Solved,
+            "full method on a fast-path case: {s:?}"
+        );
+        let dz = (&a.xdot - &b.xdot).amax() / b.xdot.amax().max(1.0);
+        let df = (a.objective - b.objective).abs() / (1.0 + b.objective.abs());
+        worst_z = worst_z.max(dz);
+        worst_f = worst_f.max(df);
+        assert!(dz <= 1e-9 && df <= 1e-9, "ẋ {dz:.2e}, f {df:.2e}: {s:?}");
+        assert_eq!(a.iterations, b.iterations, "{s:?}");
+    }
+    println!(
+        "{taken} of {CASES} scenarios on the fast path, {active} with the barrier binding; \
+         worst relative difference ẋ {worst_z:.2e}, objective {worst_f:.2e}"
+    );
+    // The property is not vacuous on either side.
+    assert!(taken >= 10, "fast path taken on {taken} scenarios only");
+    assert_eq!(active, ACTIVE_CASES, "barrier-active scenarios");
+    Ok(())
+}

@@ -1,0 +1,613 @@
+//! The sparse rigidity spectrum: σ_crit and its cluster without a dense SVD.
+//!
+//! R(x) has 2D nonzeros per row, so RᵀR is sparse with the pattern of the vertex adjacency
+//! graph (a D×D block per vertex pair joined by an edge), and the pattern depends on the
+//! topology only. The smallest non-structural singular values of R are found by block
+//! inverse (subspace) iteration on K = RᵀR + s·I:
+//!
+//! 1. **Deflation.** The D(D+1)/2 rigid-body motions (translations and infinitesimal
+//!    rotations about the centroid) span the structural null space of R in closed form:
+//!    R q = 0 for every rigid motion q. An orthonormal basis Q of them is built from the joint
+//!    positions and projected out of every iterate (W ← W − Q QᵀW). Since Q is an invariant
+//!    subspace of K, the iteration then runs on K restricted to the complement of Q, whose
+//!    eigenvalues are σ_j² + s for exactly the non-structural σ_j, and nothing is pinned (pinning
+//!    coordinates would change the quantity).
+//! 2. **Factorisation.** K is factored by a sparse Cholesky LLᵀ; its symbolic analysis
+//!    (fill-reducing ordering, elimination tree) is done once per truss and cached in it
+//!    ([`crate::Truss`] keeps it, cloned with it); each pose only refactors the values. The shift s
+//!    (10⁻⁸ × the mean diagonal of RᵀR) makes K positive definite on Q without changing the
+//!    vectors the iteration converges to.
+//! 3. **Block iteration.** A block of b vectors, b larger than the cluster plus one guard
+//!    vector, is multiplied by K⁻¹, deflated and orthonormalised; a Rayleigh–Ritz step (a thin
+//!    dense SVD of the m×b matrix R W) gives the approximate singular triplets of R itself, so
+//!    the values are as accurate as R's own rounding allows (no squaring of the condition).
+//!    When the cluster at σ_crit (width `cluster_tol · max(σ_crit, 1)`) fills the block, the block
+//!    doubles. A repeated σ_crit (multiplicity 2 on testbed-2d and 5 on the octahedron at their
+//!    nominal poses) therefore always comes out whole.
+//! 4. **Convergence.** Iteration stops when every returned pair has residual
+//!    ‖Rᵀu_j − σ_j v_j‖ ≤ [`RESIDUAL_TOL`]·max(1, √(D·N/36)) (and R v_j = σ_j u_j holds by
+//!    construction), or ≤ [`STAGNATION_TOL`] after half of [`MAX_ITERATIONS`]. The first
+//!    value outside the cluster is always converged and returned too, so the cluster is known to
+//!    end there.
+//! 5. **Warm start.** Passing the spectrum at a nearby pose (the barrier evaluates x⁺ near
+//!    x_k) starts the block from its vectors; the result does not depend on the warm start
+//!    beyond the residual tolerance.
+//!
+//! When the sparse method does not apply (a topology with fewer than D·N − D(D+1)/2 edges, a
+//! degenerate pose whose rigid motions are linearly dependent, a failed factorisation, or no
+//! convergence within [`MAX_ITERATIONS`]), the dense SVD is used instead and
+//! [`crate::RigiditySpectrum::method`] says so.
+
+use std::sync::{Arc, OnceLock};
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, Lu, SymbolicLlt, SymbolicLu};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMatRef, Triplet};
+use nalgebra::{DMatrix, DVector};
+
+use crate::{ModelError, Result, Truss};
+
+/// Largest residual ‖Rᵀu_j − σ_j v_j‖ accepted for a returned singular pair (R's entries are
+/// unit-vector components, so this is relative to ‖R‖ = O(1)).
+/// Scaled by √(D·N/36) on trusses with more than 36 coordinates.
+pub const RESIDUAL_TOL: f64 = 1e-12;
+
+/// Residual accepted after half of [`MAX_ITERATIONS`] (the iteration has stagnated at its
+/// rounding floor above the strict tolerance).
+pub const STAGNATION_TOL: f64 = 1e-9;
+
+/// Iterations of the block method before giving up (and falling back to the dense SVD).
+pub const MAX_ITERATIONS: usize = 200;
+
+/// Trusses with at least this many coordinates (D·N) use the sparse spectrum under
+/// [`SpectrumMethod::Auto`]; smaller ones use the dense SVD, which is faster there. Measured
+/// with `cargo bench -p truss-model --bench spectrum` (docs/performance.md, "dense/sparse
+/// crossover").
+pub const SPARSE_MIN_COORDS: usize = 60;
+
+/// Default relative cluster width the sparse spectrum is complete for: the barrier's default
+/// cluster tolerance ([`crate::CLUSTER_TOL`] is narrower).
+pub const SPARSE_CLUSTER_TOL: f64 = 1e-3;
+
+/// How the rigidity spectrum is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpectrumMethod {
+    /// Dense below [`SPARSE_MIN_COORDS`] coordinates, sparse from there on.
+    #[default]
+    Auto,
+    /// The full dense SVD of R(x) (every singular value and vector).
+    Dense,
+    /// Block inverse iteration on the deflated RᵀR + s·I (the cluster at σ_crit and one more
+    /// value); falls back to dense where it does not apply (module docs).
+    Sparse,
+}
+
+impl SpectrumMethod {
+    /// Every method, the default first.
+    pub const ALL: [SpectrumMethod; 3] = [
+        SpectrumMethod::Auto,
+        SpectrumMethod::Dense,
+        SpectrumMethod::Sparse,
+    ];
+
+    /// The name used on the command line: `auto`, `dense` or `sparse`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SpectrumMethod::Auto => "auto",
+            SpectrumMethod::Dense => "dense",
+            SpectrumMethod::Sparse => "sparse",
+        }
+    }
+
+    /// Dense or sparse for a truss with `coords` coordinates (Auto resolved by size).
+    pub fn resolve(self, coords: usize) -> SpectrumMethod {
+        match self {
+            SpectrumMethod::Auto if coords >= SPARSE_MIN_COORDS => SpectrumMethod::Sparse,
+            SpectrumMethod::Auto => SpectrumMethod::Dense,
+            other => other,
+        }
+    }
+}
+
+impl std::fmt::Display for SpectrumMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for SpectrumMethod {
+    type Err = ModelError;
+    fn from_str(s: &str) -> Result<Self> {
+        SpectrumMethod::ALL
+            .into_iter()
+            .find(|m| m.name() == s.trim())
+            .ok_or_else(|| ModelError::UnknownSpectrumMethod {
+                name: s.to_string(),
+            })
+    }
+}
+
+/// The per-truss cache of the sparsity pattern of RᵀR and its symbolic Cholesky analysis,
+/// built on first use. Ignored by `PartialEq` (it is a function of the topology).
+#[derive(Clone, Default)]
+pub(crate) struct PatternCache(
+    OnceLock<Option<Arc<NormalPattern>>>,
+    OnceLock<Option<SymbolicLu<usize>>>,
+);
+
+impl std::fmt::Debug for PatternCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let state = match self.0.get() {
+            None => "not built",
+            Some(None) => "unavailable",
+            Some(Some(_)) => "built",
+        };
+        write!(f, "PatternCache({state})")
+    }
+}
+
+impl PartialEq for PatternCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+/// Upper-triangular CSC pattern of RᵀR + s·I and where each edge's outer product lands.
+pub(crate) struct NormalPattern {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    diag: Vec<usize>,
+    /// Per edge, (2D)² slots (row-major over the local pair p, q), `usize::MAX` where the
+    /// global pair is below the diagonal.
+    edge_slots: Vec<usize>,
+    symbolic: SymbolicLlt<usize>,
+}
+
+impl NormalPattern {
+    fn build(truss: &Truss) -> Option<Self> {
+        let n = truss.num_coords();
+        let dim = truss.dim();
+        let w = 2 * dim;
+        let mut cols: Vec<Vec<usize>> = (0..n).map(|j| vec![j]).collect();
+        let globals = |e: usize| -> Vec<usize> {
+            let edge = truss.edges()[e];
+            (0..w)
+                .map(|p| {
+                    if p < dim {
+                        dim * edge.a + p
+                    } else {
+                        dim * edge.b + p - dim
+                    }
+                })
+                .collect()
+        };
+        for e in 0..truss.num_edges() {
+            let g = globals(e);
+            for &gp in &g {
+                for &gq in &g {
+                    if gp <= gq {
+                        cols[gq].push(gp);
+                    }
+                }
+            }
+        }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for c in cols.iter_mut() {
+            c.sort_unstable();
+            c.dedup();
+            row_idx.extend_from_slice(c);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |row: usize, col: usize| -> Option<usize> {
+            let range = col_ptr[col]..col_ptr[col + 1];
+            row_idx[range.clone()]
+                .binary_search(&row)
+                .ok()
+                .map(|k| range.start + k)
+        };
+        let diag = (0..n).map(|j| slot(j, j)).collect::<Option<Vec<_>>>()?;
+        let mut edge_slots = Vec::with_capacity(truss.num_edges() * w * w);
+        for e in 0..truss.num_edges() {
+            let g = globals(e);
+            for &gp in &g {
+                for &gq in &g {
+                    edge_slots.push(if gp <= gq { slot(gp, gq)? } else { usize::MAX });
+                }
+            }
+        }
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let symbolic = SymbolicLlt::try_new(sym, faer::Side::Upper).ok()?;
+        Some(Self {
+            n,
+            col_ptr,
+            row_idx,
+            diag,
+            edge_slots,
+            symbolic,
+        })
+    }
+
+    /// Numeric Cholesky of RᵀR + shift·I for the unit edge vectors `units` (D per edge).
+    fn factor(&self, dim: usize, units: &[f64], shift: f64) -> Option<Llt<usize, f64>> {
+        let w = 2 * dim;
+        let mut values = vec![0.0; self.row_idx.len()];
+        for &d in &self.diag {
+            values[d] = shift;
+        }
+        let mut local = [0.0; 6];
+        for (e, slots) in self.edge_slots.chunks_exact(w * w).enumerate() {
+            for k in 0..dim {
+                local[k] = units[dim * e + k];
+                local[dim + k] = -units[dim * e + k];
+            }
+            for p in 0..w {
+                for q in 0..w {
+                    let s = slots[p * w + q];
+                    if s != usize::MAX {
+                        values[s] += local[p] * local[q];
+                    }
+                }
+            }
+        }
+        let sym = SymbolicSparseColMatRef::new_checked(
+            self.n,
+            self.n,
+            &self.col_ptr,
+            None,
+            &self.row_idx,
+        );
+        let mat = SparseColMatRef::new(sym, &values);
+        Llt::try_new_with_symbolic(self.symbolic.clone(), mat, faer::Side::Upper).ok()
+    }
+
+    /// Number of stored entries of the upper triangle of RᵀR + s·I.
+    pub(crate) fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+}
+
+impl Truss {
+    /// The cached sparsity pattern of RᵀR (None when its symbolic analysis failed).
+    pub(crate) fn normal_pattern(&self) -> Option<&NormalPattern> {
+        self.pattern_cache
+            .0
+            .get_or_init(|| NormalPattern::build(self).map(Arc::new))
+            .as_deref()
+    }
+
+    /// Stored entries of the upper triangle of RᵀR + s·I (the sparse spectrum's matrix), or
+    /// None when its symbolic analysis is unavailable.
+    pub fn normal_matrix_nnz(&self) -> Option<usize> {
+        self.normal_pattern().map(NormalPattern::nnz)
+    }
+}
+
+/// Unit edge vectors n_e (D per edge, flattened), or the zero-length-edge error.
+pub(crate) fn unit_edge_vectors(truss: &Truss, x: &DVector<f64>) -> Result<Vec<f64>> {
+    let dim = truss.dim();
+    let lengths = truss.edge_lengths(x)?;
+    let mut units = vec![0.0; dim * truss.num_edges()];
+    for e in 0..truss.num_edges() {
+        let d = truss.edge_vector(x, e);
+        for k in 0..dim {
+            units[dim * e + k] = d[k] / lengths[e];
+        }
+    }
+    Ok(units)
+}
+
+/// y = R w for the unit edge vectors `units`.
+fn apply_r(truss: &Truss, units: &[f64], w: &[f64], y: &mut [f64]) {
+    let dim = truss.dim();
+    for (e, edge) in truss.edges().iter().enumerate() {
+        let mut s = 0.0;
+        for k in 0..dim {
+            s += units[dim * e + k] * (w[dim * edge.a + k] - w[dim * edge.b + k]);
+        }
+        y[e] = s;
+    }
+}
+
+/// y = Rᵀ u for the unit edge vectors `units`.
+fn apply_rt(truss: &Truss, units: &[f64], u: &[f64], y: &mut [f64]) {
+    let dim = truss.dim();
+    y.iter_mut().for_each(|v| *v = 0.0);
+    for (e, edge) in truss.edges().iter().enumerate() {
+        for k in 0..dim {
+            let t = units[dim * e + k] * u[e];
+            y[dim * edge.a + k] += t;
+            y[dim * edge.b + k] -= t;
+        }
+    }
+}
+
+/// Orthonormal basis (D·N × D(D+1)/2) of the rigid-body motions at `x`, or None when they
+/// are linearly dependent there (all joints collinear).
+pub(crate) fn rigid_basis(truss: &Truss, x: &DVector<f64>) -> Option<DMatrix<f64>> {
+    let dim = truss.dim();
+    let nv = truss.num_vertices();
+    let n = truss.num_coords();
+    let r = truss.num_rigid_modes();
+    let mut c = [0.0; 3];
+    for v in 0..nv {
+        for k in 0..dim {
+            c[k] += x[dim * v + k] / nv as f64;
+        }
+    }
+    let mut q = DMatrix::zeros(n, r);
+    for k in 0..dim {
+        for v in 0..nv {
+            q[(dim * v + k, k)] = 1.0;
+        }
+    }
+    for v in 0..nv {
+        let p: Vec<f64> = (0..dim).map(|k| x[dim * v + k] - c[k]).collect();
+        if dim == 2 {
+            q[(2 * v, 2)] = -p[1];
+            q[(2 * v + 1, 2)] = p[0];
+        } else {
+            // ω × p for ω = e_x, e_y, e_z.
+            q[(3 * v + 1, 3)] = -p[2];
+            q[(3 * v + 2, 3)] = p[1];
+            q[(3 * v, 4)] = p[2];
+            q[(3 * v + 2, 4)] = -p[0];
+            q[(3 * v, 5)] = -p[1];
+            q[(3 * v + 1, 5)] = p[0];
+        }
+    }
+    for j in 0..r {
+        let before = q.column(j).norm();
+        for _ in 0..2 {
+            for i in 0..j {
+                let d = q.column(i).dot(&q.column(j));
+                let qi = q.column(i).into_owned();
+                q.column_mut(j).axpy(-d, &qi, 1.0);
+            }
+        }
+        let norm = q.column(j).norm();
+        if !(norm > 1e-8 * before.max(f64::MIN_POSITIVE)) {
+            return None;
+        }
+        q.column_mut(j).unscale_mut(norm);
+    }
+    Some(q)
+}
+
+/// W ← W − Q QᵀW.
+fn deflate(q: &DMatrix<f64>, w: &mut DMatrix<f64>) {
+    let c = q.tr_mul(w);
+    w.gemm(-1.0, q, &c, 1.0);
+}
+
+/// Deterministic pseudo-random fill (a fixed linear congruential sequence), so that a cold
+/// start gives the same result on every call.
+fn fill_start(w: &mut DMatrix<f64>, from_col: usize) {
+    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+    for j in from_col..w.ncols() {
+        for i in 0..w.nrows() {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            w[(i, j)] = ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5;
+        }
+    }
+}
+
+/// The sparse result: ascending σ (the cluster at σ_crit and the first value past it), with
+/// their singular vectors.
+pub(crate) struct SparseTriplets {
+    pub sigma: Vec<f64>,
+    pub u: Vec<DVector<f64>>,
+    pub v: Vec<DVector<f64>>,
+}
+
+/// Block inverse iteration (module docs). `Ok(None)` means "does not apply here, use dense".
+pub(crate) fn sparse_triplets(
+    truss: &Truss,
+    x: &DVector<f64>,
+    cluster_tol: f64,
+    min_count: usize,
+    warm: Option<&[DVector<f64>]>,
+) -> Result<Option<SparseTriplets>> {
+    let units = unit_edge_vectors(truss, x)?;
+    let (m, n, dim) = (truss.num_edges(), truss.num_coords(), truss.dim());
+    let modes = truss.num_rigid_modes();
+    if m + modes < n || n <= modes + 1 {
+        return Ok(None);
+    }
+    let Some(pattern) = truss.normal_pattern() else {
+        return Ok(None);
+    };
+    let Some(q) = rigid_basis(truss, x) else {
+        return Ok(None);
+    };
+    let shift = 1e-8 * (2.0 * m as f64 / n as f64);
+    let Some(llt) = pattern.factor(dim, &units, shift) else {
+        return Ok(None);
+    };
+    let complement = n - modes;
+    let warm_cols = warm.map_or(0, |w| w.iter().filter(|v| v.len() == n).count());
+    let min_count = min_count.min(complement);
+    let mut b = (warm_cols + 3).max(min_count + 3).max(6).min(complement);
+    let mut v = DMatrix::zeros(n, b);
+    let mut filled = 0;
+    if let Some(w) = warm {
+        for vec in w.iter().filter(|vec| vec.len() == n).take(b) {
+            v.set_column(filled, vec);
+            filled += 1;
+        }
+    }
+    fill_start(&mut v, filled);
+    let mut rw = DMatrix::zeros(m, b);
+    let mut resid = vec![0.0; n];
+    // The attainable residual grows with the size (rounding in n-term sums): scale the
+    // tolerance by √(n/36) past 36 coordinates; after half the iteration budget accept the
+    // looser [`STAGNATION_TOL`].
+    let strict = RESIDUAL_TOL * (n as f64 / 36.0).sqrt().max(1.0);
+    for iteration in 0..MAX_ITERATIONS {
+        let tol = if iteration < MAX_ITERATIONS / 2 {
+            strict
+        } else {
+            STAGNATION_TOL
+        };
+        // One step of inverse iteration on the deflated K.
+        deflate(&q, &mut v);
+        llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(
+            v.as_mut_slice(),
+            n,
+            b,
+        ));
+        deflate(&q, &mut v);
+        v = v.qr().q();
+        if v.ncols() < b {
+            return Ok(None);
+        }
+        // Rayleigh–Ritz on R itself.
+        if rw.ncols() != b {
+            rw = DMatrix::zeros(m, b);
+        }
+        for j in 0..b {
+            apply_r(
+                truss,
+                &units,
+                v.column(j).as_slice(),
+                rw.column_mut(j).as_mut_slice(),
+            );
+        }
+        // Thin SVD of R W through its QR factor: R W = Q_r T, T = U_t Σ V_sᵀ (b×b, faer's SVD;
+        // nalgebra's leaves ≈1e-9 residuals in the small-σ vectors here).
+        let qr = rw.clone().qr();
+        let (q_r, t_r) = (qr.q(), qr.r());
+        let t_ref = faer::MatRef::from_column_major_slice(t_r.as_slice(), b, b);
+        let Ok(svd) = t_ref.svd() else {
+            return Ok(None);
+        };
+        let (ut, sv, vsv) = (svd.U(), svd.S().column_vector(), svd.V());
+        // faer sorts descending; reverse into ascending order.
+        let sigma: Vec<f64> = (0..b).map(|j| sv[b - 1 - j]).collect();
+        let vs = DMatrix::from_fn(b, b, |i, j| vsv[(i, b - 1 - j)]);
+        let ut = DMatrix::from_fn(b, b, |i, j| ut[(i, b - 1 - j)]);
+        let u = q_r * ut;
+        v = &v * vs;
+        let s0 = sigma[0];
+        let width = cluster_tol * s0.max(1.0);
+        let cluster = sigma.iter().take_while(|&&s| s - s0 <= width).count();
+        let need = (cluster + 1).max(min_count);
+        if need >= b {
+            if b == complement {
+                // The block is the whole complement of the rigid motions: Rayleigh–Ritz is
+                // exact, and every non-structural value is returned.
+                return Ok(Some(collect(&sigma, &u, &v, b)));
+            }
+            let grown = (2 * b).min(complement);
+            let mut bigger = DMatrix::zeros(n, grown);
+            bigger.columns_mut(0, b).copy_from(&v);
+            fill_start(&mut bigger, b);
+            v = bigger;
+            b = grown;
+            continue;
+        }
+        let converged = (0..need).all(|j| {
+            apply_rt(truss, &units, u.column(j).as_slice(), &mut resid);
+            let r2: f64 = resid
+                .iter()
+                .zip(v.column(j).iter())
+                .map(|(a, c)| (a - sigma[j] * c).powi(2))
+                .sum();
+            r2.sqrt() <= tol
+        });
+        if converged {
+            return Ok(Some(collect(&sigma, &u, &v, need)));
+        }
+    }
+    Ok(None)
+}
+
+fn collect(sigma: &[f64], u: &DMatrix<f64>, v: &DMatrix<f64>, count: usize) -> SparseTriplets {
+    SparseTriplets {
+        sigma: sigma[..count].to_vec(),
+        u: (0..count).map(|j| u.column(j).into_owned()).collect(),
+        v: (0..count).map(|j| v.column(j).into_owned()).collect(),
+    }
+}
+
+/// [R(x); A_fixed] as a sparse square matrix (None when it is not square: over-braced or
+/// flexible topologies keep the dense least-squares path).
+fn constraint_matrix_sparse(
+    truss: &Truss,
+    x: &DVector<f64>,
+) -> Result<Option<SparseColMat<usize, f64>>> {
+    let (m, n, dim) = (truss.num_edges(), truss.num_coords(), truss.dim());
+    if m + truss.fixed().len() != n {
+        return Ok(None);
+    }
+    let units = unit_edge_vectors(truss, x)?;
+    let mut triplets = Vec::with_capacity(2 * dim * m + truss.fixed().len());
+    for (e, edge) in truss.edges().iter().enumerate() {
+        for k in 0..dim {
+            triplets.push(Triplet::new(e, dim * edge.a + k, units[dim * e + k]));
+            triplets.push(Triplet::new(e, dim * edge.b + k, -units[dim * e + k]));
+        }
+    }
+    for (r, f) in truss.fixed().iter().enumerate() {
+        triplets.push(Triplet::new(m + r, truss.coord(f.vertex, f.axis), 1.0));
+    }
+    Ok(SparseColMat::try_new_from_triplets(n, n, &triplets).ok())
+}
+
+/// The sparse LU of [R(x); A_fixed], its symbolic analysis cached in the truss (the pattern
+/// depends on the topology only). `Ok(None)`: not square, or singular at x.
+pub(crate) fn constraint_lu(truss: &Truss, x: &DVector<f64>) -> Result<Option<Lu<usize, f64>>> {
+    let Some(k) = constraint_matrix_sparse(truss, x)? else {
+        return Ok(None);
+    };
+    let symbolic = truss
+        .pattern_cache
+        .1
+        .get_or_init(|| SymbolicLu::try_new(k.symbolic()).ok());
+    let Some(symbolic) = symbolic.clone() else {
+        return Ok(None);
+    };
+    Ok(Lu::try_new_with_symbolic(symbolic, k.as_ref()).ok())
+}
+
+impl Truss {
+    /// Solve [R(x); A_fixed] y = b (`transpose`: its transpose) with a sparse LU, for each
+    /// column of `b` in place. `Ok(false)` when the sparse path does not apply (the matrix is
+    /// not square, or it is singular at x); `b` is then unchanged.
+    pub fn solve_constraint_sparse(
+        &self,
+        x: &DVector<f64>,
+        b: &mut DMatrix<f64>,
+        transpose: bool,
+    ) -> Result<bool> {
+        let n = self.num_coords();
+        if b.nrows() != n {
+            return Err(ModelError::SizeMismatch {
+                what: "right-hand side".into(),
+                expected: n,
+                got: b.nrows(),
+            });
+        }
+        let Some(lu) = constraint_lu(self, x)? else {
+            return Ok(false);
+        };
+        let cols = b.ncols();
+        let mut work = b.clone();
+        let view = faer::MatMut::from_column_major_slice_mut(work.as_mut_slice(), n, cols);
+        if transpose {
+            lu.solve_transpose_in_place(view);
+        } else {
+            lu.solve_in_place(view);
+        }
+        if !work.iter().all(|v| v.is_finite()) {
+            return Ok(false);
+        }
+        b.copy_from(&work);
+        Ok(true)
+    }
+}
