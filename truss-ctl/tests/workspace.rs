@@ -393,8 +393,7 @@ fn the_command_reports_area_and_boundary() {
 fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
     // The sweep's DTCBF stop is "no backend solves the step": re-solve the step at each
     // direction's end pose, independently of the sweep, with every fallback; none may
-    // solve it, nor return a step truss-opt verifies as feasible. Without fallbacks the same directions
-    // include steps another backend does solve (the reason the fallbacks exist).
+    // solve it, nor return a step truss-opt verifies as feasible.
     let t = truss("testbed-2d");
     let with = SweepConfig {
         directions: 24,
@@ -445,10 +444,19 @@ fn a_sweep_stops_on_a_failed_step_only_when_every_fallback_fails_too() {
             rescuable_without += 1;
         }
     }
+    // Non-vacuous: at least one direction stopped on a failed step (so the assertion in the
+    // loop was exercised) and the fallbacks rescued steps the main backend failed. Stops that
+    // a fallback would have rescued in the sweep without fallbacks are reported, not required:
+    // since sqp-clarabel retries from the given start (issue 13) there are none on these 24
+    // directions (measured: 1 failed stop, 7 rescued steps, 0 rescuable stops).
+    eprintln!(
+        "{failed_with} failed stops with fallbacks, {rescued} rescued steps, \
+         {rescuable_without} rescuable stops without fallbacks"
+    );
     assert!(
-        rescuable_without > 0 && rescued > 0,
-        "fallbacks never needed: {rescuable_without} rescuable stops, {rescued} rescued steps \
-         ({failed_with} failed stops with fallbacks)"
+        failed_with > 0 && rescued > 0,
+        "fallbacks never exercised: {failed_with} failed stops with fallbacks, \
+         {rescued} rescued steps"
     );
 }
 
