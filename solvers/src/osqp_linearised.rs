@@ -209,6 +209,36 @@ impl OsqpLinearised {
     }
 }
 
+impl OsqpLinearised {
+    /// One more run from `z0` after `failed` (unless it solved or used the `budget`): its
+    /// answer when it solves, otherwise `failed`; the iterations of both are counted.
+    fn retry(
+        &mut self,
+        problem: &dyn NlpProblem,
+        z0: &DVector<f64>,
+        budget: usize,
+        failed: RawSolution,
+        proximal: bool,
+    ) -> Result<RawSolution> {
+        let used = failed.iterations;
+        if failed.status.is_solved() || used >= budget {
+            return Ok(failed);
+        }
+        let retry = self.iterate(problem, z0, budget - used, proximal)?;
+        Ok(if retry.status.is_solved() {
+            RawSolution {
+                iterations: used + retry.iterations,
+                ..retry
+            }
+        } else {
+            RawSolution {
+                iterations: used + retry.iterations,
+                ..failed
+            }
+        })
+    }
+}
+
 impl NlpSolver for OsqpLinearised {
     fn name(&self) -> &str {
         OSQP_LINEARISED
@@ -228,7 +258,7 @@ impl NlpSolver for OsqpLinearised {
         }
         self.resize(problem, s);
         if s.nonlinear_rows() == 0 {
-            return self.iterate(problem, start, self.settings.max_iter);
+            return self.iterate(problem, start, self.settings.max_iter, false);
         }
         if self.settings.max_iter == 0 {
             return Ok(raw(start, Status::IterationLimit, 0, None));
@@ -249,18 +279,13 @@ impl NlpSolver for OsqpLinearised {
             StartPolicy::Given => (start, &zero),
             StartPolicy::ZeroFirst => (&zero, start),
         };
-        let mut result = self.iterate(problem, a, budget)?;
-        let used = result.iterations;
-        if !result.status.is_solved() && a != b && used < budget {
-            let retry = self.iterate(problem, b, budget - used)?;
-            if retry.status.is_solved() {
-                result = RawSolution {
-                    iterations: used + retry.iterations,
-                    ..retry
-                };
-            } else {
-                result.iterations += retry.iterations;
-            }
+        let mut result = self.iterate(problem, a, budget, false)?;
+        if a != b {
+            result = self.retry(problem, b, budget, result, false)?;
+        }
+        if result.status != Status::Infeasible {
+            // The recovery run (module docs) from the zero start, with the proximal weight.
+            result = self.retry(problem, &zero, budget, result, true)?;
         }
         result.iterations += 1;
         Ok(result)

@@ -15,7 +15,7 @@ solvers::conformance_suite!(
     sqp_clarabel,
     || isotruss_tests::make(solvers::SQP_CLARABEL),
     solvers::conformance::Suite {
-        known_failures: &["liveness"],
+        known_failures: &[],
         ..Default::default()
     }
 );
@@ -26,7 +26,7 @@ solvers::conformance_suite!(
     osqp_linearised,
     || isotruss_tests::make(solvers::OSQP_LINEARISED),
     solvers::conformance::Suite {
-        known_failures: &["liveness", "classical_problems"],
+        known_failures: &[],
         ..Default::default()
     }
 );

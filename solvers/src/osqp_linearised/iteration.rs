@@ -31,6 +31,11 @@ const STALL_DECREASE: f64 = 0.01;
 const STALL_WINDOW: usize = 10;
 /// ... while every one of those violations exceeded this multiple of `feas_tol`.
 const STALL_FLOOR: f64 = 1e3;
+/// Consecutive shortened steps at feasible iterates after which a run stops (module docs,
+/// recovery).
+const CUT_STEP_LIMIT: usize = 10;
+/// The recovery run's initial ρ, in units of ρ₀: ρ = max|P_ii|.
+const RECOVERY_RHO_FACTOR: f64 = 1e3;
 
 /// What the relaxation (the QP without the nonlinear rows) said.
 pub(super) enum Relaxation {
@@ -257,12 +262,14 @@ impl OsqpLinearised {
     }
 
     /// The linearisation iteration (module docs) from z0, at most `budget` QPs; `iterations`
-    /// of the result counts them.
+    /// of the result counts them. `proximal`: the recovery run (module docs), whose weight ρ
+    /// starts at max|P_ii| instead of 0.
     pub(super) fn iterate(
         &mut self,
         problem: &dyn NlpProblem,
         z0: &DVector<f64>,
         budget: usize,
+        proximal: bool,
     ) -> Result<RawSolution> {
         let s = self.data.shape;
         let mut z = z0.clone();
@@ -274,7 +281,14 @@ impl OsqpLinearised {
         let p_diag = (0..s.n).fold(0.0_f64, |w, i| w.max(p[(i, i)].abs()));
         let rho_start = RHO_START * p_diag.max(1e-8);
         let rho_max = RHO_MAX_FACTOR * rho_start;
-        let (mut rho, mut mu) = (0.0_f64, 0.0_f64);
+        let mut rho = if proximal {
+            RECOVERY_RHO_FACTOR * rho_start
+        } else {
+            0.0
+        };
+        let mut mu = 0.0_f64;
+        // Consecutive accepted steps shorter than the full one, at feasible iterates.
+        let mut cut_steps = 0usize;
         // Fixed per run, so that the elastic steps cannot inflate it through μ.
         let elastic_penalty = ELASTIC_PENALTY * (p * &z + q).amax().max(1.0);
         // Worst violation after each accepted step, for the stall test.
@@ -353,6 +367,21 @@ impl OsqpLinearised {
             let violation = self.violation(problem, &z);
             if violation <= self.settings.feas_tol && (small_step || kkt <= self.settings.opt_tol) {
                 return Ok(raw(&z, solved, k, Some(self.multipliers())));
+            }
+            cut_steps = if t < 1.0 && violation <= self.settings.feas_tol {
+                cut_steps + 1
+            } else {
+                0
+            };
+            if cut_steps >= CUT_STEP_LIMIT {
+                // Feasible, and the line search keeps cutting the model's step: the merit is
+                // not smooth along it (module docs, recovery); stop rather than creep.
+                return Ok(raw(
+                    &z,
+                    Status::NumericalFailure,
+                    k,
+                    Some(self.multipliers()),
+                ));
             }
             history.push(violation);
             let window = history

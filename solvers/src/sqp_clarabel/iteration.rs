@@ -24,6 +24,19 @@ const ELASTIC_PENALTY: f64 = 1e5;
 /// Consecutive vanishing steps after which the iteration stops.
 const TINY_STEP_LIMIT: usize = 3;
 
+/// The proximal weight μ of the recovery run: the largest |P_ij|, at least 1e-8. It makes
+/// the recovery's first QP steps about as long as a Newton step on F with twice the
+/// curvature, short enough to follow the barrier's boundary where the unweighted steps
+/// jump across a discontinuity of the kinematic prediction (module docs).
+fn proximal_weight(problem: &dyn NlpProblem) -> f64 {
+    let p = problem.p();
+    if p.is_empty() {
+        1e-8
+    } else {
+        p.amax().max(1e-8)
+    }
+}
+
 /// What the iteration carries from one iteration to the next besides the iterate.
 #[derive(Debug, Clone)]
 struct Progress {
@@ -113,30 +126,63 @@ impl SqpClarabel {
             ControlFlow::Continue(v) => v,
             ControlFlow::Break(answer) => return answer,
         };
-        let first = self.iterate(problem, done);
-        let Some(z0) = second_start else {
-            return first;
-        };
-        if first.status.is_solved() || first.iterations >= self.settings.max_iter {
-            return first;
+        // The phase-0 start, kept for the proximal recovery run.
+        let phase0_start = self.ws.cur.z.clone();
+        let mut answer = self.iterate(problem, done);
+        if let Some(z0) = second_start {
+            if !answer.status.is_solved() && answer.iterations < self.settings.max_iter {
+                // The projected start broke the nonlinear rows (e.g. the barrier's prediction
+                // folds the truss there) and the run from it failed: once more from the given
+                // start, where the nonlinear rows' linearisation is informative (the first QP
+                // step satisfies the linear rows), with the remaining iterations and a fresh
+                // quasi-Newton model.
+                answer = self.restart(problem, &z0, answer, false);
+            }
         }
-        // The projected start broke the nonlinear rows (e.g. the barrier's prediction folds
-        // the truss there) and the run from it failed: once more from the given start, where
-        // the nonlinear rows' linearisation is informative (the first QP step satisfies the
-        // linear rows), with the remaining iterations and a fresh quasi-Newton model.
+        if answer.status.is_solved()
+            || answer.status == Status::Infeasible
+            || answer.iterations >= self.settings.max_iter
+            || self.ws.lay.m_g + self.ws.lay.m_h == 0
+        {
+            return answer;
+        }
+        // Proximal recovery (module docs): from the phase-0 start with H₀ + μI.
+        self.restart(problem, &phase0_start, answer, true)
+    }
+
+    /// One more SQP run from `z0` after `failed`, with the iterations left and a fresh
+    /// quasi-Newton model (plus the proximal term μI when `proximal`): its answer when it
+    /// solves, otherwise `failed` with the iterations of both runs.
+    fn restart(
+        &mut self,
+        problem: &dyn NlpProblem,
+        z0: &DVector<f64>,
+        failed: RawSolution,
+        proximal: bool,
+    ) -> RawSolution {
         let ws = &mut self.ws;
-        ws.cur.z.copy_from(&z0);
+        ws.cur.z.copy_from(z0);
         if !ws.cur.evaluate(problem) {
-            return first;
+            return failed;
+        }
+        let saved_h0 = proximal.then(|| ws.h0.clone());
+        if proximal {
+            let mu = proximal_weight(problem);
+            for i in 0..ws.lay.n {
+                ws.h0[(i, i)] += mu;
+            }
         }
         ws.h.copy_from(&ws.h0);
-        let retry = self.iterate(problem, first.iterations);
+        let retry = self.iterate(problem, failed.iterations);
+        if let Some(h0) = saved_h0 {
+            self.ws.h0 = h0;
+        }
         if retry.status.is_solved() {
             retry
         } else {
             RawSolution {
                 iterations: retry.iterations,
-                ..first
+                ..failed
             }
         }
     }
