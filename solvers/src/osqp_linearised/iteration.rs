@@ -279,7 +279,15 @@ impl OsqpLinearised {
         }
         let (p, q) = (problem.p(), problem.q());
         let p_diag = (0..s.n).fold(0.0_f64, |w, i| w.max(p[(i, i)].abs()));
-        let rho_start = RHO_START * p_diag.max(1e-8);
+        // Without curvature in P (a linear objective, e.g. HS39) the weight is scaled by the
+        // objective's gradient instead, so that the proximal QP that bounds an LP step is
+        // well scaled.
+        let scale = if p_diag > 0.0 {
+            p_diag.max(1e-8)
+        } else {
+            (p * &z + q).amax().max(1.0)
+        };
+        let rho_start = RHO_START * scale;
         let rho_max = RHO_MAX_FACTOR * rho_start;
         let mut rho = if proximal {
             RECOVERY_RHO_FACTOR * rho_start
@@ -318,6 +326,12 @@ impl OsqpLinearised {
                 QpOutcome::Unconverged => {
                     let x = DVector::from_column_slice(&self.data.x);
                     return Ok(raw(&x, Status::IterationLimit, k, None));
+                }
+                QpOutcome::Failure if rho < rho_max => {
+                    // Typically an unbounded model (a linear objective along the null space
+                    // of the linearised rows): the proximal term bounds it; retry stiffer.
+                    rho = (rho * RHO_FACTOR).max(RECOVERY_RHO_FACTOR * rho_start).min(rho_max);
+                    continue;
                 }
                 QpOutcome::Failure => return Ok(raw(&z, Status::NumericalFailure, k, None)),
             };
