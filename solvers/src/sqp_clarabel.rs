@@ -36,6 +36,14 @@
 //! multipliers are Clarabel's duals z of the QP, in the sign convention of
 //! [`truss_opt::Multipliers`].
 //!
+//! **Recovery run.** When the run (and the second start, if any) ends
+//! neither solved nor `Infeasible` with iterations left, one more run starts from the phase-0
+//! start with H₀ + μI, μ = max|P_ij|, a proximal term that keeps the early steps short; its
+//! answer is taken only if solved. It recovers steps where the unweighted first step jumps
+//! across a discontinuity of the barrier row (the kinematic prediction's realisation changes
+//! branch) and the run then stalls at the edge of that region, feasible but not stationary
+//! (docs/solvers/sqp-clarabel.md).
+//!
 //! **Infeasibility.** If the linearisation is inconsistent (Clarabel's certificate) or nearly
 //! so (multipliers above ρ_e = 1e5·max(1, ‖∇F‖∞)), the nonlinear rows are relaxed by ℓ1
 //! elastic slacks costing ρ_e each (a second, separately cached QP). Two things end

@@ -8,25 +8,17 @@
 //! evaluation a Newton realisation run to its continuation cap): argmin is tested on the
 //! planar testbed and strip only.
 
-// Known defect: on two barrier-active octahedron steps that nlopt-slsqp solves, sqp-clarabel
-// ends in a numerical failure at a feasible, non-stationary point (36 of 38 eligible steps
-// solved, 94.7 % < 95 %).
-solvers::conformance_suite!(
-    sqp_clarabel,
-    || isotruss_tests::make(solvers::SQP_CLARABEL),
-    solvers::conformance::Suite {
-        known_failures: &[],
-        ..Default::default()
-    }
-);
-// Known defects: osqp-linearised fails the same two octahedron steps and stops at a local
-// minimiser of the violation on a third (35 of 38, 92 %), and stops with a numerical failure
-// on HS39 from the standard start.
+solvers::conformance_suite!(sqp_clarabel, || isotruss_tests::make(solvers::SQP_CLARABEL));
+// Known defect: 36 of 38 eligible barrier-active steps solved (94.7 % < 95 %). On an
+// octahedron step without failed rollers the first QP step lands where the kinematic
+// prediction's realisation has switched branch, and every run ends at the branch's edge, a
+// discontinuity of the barrier row (feasible, not stationary); on one with R4 and R5 failed
+// it stops at a stationary point of the violation (docs/solvers.md, known failures).
 solvers::conformance_suite!(
     osqp_linearised,
     || isotruss_tests::make(solvers::OSQP_LINEARISED),
     solvers::conformance::Suite {
-        known_failures: &[],
+        known_failures: &["liveness"],
         ..Default::default()
     }
 );

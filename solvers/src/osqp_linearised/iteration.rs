@@ -330,7 +330,9 @@ impl OsqpLinearised {
                 QpOutcome::Failure if rho < rho_max => {
                     // Typically an unbounded model (a linear objective along the null space
                     // of the linearised rows): the proximal term bounds it; retry stiffer.
-                    rho = (rho * RHO_FACTOR).max(RECOVERY_RHO_FACTOR * rho_start).min(rho_max);
+                    rho = (rho * RHO_FACTOR)
+                        .max(RECOVERY_RHO_FACTOR * rho_start)
+                        .min(rho_max);
                     continue;
                 }
                 QpOutcome::Failure => return Ok(raw(&z, Status::NumericalFailure, k, None)),
