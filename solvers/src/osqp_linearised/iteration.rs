@@ -327,9 +327,11 @@ impl OsqpLinearised {
                     let x = DVector::from_column_slice(&self.data.x);
                     return Ok(raw(&x, Status::IterationLimit, k, None));
                 }
-                QpOutcome::Failure if rho < rho_max => {
+                QpOutcome::Failure if rho < rho_max && s.nonlinear_rows() > 0 => {
                     // Typically an unbounded model (a linear objective along the null space
                     // of the linearised rows): the proximal term bounds it; retry stiffer.
+                    // (Not for a convex problem: its one QP is the answer, and an unbounded
+                    // one stays a numerical failure.)
                     rho = (rho * RHO_FACTOR)
                         .max(RECOVERY_RHO_FACTOR * rho_start)
                         .min(rho_max);

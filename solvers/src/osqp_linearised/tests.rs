@@ -459,3 +459,45 @@ fn contradictory_inequalities_are_infeasible() {
         .expect("solve");
     assert_eq!(raw.status, Status::Infeasible);
 }
+
+#[test]
+fn an_unbounded_lp_is_not_solved() {
+    // min x s.t. x ≤ 1, no nonlinear rows: unbounded below; the proximal retry that bounds the
+    // QPs of a nonlinear iteration must not turn it into a "solution".
+    let lp = GenericNlp::new(1)
+        .quadratic(DMatrix::zeros(1, 1), DVector::from_vec(vec![1.0]))
+        .and_then(|g| {
+            g.inequalities(
+                DMatrix::from_row_slice(1, 1, &[1.0]),
+                DVector::from_vec(vec![1.0]),
+            )
+        })
+        .expect("lp");
+    let (raw, _) = backend()
+        .solve_generic(&lp, &DVector::zeros(1))
+        .expect("solve");
+    assert_eq!(raw.status, Status::NumericalFailure);
+}
+
+#[test]
+fn hs39_is_solved_from_its_standard_start() {
+    // min −x₁ s.t. x₂ − x₁³ − x₃² = 0, x₁² − x₂ − x₄² = 0 (P = 0: every unweighted QP is an
+    // LP, unbounded along the null space of the linearised equalities).
+    let hs = truss_opt::hs::hs_problem("HS39")
+        .expect("HS39 is in the collection")
+        .expect("HS39 builds");
+    let (raw, _) = backend()
+        .solve_generic(&hs.nlp, &hs.start)
+        .expect("solve");
+    assert!(raw.status.is_solved(), "{:?}", raw.status);
+    let z = &raw.z;
+    // The constraints measured here, independently of the backend (feas_tol 1e-7).
+    let c1 = z[1] - z[0].powi(3) - z[2] * z[2];
+    let c2 = z[0] * z[0] - z[1] - z[3] * z[3];
+    assert!(c1.abs() <= 1e-7 && c2.abs() <= 1e-7, "{c1:e} {c2:e}");
+    // The published optimum −1 at (1, 1, 0, 0); the objective is −x₁. Near the minimiser
+    // x₃, x₄ enter the constraints quadratically, so a 1e-7 residual allows ~3e-4 there.
+    assert!((z[0] - 1.0).abs() <= 1e-6, "{z}");
+    assert!((z[1] - 1.0).abs() <= 1e-6, "{z}");
+    assert!(z[2].abs() <= 1e-3 && z[3].abs() <= 1e-3, "{z}");
+}
