@@ -486,9 +486,7 @@ fn hs39_is_solved_from_its_standard_start() {
     let hs = truss_opt::hs::hs_problem("HS39")
         .expect("HS39 is in the collection")
         .expect("HS39 builds");
-    let (raw, _) = backend()
-        .solve_generic(&hs.nlp, &hs.start)
-        .expect("solve");
+    let (raw, _) = backend().solve_generic(&hs.nlp, &hs.start).expect("solve");
     assert!(raw.status.is_solved(), "{:?}", raw.status);
     let z = &raw.z;
     // The constraints measured here, independently of the backend (feas_tol 1e-7).
