@@ -148,18 +148,37 @@ impl RollerBlocks {
 
     /// (Bᵀ)⁺ M for an edge-space matrix `m` (N_L rows, checked by the caller): each roller's
     /// row is a combination of its block's rows of M.
+    ///
+    /// Column by column (contiguous in nalgebra's column-major storage), visiting only the
+    /// nonzero entries of each column of M: for R(x), 2D per row, so the cost is one pass over
+    /// M plus a few multiply-adds per nonzero. Each output entry sums the same products in
+    /// the same order (a block's edges ascending) as the row-by-row product, and the skipped
+    /// products are ±0, which leave a sum that starts at +0 unchanged, so the result is the
+    /// same bit for bit.
     pub(crate) fn apply_matrix(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
         let cols = m.ncols();
         let mut out = DMatrix::zeros(self.num_rollers, cols);
-        for b in &self.blocks {
-            for (j, &i) in b.rollers.iter().enumerate() {
-                for (k, &e) in b.edges.iter().enumerate() {
+        // Edge → (block, position in the block), usize::MAX for edges without a roller.
+        let mut at = vec![(usize::MAX, 0); m.nrows()];
+        for (t, b) in self.blocks.iter().enumerate() {
+            for (k, &e) in b.edges.iter().enumerate() {
+                if let Some(slot) = at.get_mut(e) {
+                    *slot = (t, k);
+                }
+            }
+        }
+        for c in 0..cols {
+            let column = m.column(c);
+            for (e, &v) in column.iter().enumerate() {
+                let (t, k) = at[e];
+                if v == 0.0 || t == usize::MAX {
+                    continue;
+                }
+                let b = &self.blocks[t];
+                for (j, &i) in b.rollers.iter().enumerate() {
                     let w = b.pinv[(j, k)];
-                    if w == 0.0 {
-                        continue;
-                    }
-                    for c in 0..cols {
-                        out[(i, c)] += w * m[(e, c)];
+                    if w != 0.0 {
+                        out[(i, c)] += w * v;
                     }
                 }
             }

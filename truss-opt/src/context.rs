@@ -101,6 +101,15 @@ impl<'a> StepContext<'a> {
         })
     }
 
+    /// Whether this step takes the large-truss (sparse) path: the truss's
+    /// [`truss_model::SpectrumMethod`] resolved by size is sparse (D·N ≥
+    /// [`truss_model::SPARSE_MIN_COORDS`] under `Auto`). Below it every assembly and
+    /// verification step is the dense one, bit for bit as before.
+    pub fn is_sparse(&self) -> bool {
+        self.truss.spectrum_method().resolve(self.truss.num_coords())
+            == truss_model::SpectrumMethod::Sparse
+    }
+
     /// The spectrum at x_k, computing nothing (error if no piece asked for it).
     pub fn spectrum(&self) -> Result<&RigiditySpectrum> {
         self.spectrum

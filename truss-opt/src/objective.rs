@@ -64,11 +64,49 @@ impl Objective for LengthRateObjective {
     ) -> Result<()> {
         let r = &ctx.rigidity;
         let n = vars.xdot.len();
+        if ctx.is_sparse() {
+            add_sparse_normal(ctx, vars.xdot.start, 2.0, self.k_f, p, q);
+            return Ok(());
+        }
         let rtr = r.tr_mul(r);
         let mut block = p.view_mut((vars.xdot.start, vars.xdot.start), (n, n));
         block += rtr * 2.0;
         let mut qx = q.rows_mut(vars.xdot.start, n);
         qx += r.tr_mul(&ctx.delta_lengths) * self.k_f;
         Ok(())
+    }
+}
+
+/// P += `scale`·RᵀR and q += `k_f`·RᵀΔL on the ẋ block starting at `offset`, edge by edge:
+/// row e of R has 2D nonzeros (±n_e in the columns of its two vertices), so RᵀR is the sum of
+/// one (2D)×(2D) outer product per edge, O(N_L·D²) instead of the dense O(N_L·(D·N)²)
+/// product. The large-truss path ([`StepContext::is_sparse`]); it equals the dense product up
+/// to the order of the rounding in each sum.
+fn add_sparse_normal(
+    ctx: &StepContext,
+    offset: usize,
+    scale: f64,
+    k_f: f64,
+    p: &mut DMatrix<f64>,
+    q: &mut DVector<f64>,
+) {
+    let (truss, r) = (ctx.truss, &ctx.rigidity);
+    let dim = truss.dim();
+    let mut cols = [0usize; 6];
+    let mut vals = [0.0; 6];
+    for (e, edge) in truss.edges().iter().enumerate() {
+        for k in 0..dim {
+            cols[k] = offset + dim * edge.a + k;
+            cols[dim + k] = offset + dim * edge.b + k;
+            vals[k] = r[(e, dim * edge.a + k)];
+            vals[dim + k] = r[(e, dim * edge.b + k)];
+        }
+        let w = 2 * dim;
+        for a in 0..w {
+            for b in 0..w {
+                p[(cols[a], cols[b])] += scale * vals[a] * vals[b];
+            }
+            q[cols[a]] += k_f * vals[a] * ctx.delta_lengths[e];
+        }
     }
 }

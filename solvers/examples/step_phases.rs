@@ -1,0 +1,81 @@
+//! Times the phases of one control step (assembly, backend call, verification) on a named
+//! truss at its nominal pose, the controller's problem with σ_min = ½ σ_crit(nominal):
+//! `cargo run --release -p truss-solvers --example step_phases -- strip-101 sqp-clarabel 21`.
+//! Medians in µs on stdout. For profiling (perf, callgrind) and docs/performance.md.
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+use solvers::truss_opt::{
+    Barrier, BrokenRollers, LengthRateObjective, LoopClosure, Motion, Prediction,
+    Problem, RigidBody, StepInput,
+};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let name = args.get(1).map_or("strip-101", String::as_str);
+    let backend = args.get(2).map_or("sqp-clarabel", String::as_str);
+    let repeats: usize = args.get(3).map_or(Ok(21), |s| s.parse())?;
+    let prediction = match args.get(4).map(String::as_str) {
+        Some("euler") => Prediction::Euler,
+        _ => Prediction::Kinematic,
+    };
+    let mut truss = solvers::truss_opt::truss_model::named(name)?;
+    if let Some(m) = args.get(5) {
+        truss.set_spectrum_method(m.parse()?);
+    }
+    let barrier = Barrier::relative(&truss, 0.5, 0.2)?.with_prediction(prediction);
+    let mut problem = Problem::new(&truss)
+        .with_objective(LengthRateObjective::default())
+        .with(Motion::all_axes())
+        .with(RigidBody)
+        .with(LoopClosure)
+        .with(BrokenRollers::new(vec![]))
+        .with(barrier);
+    let mut v = vec![0.02, 0.01, 0.0];
+    v.truncate(truss.dim());
+    let input = StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(v));
+    let mut solver = solvers::backend(backend)?;
+    let (mut assembly, mut call, mut verify, mut whole) = (vec![], vec![], vec![], vec![]);
+    let mut last = None;
+    for k in 0..repeats + 1 {
+        let t0 = Instant::now();
+        problem.set_state(&input)?;
+        let t1 = Instant::now();
+        let start = DVector::zeros(problem.num_vars());
+        let raw = solver.solve_raw(&problem, &start)?;
+        let t2 = Instant::now();
+        let violations = problem.verify(&raw.z)?;
+        let t3 = Instant::now();
+        if k > 0 {
+            assembly.push((t1 - t0).as_secs_f64() * 1e6);
+            call.push((t2 - t1).as_secs_f64() * 1e6);
+            verify.push((t3 - t2).as_secs_f64() * 1e6);
+            whole.push((t3 - t0).as_secs_f64() * 1e6);
+        }
+        last = Some((raw, violations));
+    }
+    let (raw, violations) = last.ok_or("no repeats")?;
+    let worst = violations.iter().map(|v| v.worst).fold(0.0, f64::max);
+    println!(
+        "{name} {backend} {prediction:?} n={} status={:?} it={} worst={worst:.1e} | assembly {:.0} call {:.0} verify {:.0} whole {:.0} µs",
+        problem.num_vars(),
+        raw.status,
+        raw.iterations,
+        median(assembly),
+        median(call),
+        median(verify),
+        median(whole)
+    );
+    Ok(())
+}
