@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use nalgebra::DVector;
 use solvers::truss_opt::{
-    Barrier, BrokenRollers, LengthRateObjective, LoopClosure, Motion, Prediction,
-    Problem, RigidBody, StepInput,
+    Barrier, BrokenRollers, LengthRateObjective, LoopClosure, Motion, Prediction, Problem,
+    RigidBody, StepInput,
 };
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -14,15 +14,23 @@ use solvers::truss_opt::{
 };
 use truss_model::{generators, SpectrumMethod, Truss};
 
-fn step(t: &Truss, x: &DVector<f64>, sigma_min: f64, failed: Vec<usize>) -> solvers::truss_opt::Solution {
+fn step(
+    t: &Truss,
+    x: &DVector<f64>,
+    sigma_min: f64,
+    failed: Vec<usize>,
+) -> solvers::truss_opt::Solution {
     let mut p = Problem::new(t)
         .with(Motion::all_axes())
         .with(RigidBody)
         .with(LoopClosure)
         .with(BrokenRollers::new(failed))
         .with(Barrier::new(sigma_min, 0.2).expect("barrier"));
-    p.set_state(&StepInput::new(x.clone(), DVector::from_vec(vec![0.02, 0.01])))
-        .expect("state");
+    p.set_state(&StepInput::new(
+        x.clone(),
+        DVector::from_vec(vec![0.02, 0.01]),
+    ))
+    .expect("state");
     let mut solver = SqpClarabel::new(SolverSettings::default());
     solver.solve(&p, None).expect("solve")
 }
@@ -46,11 +54,20 @@ fn strip_101_step_is_the_same_on_the_dense_and_sparse_paths() {
             assert!(b.status.is_solved(), "sparse pose {k}: {:?}", b.status);
             let scale = a.xdot.amax().max(1.0);
             let dx = (&a.xdot - &b.xdot).amax();
-            assert!(dx <= 1e-9 * scale, "pose {k} {failed:?}: ẋ differ by {dx:e}");
+            assert!(
+                dx <= 1e-9 * scale,
+                "pose {k} {failed:?}: ẋ differ by {dx:e}"
+            );
             let dd = (&a.roller_velocities - &b.roller_velocities).amax();
-            assert!(dd <= 1e-9 * a.roller_velocities.amax().max(1.0), "pose {k}: ḋ differ by {dd:e}");
+            assert!(
+                dd <= 1e-9 * a.roller_velocities.amax().max(1.0),
+                "pose {k}: ḋ differ by {dd:e}"
+            );
             let df = (a.objective - b.objective).abs();
-            assert!(df <= 1e-9 * (1.0 + a.objective.abs()), "pose {k}: objective differs by {df:e}");
+            assert!(
+                df <= 1e-9 * (1.0 + a.objective.abs()),
+                "pose {k}: objective differs by {df:e}"
+            );
         }
     }
 }
