@@ -275,16 +275,24 @@ fn barrier_binds(
     let (Ok(with), Ok(without)) = (case.problem(truss, &own), case.problem(truss, &free)) else {
         return Ok(false);
     };
-    let relaxed = KktOracle::new().solve(&without, None)?;
-    if !relaxed.status.is_solved() {
+    binds(&with, &without, &barrier, reference)
+}
+
+/// Given the same step assembled with (`with`) and without (`without`) `barrier`: whether
+/// the barrier-free optimum (KKT oracle) breaks the DTCBF by more than [`ACTIVE_SLACK`] and
+/// `reference` solves `with` with the barrier active (|slack| ≤ [`ACTIVE_SLACK`]).
+pub(crate) fn binds(
+    with: &Problem,
+    without: &Problem,
+    barrier: &Barrier,
+    reference: &mut dyn NlpSolver,
+) -> Result<bool, BenchError> {
+    let relaxed = KktOracle::new().solve(without, None)?;
+    if !relaxed.status.is_solved() || barrier_slack(with, barrier, &relaxed.xdot)? > -ACTIVE_SLACK {
         return Ok(false);
     }
-    // The barrier binds: the barrier-free optimum would break it.
-    if barrier_slack(&with, &barrier, &relaxed.xdot)? > -ACTIVE_SLACK {
-        return Ok(false);
-    }
-    let sol = reference.solve(&with, None)?;
-    Ok(sol.status.is_solved() && barrier_slack(&with, &barrier, &sol.xdot)?.abs() <= ACTIVE_SLACK)
+    let sol = reference.solve(with, None)?;
+    Ok(sol.status.is_solved() && barrier_slack(with, barrier, &sol.xdot)?.abs() <= ACTIVE_SLACK)
 }
 
 /// The fixed-margin recipe: σ_crit = 1.2·σ_min along seeded roller directions.

@@ -19,12 +19,12 @@ use nalgebra::DVector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use solvers::truss_opt::{defaults, KktOracle, NlpSolver};
+use solvers::truss_opt::{defaults, NlpSolver};
 use truss_model::Truss;
 
 use super::problem::{HsSpec, ProblemFile, ProblemSpec, StepSpec, SuiteProblem};
 use super::{Progress, SuiteError, SUITE_VERSION};
-use crate::bench::cases::{barrier_of, barrier_slack, ACTIVE_SLACK};
+use crate::bench::cases::{barrier_of, binds};
 use crate::control::controller::{build_problem, Controller, ControllerConfig};
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig};
@@ -436,7 +436,7 @@ pub fn ray_poses(
 
 /// Whether the barrier is active at pose `x` with commanded velocity `velocity` for
 /// `failures` (module documentation): the barrier-free optimum breaks the DTCBF and the
-/// reference backend's solution has slack within [`ACTIVE_SLACK`].
+/// reference backend's solution has slack within [`ACTIVE_SLACK`](crate::bench::cases::ACTIVE_SLACK).
 fn barrier_active(
     truss: &Truss,
     failures: &[usize],
@@ -462,13 +462,7 @@ fn barrier_active(
     if with.set_state(&input).is_err() || without.set_state(&input).is_err() {
         return Ok(false);
     }
-    let relaxed = KktOracle::new().solve(&without, None)?;
-    if !relaxed.status.is_solved() || barrier_slack(&with, &barrier, &relaxed.xdot)? > -ACTIVE_SLACK
-    {
-        return Ok(false);
-    }
-    let sol = reference.solve(&with, None)?;
-    Ok(sol.status.is_solved() && barrier_slack(&with, &barrier, &sol.xdot)?.abs() <= ACTIVE_SLACK)
+    Ok(binds(&with, &without, &barrier, reference)?)
 }
 
 /// For each margin of `margins`, a pose with σ_crit = margin·σ_min (from above, within
