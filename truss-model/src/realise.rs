@@ -4,6 +4,16 @@
 //! Solves F(x) = [L(x) − L*; A_fixed (x − x_start)] = 0 with the Jacobian [R(x); A_fixed],
 //! moving the length target from L(x_start) to L* in as few continuation steps as converge
 //! (halving on failure). A half-converged pose is never returned.
+//!
+//! **Branch guard.** Lengths alone do not fix a pose: the same L* has several realisations
+//! (branches), separated by singular configurations where det [R; A_fixed] = 0. A full Newton
+//! step from far away can converge to another branch, and then everything evaluated at the
+//! realised pose (the barrier's prediction above all) jumps. So on the dense square path
+//! (minimally rigid trusses below the sparse threshold) a Newton run is rejected, and the
+//! continuation step halved, when the sign of det [R; A_fixed] at any iterate or at the
+//! converged point differs from its sign at the run's start: every accepted pose lies on the
+//! start's branch. The sparse LU path and the least-squares path (over-braced trusses) carry no
+//! such guard.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -110,6 +120,8 @@ impl Truss {
         let n = self.num_coords();
         let m = self.num_edges();
         let mut x = x0.clone();
+        // Sign of det [R; A_fixed] at x0 on the dense square path (the branch guard).
+        let mut branch: Option<f64> = None;
         for _ in 0..=opts.max_iter {
             let l = self.edge_lengths(&x).ok()?;
             let mut f = DVector::zeros(m + self.fixed().len());
@@ -119,6 +131,13 @@ impl Truss {
                 f[m + k] = x[i] - anchor[i];
             }
             if f.amax() < opts.tol {
+                if let Some(s0) = branch {
+                    // The converged point must be on the start's branch too.
+                    let r = self.rigidity_matrix(&x).ok()?;
+                    if self.constraint_matrix(&r).lu().determinant().signum() != s0 {
+                        return None;
+                    }
+                }
                 return Some(x);
             }
             if self.spectrum_method().resolve(n) == crate::SpectrumMethod::Sparse {
@@ -132,7 +151,12 @@ impl Truss {
             let r = self.rigidity_matrix(&x).ok()?;
             let k = self.constraint_matrix(&r);
             let dx = if k.nrows() == n {
-                k.lu().solve(&f)?
+                let lu = k.lu();
+                let sign = lu.determinant().signum();
+                if *branch.get_or_insert(sign) != sign {
+                    return None;
+                }
+                lu.solve(&f)?
             } else {
                 k.svd(true, true).solve(&f, 1e-12).ok()?
             };
@@ -242,6 +266,47 @@ mod tests {
             t.pose_at_rollers(&DVector::zeros(2)),
             Err(ModelError::SizeMismatch { .. })
         ));
+    }
+
+    /// Sign of det [R; A_fixed] at x (the dense square path's branch).
+    fn branch(t: &Truss, x: &DVector<f64>) -> f64 {
+        let r = t.rigidity_matrix(x).unwrap();
+        t.constraint_matrix(&r).lu().determinant().signum()
+    }
+
+    #[test]
+    fn every_realisation_stays_on_the_branch_of_its_start() {
+        // Large length steps from poses away from nominal: a full Newton step from such a
+        // start can converge to a pose on the far side of a singular configuration. Whatever
+        // the continuation does, an accepted pose must keep the start's sign of det K.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for t in [crate::testbed_2d(), crate::octahedron_3d()] {
+            let nr = t.num_rollers();
+            let (mut realised, mut tried) = (0, 0);
+            for _ in 0..300 {
+                let d0 = DVector::from_fn(nr, |_, _| rng.gen_range(-0.25..0.25));
+                let Ok(x0) = t.pose_at_rollers(&d0) else {
+                    continue;
+                };
+                let step = DVector::from_fn(nr, |_, _| rng.gen_range(-0.2..0.2));
+                let lengths = t.nominal_lengths() + t.roller_matrix() * (&d0 + step);
+                tried += 1;
+                if let Ok(x) = t.realise(&lengths, &x0) {
+                    realised += 1;
+                    let l = t.edge_lengths(&x).unwrap();
+                    assert!((l - &lengths).amax() < 1e-10);
+                    assert_eq!(
+                        branch(&t, &x),
+                        branch(&t, &x0),
+                        "{}: jumped branch",
+                        t.name()
+                    );
+                }
+            }
+            // The check ran on most draws.
+            assert!(realised * 2 > tried, "{}: {realised} of {tried}", t.name());
+        }
     }
 
     #[test]
