@@ -39,8 +39,13 @@
 //! stationarity ≤ opt_tol · s, AlmostSolved if the stationarity is only within √opt_tol · s,
 //! IterationLimit otherwise. Infeasible: inconsistent equalities, a violated row that is
 //! constant on the affine set, or ρ at its cap for three outer iterations with V still above
-//! feas_tol (a conclusion, not a proof, on nonconvex problems). NumericalFailure: a callback
-//! returned NaN/∞ (z is then the last finite iterate). Iterations = outer AL iterations.
+//! feas_tol. On a problem with nonlinear rows (and a quadratic objective) the last is a local
+//! conclusion, so it is checked: the same method runs on the convex relaxation (the linear
+//! rows only, [`truss_opt::WithoutNonlinearRows`]). If that is infeasible too, so is the
+//! problem, and Infeasible stands; if it solves, the whole problem is run once more from the
+//! relaxation's answer, whose result is kept if solved, and otherwise the answer is a
+//! NumericalFailure (a local failure, never a claim of infeasibility). NumericalFailure also:
+//! a callback returned NaN/∞ (z is then the last finite iterate). Iterations = outer AL iterations.
 //!
 //! **Multipliers** (solution.rs convention): y_in and y_g are the AL (or polished) λ mapped back
 //! through the row normalisation; y_eq = −(A_eqᵀ)⁺ (∇f + A_inᵀy_in − ∇gᵀy_g + ∇hᵀν) from the
@@ -54,6 +59,7 @@ mod reduced;
 use nalgebra::{DMatrix, DVector};
 use truss_opt::{
     Multipliers, NlpProblem, NlpSolver, OptError, RawSolution, Result, SolverSettings, Status,
+    WithoutNonlinearRows,
 };
 
 use crate::catalogue::ARGMIN;
@@ -375,6 +381,51 @@ impl NlpSolver for ArgminAugmentedLagrangian {
             infinite_b_ineq: false,
         };
         common::input::check(ARGMIN, problem, start, accepts)?;
+        let first = self.solve_once(problem, start)?;
+        let nonlinear_rows = problem.num_nonlinear() + problem.num_nonlinear_eq() > 0;
+        if first.status != Status::Infeasible
+            || !nonlinear_rows
+            || problem.has_nonlinear_objective()
+        {
+            return Ok(first);
+        }
+        // A conclusion of infeasibility on a problem with nonlinear rows is local (module
+        // docs, status): check it on the convex relaxation, and from the relaxation's answer
+        // try the whole problem once more.
+        let relaxed = self.solve_once(&WithoutNonlinearRows(problem), start)?;
+        let mut iterations = first.iterations + relaxed.iterations;
+        if relaxed.status == Status::Infeasible {
+            return Ok(RawSolution {
+                iterations,
+                ..first
+            });
+        }
+        if relaxed.status.is_solved() {
+            let retry = self.solve_once(problem, &relaxed.z)?;
+            iterations += retry.iterations;
+            if retry.status.is_solved() {
+                return Ok(RawSolution {
+                    iterations,
+                    ..retry
+                });
+            }
+        }
+        Ok(RawSolution {
+            iterations,
+            status: Status::NumericalFailure,
+            multipliers: None,
+            ..first
+        })
+    }
+}
+
+impl ArgminAugmentedLagrangian {
+    /// One run: the elimination, then the augmented Lagrangian (module docs).
+    fn solve_once(
+        &mut self,
+        problem: &dyn NlpProblem,
+        start: &DVector<f64>,
+    ) -> Result<RawSolution> {
         self.last_counts = SolveCounts::default();
         let (a_eq, b_eq) = (problem.a_eq(), problem.b_eq());
         let cached = self.nullspace.take().filter(|ns| ns.matches(a_eq, b_eq));

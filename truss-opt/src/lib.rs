@@ -19,7 +19,7 @@ mod violation;
 pub use context::{StepContext, StepInput};
 pub use error::{OptError, Result};
 pub use kkt::{stationarity, stationarity_with, Stationarity};
-pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn};
+pub use nlp::{GenericNlp, NlpProblem, ScalarFn, VectorFn, WithoutNonlinearRows};
 pub use objective::{LengthRateObjective, Objective};
 pub use oracle::KktOracle;
 pub use piece::{ConstraintSet, LinearRowsMut, RowCounts, VarLayout};

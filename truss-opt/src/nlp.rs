@@ -338,3 +338,51 @@ mod tests {
         assert_eq!(nlp.violation(&z, Rows::Equalities).expect("eq").max, 0.0);
     }
 }
+
+/// `problem` without its nonlinear rows (g and h): the same objective, linear rows and
+/// dimensions. With a quadratic objective this is the problem's convex relaxation: if it is
+/// infeasible, so is the problem; a backend whose own infeasibility test is local can check a
+/// conclusion there (the argmin backend does).
+#[derive(Clone, Copy)]
+pub struct WithoutNonlinearRows<'a>(pub &'a dyn NlpProblem);
+
+impl NlpProblem for WithoutNonlinearRows<'_> {
+    fn num_vars(&self) -> usize {
+        self.0.num_vars()
+    }
+    fn p(&self) -> &DMatrix<f64> {
+        self.0.p()
+    }
+    fn q(&self) -> &DVector<f64> {
+        self.0.q()
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        self.0.a_eq()
+    }
+    fn b_eq(&self) -> &DVector<f64> {
+        self.0.b_eq()
+    }
+    fn a_ineq(&self) -> &DMatrix<f64> {
+        self.0.a_ineq()
+    }
+    fn b_ineq(&self) -> &DVector<f64> {
+        self.0.b_ineq()
+    }
+    fn num_nonlinear(&self) -> usize {
+        0
+    }
+    fn nonlinear(
+        &self,
+        _z: &DVector<f64>,
+        _g: &mut DVector<f64>,
+        _jac: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        Ok(())
+    }
+    fn has_nonlinear_objective(&self) -> bool {
+        self.0.has_nonlinear_objective()
+    }
+    fn nonlinear_objective(&self, z: &DVector<f64>, grad: &mut DVector<f64>) -> Result<f64> {
+        self.0.nonlinear_objective(z, grad)
+    }
+}

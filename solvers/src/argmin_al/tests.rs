@@ -213,6 +213,85 @@ fn contradictory_inequalities_are_concluded_infeasible() {
     assert!(v > 0.5);
 }
 
+#[test]
+fn contradictory_linear_rows_stay_infeasible_beside_a_nonlinear_row() {
+    // x ≤ −1 and x ≥ 1 with a nonlinear row 4 − x² ≥ 0: the stall's conclusion is checked on
+    // the relaxation without the nonlinear row, which is infeasible too.
+    let nlp = GenericNlp::new(1)
+        .quadratic(DMatrix::identity(1, 1), DVector::zeros(1))
+        .and_then(|p| {
+            p.inequalities(
+                DMatrix::from_row_slice(2, 1, &[1.0, -1.0]),
+                vec(&[-1.0, -1.0]),
+            )
+        })
+        .expect("nlp")
+        .nonlinear_inequalities(
+            1,
+            Box::new(|x, g, j| {
+                g[0] = 4.0 - x[0] * x[0];
+                j[(0, 0)] = -2.0 * x[0];
+            }),
+        );
+    let (raw, v) = solver()
+        .solve_generic(&nlp, &DVector::zeros(1))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Infeasible);
+    assert!(v > 0.5);
+}
+
+#[test]
+fn a_stall_on_a_feasible_barrier_step_is_not_called_infeasible() {
+    // A barrier-active octahedron step (R2 and R8 failed) from the conformance suite, which
+    // nlopt-slsqp solves. The first run stalls with the penalty at its cap and concludes
+    // Infeasible; that conclusion is local, and the rerun from the relaxation's answer solves.
+    let truss = octahedron_3d();
+    let x = vec(&[
+        -1.656781945436372e-16,
+        2.4318093300779156e-16,
+        0.09999999999999973,
+        0.49949639391581213,
+        -3.189650536924175e-16,
+        0.09999999999999995,
+        -0.09196894564649462,
+        1.0599426017486784,
+        0.0999999999999998,
+        0.5365461850915689,
+        -0.460520075269039,
+        1.1998662464151795,
+        -0.3117997696666852,
+        0.1537401812696195,
+        0.7923064827263924,
+        0.5949570941626945,
+        -0.1496939074526418,
+        0.41345897963455686,
+    ]);
+    let mut problem = Problem::new(&truss)
+        .with(truss_opt::Motion::all_axes())
+        .with(truss_opt::RigidBody)
+        .with(truss_opt::LoopClosure)
+        .with(truss_opt::BrokenRollers::new(vec![1, 7]))
+        .with(truss_opt::Barrier::default().with_prediction(truss_opt::Prediction::Kinematic));
+    problem
+        .set_state(&StepInput::new(
+            x,
+            vec(&[
+                -0.02931916131266044,
+                -0.0386809929263663,
+                -0.012006979893070344,
+            ]),
+        ))
+        .expect("assemble");
+    let start = DVector::zeros(problem.num_vars());
+    let mut s = solver();
+    let first = s.solve_once(&problem, &start).expect("first run");
+    assert_eq!(first.status, Status::Infeasible, "the mechanism under test");
+    // The verified answer: every constraint within tolerance and a KKT point.
+    let sol = solver().solve(&problem, None).expect("solve");
+    assert!(sol.status.is_solved(), "{:?}", sol.status);
+    assert!(sol.max_violation <= SolverSettings::default().feas_tol);
+}
+
 fn hs21_problem() -> GenericNlp {
     GenericNlp::new(2)
         .quadratic(
