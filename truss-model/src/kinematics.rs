@@ -169,9 +169,37 @@ impl Truss {
     /// rollers. For minimally rigid trusses the system is square and solved by LU; over-braced
     /// trusses are solved in the least-squares sense (flagged in [`Jacobian::least_squares`]).
     /// A singular system (lost rigidity) is [`ModelError::SingularPose`].
+    ///
+    /// On the sparse paths ([`Truss::uses_sparse`]) J is computed without a dense
+    /// factorisation, by the sparse normal equations of [R; A_fixed] with one refinement step
+    /// ([`Truss::solve_constraint_least_squares_sparse`]; the least-squares solution, which is
+    /// the exact solve when the system is square). Where that does not apply, or its refinement
+    /// guard finds the system too ill-conditioned for the normal equations (near the dense rank
+    /// test's threshold their error is of order one, far above the guard), the dense
+    /// computation, with its rank test, decides.
     pub fn jacobian(&self, x: &DVector<f64>) -> Result<Jacobian> {
+        if self.uses_sparse() {
+            if let Some(j) = self.jacobian_sparse(x)? {
+                return Ok(j);
+            }
+        }
         let r = self.rigidity_matrix(x)?;
         self.jacobian_with(&r, &self.roller_matrix)
+    }
+
+    /// J by the sparse normal equations (see [`Truss::jacobian`]); `None` to use the dense path.
+    fn jacobian_sparse(&self, x: &DVector<f64>) -> Result<Option<Jacobian>> {
+        let rows = self.edges.len() + self.fixed.len();
+        let mut rhs = DMatrix::zeros(rows, self.roller_matrix.ncols());
+        rhs.rows_mut(0, self.edges.len())
+            .copy_from(&self.roller_matrix);
+        Ok(self
+            .solve_constraint_least_squares_sparse(x, &rhs, false)?
+            .map(|matrix| Jacobian {
+                matrix,
+                rank: self.num_coords(),
+                least_squares: rows > self.num_coords(),
+            }))
     }
 
     /// J with a replaced roller-to-length map (used by the offset model: rhs = ∂L/∂ℓ · Bᵀ).

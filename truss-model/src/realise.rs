@@ -14,6 +14,14 @@
 //! converged point differs from its sign at the run's start: every accepted pose lies on the
 //! start's branch. The sparse LU path and the least-squares path (over-braced trusses) carry no
 //! such guard.
+//!
+//! **Linear solves.** Each Newton step solves [R; A_fixed] Δx = F. Where the truss takes the
+//! dense paths ([`Truss::uses_sparse`] false) that is an LU when the matrix is square and the
+//! SVD least-squares solution when it is taller (over-braced). On the sparse paths it is the
+//! sparse LU ([`Truss::solve_constraint_sparse`]) or the sparse normal equations with one
+//! refinement step ([`Truss::solve_constraint_least_squares_sparse`]), the same step to
+//! rounding; where either does not apply (singular or too ill-conditioned at the iterate) the
+//! dense solve is used for that step.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -140,11 +148,21 @@ impl Truss {
                 }
                 return Some(x);
             }
-            if self.spectrum_method().resolve(n) == crate::SpectrumMethod::Sparse {
-                // Large trusses: the sparse LU of [R; A_fixed] (symbolic analysis cached).
+            if self.uses_sparse() {
+                // Large trusses: the sparse LU of [R; A_fixed] when it is square, the
+                // least-squares step through the sparse Cholesky of its normal matrix when it
+                // is taller (over-braced); symbolic analyses cached in the truss.
                 let mut dx = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
-                if f.len() == n && self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
-                    x -= dx.column(0);
+                if f.len() == n {
+                    if self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
+                        x -= dx.column(0);
+                        continue;
+                    }
+                } else if let Some(step) = self
+                    .solve_constraint_least_squares_sparse(&x, &dx, false)
+                    .ok()?
+                {
+                    x -= step.column(0);
                     continue;
                 }
             }

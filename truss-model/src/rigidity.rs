@@ -107,11 +107,11 @@ impl RigiditySpectrum {
         x: &DVector<f64>,
         options: &SpectrumOptions,
     ) -> Result<Option<Self>> {
-        let method = options
-            .method
-            .unwrap_or(truss.spectrum_method())
-            .resolve(truss.num_coords());
-        if method != SpectrumMethod::Sparse {
+        let sparse = match options.method {
+            Some(method) => method.resolve(truss.num_coords()) == SpectrumMethod::Sparse,
+            None => truss.uses_sparse(),
+        };
+        if !sparse {
             return Ok(None);
         }
         truss.check_pose(x)?;

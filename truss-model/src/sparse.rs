@@ -231,12 +231,23 @@ impl NormalPattern {
         })
     }
 
-    /// Numeric Cholesky of RᵀR + shift·I for the unit edge vectors `units` (D per edge).
-    fn factor(&self, dim: usize, units: &[f64], shift: f64) -> Option<Llt<usize, f64>> {
+    /// Numeric Cholesky of RᵀR + shift·I + Σ_{c ∈ fixed} e_c e_cᵀ for the unit edge vectors
+    /// `units` (D per edge): `fixed` empty for the spectrum's matrix, the fixed coordinates for
+    /// the normal matrix KᵀK of K = [R; A_fixed] (whose rows of A_fixed are unit rows).
+    fn factor(
+        &self,
+        dim: usize,
+        units: &[f64],
+        shift: f64,
+        fixed: &[usize],
+    ) -> Option<Llt<usize, f64>> {
         let w = 2 * dim;
         let mut values = vec![0.0; self.row_idx.len()];
         for &d in &self.diag {
             values[d] = shift;
+        }
+        for &c in fixed {
+            values[self.diag[c]] += 1.0;
         }
         let mut local = [0.0; 6];
         for (e, slots) in self.edge_slots.chunks_exact(w * w).enumerate() {
@@ -271,6 +282,16 @@ impl NormalPattern {
 }
 
 impl Truss {
+    /// True when this truss takes the large-truss (sparse) paths: its
+    /// [`Truss::spectrum_method`] resolved by size ([`SpectrumMethod::resolve`] with
+    /// [`Truss::num_coords`]) is [`SpectrumMethod::Sparse`], i.e. `Sparse` was set explicitly, or
+    /// `Auto` with at least [`SPARSE_MIN_COORDS`] coordinates. The spectrum, the realisation's
+    /// Newton step, the forward kinematics and the barrier's kinematic gradient all follow this one
+    /// decision; below the threshold under `Auto` (the presets) every one of them is dense.
+    pub fn uses_sparse(&self) -> bool {
+        self.spectrum_method().resolve(self.num_coords()) == SpectrumMethod::Sparse
+    }
+
     /// The cached sparsity pattern of RᵀR (None when its symbolic analysis failed).
     pub(crate) fn normal_pattern(&self) -> Option<&NormalPattern> {
         self.pattern_cache
@@ -426,7 +447,7 @@ pub(crate) fn sparse_triplets(
         return Ok(None);
     };
     let shift = 1e-8 * (2.0 * m as f64 / n as f64);
-    let Some(llt) = pattern.factor(dim, &units, shift) else {
+    let Some(llt) = pattern.factor(dim, &units, shift, &[]) else {
         return Ok(None);
     };
     let complement = n - modes;
@@ -609,5 +630,181 @@ impl Truss {
         }
         b.copy_from(&work);
         Ok(true)
+    }
+}
+
+/// Largest relative size of the iterative-refinement correction accepted by the sparse
+/// least-squares solves ([`Truss::solve_constraint_least_squares_sparse`]): the correction
+/// estimates the error of the first normal-equations solve, which grows as ε·cond(K)², so a
+/// larger one means K is too ill-conditioned (or rank-deficient) for the normal equations and
+/// the caller's dense path is used instead. After one refinement step the remaining error is
+/// of the order of this bound squared (≈ 10⁻¹²) relative.
+pub const LSTSQ_REFINEMENT_TOL: f64 = 1e-6;
+
+/// The sparse Cholesky factorisation of KᵀK = RᵀR + A_fixedᵀA_fixed at one pose, for
+/// least-squares solves with K = [R(x); A_fixed] on over-braced trusses. Its symbolic analysis
+/// is the spectrum's (the same pattern, cached in the truss).
+pub(crate) struct NormalSolver<'a> {
+    truss: &'a Truss,
+    units: Vec<f64>,
+    llt: Llt<usize, f64>,
+}
+
+impl<'a> NormalSolver<'a> {
+    /// Factor KᵀK at x. `Ok(None)`: K has fewer rows than columns, the pattern is unavailable,
+    /// or KᵀK is not numerically positive definite (K rank-deficient at x).
+    pub(crate) fn new(truss: &'a Truss, x: &DVector<f64>) -> Result<Option<Self>> {
+        let units = unit_edge_vectors(truss, x)?;
+        if truss.num_edges() + truss.fixed().len() < truss.num_coords() {
+            return Ok(None);
+        }
+        let Some(pattern) = truss.normal_pattern() else {
+            return Ok(None);
+        };
+        let fixed: Vec<usize> = truss
+            .fixed()
+            .iter()
+            .map(|f| truss.coord(f.vertex, f.axis))
+            .collect();
+        Ok(pattern
+            .factor(truss.dim(), &units, 0.0, &fixed)
+            .map(|llt| Self { truss, units, llt }))
+    }
+
+    fn rows(&self) -> usize {
+        self.truss.num_edges() + self.truss.fixed().len()
+    }
+
+    /// out = K y (N_L + F entries).
+    fn apply_k(&self, y: &[f64], out: &mut [f64]) {
+        let m = self.truss.num_edges();
+        apply_r(self.truss, &self.units, y, &mut out[..m]);
+        for (r, f) in self.truss.fixed().iter().enumerate() {
+            out[m + r] = y[self.truss.coord(f.vertex, f.axis)];
+        }
+    }
+
+    /// out = Kᵀ u (D·N entries).
+    fn apply_kt(&self, u: &[f64], out: &mut [f64]) {
+        let m = self.truss.num_edges();
+        apply_rt(self.truss, &self.units, &u[..m], out);
+        for (r, f) in self.truss.fixed().iter().enumerate() {
+            out[self.truss.coord(f.vertex, f.axis)] += u[m + r];
+        }
+    }
+
+    /// z ← (KᵀK)⁻¹ z for every column.
+    fn solve_normal(&self, z: &mut DMatrix<f64>) {
+        let (n, k) = z.shape();
+        self.llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(
+            z.as_mut_slice(),
+            n,
+            k,
+        ));
+    }
+
+    /// True when the refinement correction `delta` is small against the refined `value`, per
+    /// column ([`LSTSQ_REFINEMENT_TOL`]), and everything is finite.
+    fn accepted(delta: &DMatrix<f64>, value: &DMatrix<f64>) -> bool {
+        value.iter().all(|v| v.is_finite())
+            && delta.iter().all(|v| v.is_finite())
+            && (0..value.ncols()).all(|j| {
+                delta.column(j).norm() <= LSTSQ_REFINEMENT_TOL * value.column(j).norm()
+            })
+    }
+
+    /// argmin_y ‖K y − b‖ per column of b ((N_L + F) × k) by the semi-normal equations with one
+    /// step of iterative refinement; `None` when the refinement guard rejects it.
+    pub(crate) fn least_squares(&self, b: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+        let (n, rows, k) = (self.truss.num_coords(), self.rows(), b.ncols());
+        let mut y = DMatrix::zeros(n, k);
+        for j in 0..k {
+            self.apply_kt(b.column(j).as_slice(), y.column_mut(j).as_mut_slice());
+        }
+        self.solve_normal(&mut y);
+        // Refinement: the residual r = b − K y, then y += (KᵀK)⁻¹ Kᵀ r.
+        let mut delta = DMatrix::zeros(n, k);
+        let mut r = vec![0.0; rows];
+        for j in 0..k {
+            self.apply_k(y.column(j).as_slice(), &mut r);
+            for (ri, bi) in r.iter_mut().zip(b.column(j).iter()) {
+                *ri = bi - *ri;
+            }
+            self.apply_kt(&r, delta.column_mut(j).as_mut_slice());
+        }
+        self.solve_normal(&mut delta);
+        y += &delta;
+        Self::accepted(&delta, &y).then_some(y)
+    }
+
+    /// The minimum-norm solution y ((N_L + F) × k) of Kᵀ y = b per column of b (D·N × k):
+    /// y = K (KᵀK)⁻¹ b, with one step of iterative refinement on (KᵀK)⁻¹ b; `None` when the
+    /// refinement guard rejects it.
+    pub(crate) fn min_norm_transpose(&self, b: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+        let (n, rows, k) = (self.truss.num_coords(), self.rows(), b.ncols());
+        let mut z = b.clone();
+        self.solve_normal(&mut z);
+        // Refinement: the residual b − KᵀK z, then z += (KᵀK)⁻¹ (that residual).
+        let mut delta = DMatrix::zeros(n, k);
+        let mut kz = vec![0.0; rows];
+        for j in 0..k {
+            self.apply_k(z.column(j).as_slice(), &mut kz);
+            let mut col = delta.column_mut(j);
+            self.apply_kt(&kz, col.as_mut_slice());
+            for (d, bi) in col.iter_mut().zip(b.column(j).iter()) {
+                *d = bi - *d;
+            }
+        }
+        self.solve_normal(&mut delta);
+        z += &delta;
+        if !Self::accepted(&delta, &z) {
+            return None;
+        }
+        let mut y = DMatrix::zeros(rows, k);
+        for j in 0..k {
+            self.apply_k(z.column(j).as_slice(), y.column_mut(j).as_mut_slice());
+        }
+        Some(y)
+    }
+}
+
+impl Truss {
+    /// Least-squares solves with K = [R(x); A_fixed] ((N_L + F) × D·N) on trusses with at least
+    /// as many constraint rows as coordinates (over-braced ones such as the lattices), through a
+    /// sparse Cholesky factorisation of KᵀK whose symbolic analysis is cached in the truss, and
+    /// one step of iterative refinement:
+    ///
+    /// - `transpose = false`: `b` has N_L + F rows; returns argmin_y ‖K y − b‖ per column
+    ///   (D·N rows), the dense path's K⁺ b;
+    /// - `transpose = true`: `b` has D·N rows; returns the minimum-norm solution of Kᵀ y = b per
+    ///   column (N_L + F rows), i.e. (K⁺)ᵀ b.
+    ///
+    /// `Ok(None)` when the sparse path does not apply: K has fewer rows than columns, the
+    /// symbolic analysis is unavailable, KᵀK is not numerically positive definite (K has lost
+    /// rank at x), or the refinement correction exceeds [`LSTSQ_REFINEMENT_TOL`] relative (K
+    /// too ill-conditioned for the normal equations); the caller then takes its dense path.
+    pub fn solve_constraint_least_squares_sparse(
+        &self,
+        x: &DVector<f64>,
+        b: &DMatrix<f64>,
+        transpose: bool,
+    ) -> Result<Option<DMatrix<f64>>> {
+        let (n, rows) = (self.num_coords(), self.num_edges() + self.fixed().len());
+        let expected = if transpose { n } else { rows };
+        if b.nrows() != expected {
+            return Err(ModelError::SizeMismatch {
+                what: "right-hand side".into(),
+                expected,
+                got: b.nrows(),
+            });
+        }
+        let Some(solver) = NormalSolver::new(self, x)? else {
+            return Ok(None);
+        };
+        Ok(if transpose {
+            solver.min_norm_transpose(b)
+        } else {
+            solver.least_squares(b)
+        })
     }
 }

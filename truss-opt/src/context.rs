@@ -106,10 +106,7 @@ impl<'a> StepContext<'a> {
     /// [`truss_model::SPARSE_MIN_COORDS`] under `Auto`). Below it every assembly and
     /// verification step is the dense one, bit for bit as before.
     pub fn is_sparse(&self) -> bool {
-        self.truss
-            .spectrum_method()
-            .resolve(self.truss.num_coords())
-            == truss_model::SpectrumMethod::Sparse
+        self.truss.uses_sparse()
     }
 
     /// The spectrum at x_k, computing nothing (error if no piece asked for it).

@@ -15,7 +15,7 @@
 //! exact plant does, so the guarantee then holds on the plant and not only in the model.
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
-use truss_model::{RigiditySpectrum, SpectrumMethod, SpectrumOptions};
+use truss_model::{RigiditySpectrum, SpectrumOptions};
 
 use crate::{ConstraintSet, OptError, Result, RowCounts, StepContext, VarLayout};
 
@@ -195,8 +195,7 @@ impl Barrier {
     /// ([`truss_model::SpectrumMethod`]).
     pub fn h_next(&self, ctx: &StepContext, xdot: &DVector<f64>) -> Result<f64> {
         let xp = self.predict(ctx, xdot)?;
-        let method = ctx.truss.spectrum_method().resolve(ctx.truss.num_coords());
-        if method == SpectrumMethod::Dense {
+        if !ctx.truss.uses_sparse() {
             return Ok(sigma_crit_values_only(ctx.truss, &xp)? - self.sigma_min);
         }
         Ok(self.spectrum_at(ctx, &xp)?.sigma_crit() - self.sigma_min)
@@ -293,6 +292,36 @@ impl Barrier {
     }
 }
 
+/// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j on the sparse path, without the
+/// n×n matrix ∂x⁺/∂ẋ = Δt K⁺ [R(x_k); 0], K = [R(x⁺); A_fixed]:
+/// (∂x⁺/∂ẋ)ᵀ g = Δt [R(x_k); 0]ᵀ (K⁺)ᵀ g, one transposed solve per row. (K⁺)ᵀ g is K⁻ᵀ g by the
+/// sparse LU when K is square and the minimum-norm solution of Kᵀ y = g by the sparse normal
+/// equations when K is taller (over-braced trusses); both are what the dense path's LU or SVD
+/// least-squares solve of ∂x⁺/∂ẋ gives, to rounding. `None` where neither applies (the caller
+/// then takes the dense path).
+fn sparse_prediction_rows(
+    ctx: &StepContext,
+    xp: &DVector<f64>,
+    grads: &[DVector<f64>],
+) -> Result<Option<Vec<DVector<f64>>>> {
+    let (n, k) = (ctx.truss.num_coords(), grads.len());
+    let m = ctx.rigidity.nrows();
+    let mut y = DMatrix::from_fn(n, k, |i, j| grads[j][i]);
+    let solved = if m + ctx.truss.fixed().len() == n {
+        ctx.truss
+            .solve_constraint_sparse(xp, &mut y, true)?
+            .then_some(y)
+    } else {
+        ctx.truss
+            .solve_constraint_least_squares_sparse(xp, &y, true)?
+    };
+    Ok(solved.map(|y| {
+        (0..k)
+            .map(|j| ctx.rigidity.tr_mul(&y.column(j).rows(0, m)) * ctx.dt)
+            .collect()
+    }))
+}
+
 /// σ_crit(R(x)) from the singular values alone: the value of [`truss_model::Truss::sigma_crit`]
 /// (same SVD, same ordering and structural-zero count as [`RigiditySpectrum::from_matrix`];
 /// nalgebra's singular values do not depend on whether the vectors are accumulated), without
@@ -378,23 +407,16 @@ impl ConstraintSet for Barrier {
         let grads: Vec<DVector<f64>> = (0..k)
             .map(|j| spectrum.value_gradient(ctx.truss, j.min(spectrum.sigma.len() - 1)))
             .collect();
-        let sparse = ctx.truss.spectrum_method().resolve(n) == SpectrumMethod::Sparse;
+        let sparse = ctx.truss.uses_sparse();
         let rows: Vec<DVector<f64>> = match self.prediction {
             Prediction::Euler => grads.iter().map(|g| g * ctx.dt).collect(),
-            Prediction::Kinematic if sparse => {
-                // (∂x⁺/∂ẋ)ᵀ g = Δt [R(x_k); 0]ᵀ [R(x⁺); A_fixed]⁻ᵀ g: one transposed sparse
-                // solve per row instead of the n×n matrix ∂x⁺/∂ẋ.
-                let mut y = DMatrix::from_fn(n, k, |i, j| grads[j][i]);
-                if ctx.truss.solve_constraint_sparse(&xp, &mut y, true)? {
-                    let m = ctx.rigidity.nrows();
-                    (0..k)
-                        .map(|j| ctx.rigidity.tr_mul(&y.column(j).rows(0, m)) * ctx.dt)
-                        .collect()
-                } else {
+            Prediction::Kinematic if sparse => match sparse_prediction_rows(ctx, &xp, &grads)? {
+                Some(rows) => rows,
+                None => {
                     let map = self.prediction_jacobian(ctx, &xp, n)?;
                     grads.iter().map(|g| map.tr_mul(g)).collect()
                 }
-            }
+            },
             Prediction::Kinematic => {
                 let map = self.prediction_jacobian(ctx, &xp, n)?;
                 grads.iter().map(|g| map.tr_mul(g)).collect()
