@@ -130,7 +130,7 @@ impl Truss {
         let mut x = x0.clone();
         // Sign of det [R; A_fixed] at x0 on the dense square path (the branch guard).
         let mut branch: Option<f64> = None;
-        for _ in 0..=opts.max_iter {
+        for iteration in 0..=opts.max_iter {
             let l = self.edge_lengths(&x).ok()?;
             let mut f = DVector::zeros(m + self.fixed().len());
             f.rows_mut(0, m).copy_from(&(&l - goal));
@@ -162,6 +162,16 @@ impl Truss {
                     .solve_constraint_least_squares_sparse(&x, &dx, false)
                     .ok()?
                 {
+                    // Stationary at a nonzero residual (lengths this over-braced truss cannot
+                    // realise): ‖K Δx‖∞ ≤ 2D ‖Δx‖∞, so when the steps left cannot close the
+                    // gap to the tolerance even to first order, assuming none is larger than
+                    // this one (near a stationary point of Gauss–Newton they shrink), the run
+                    // is given up as the full iteration count would end it, without spending it.
+                    let steps_left = (opts.max_iter - iteration + 1) as f64;
+                    let reach = 2.0 * self.dim() as f64 * step.amax() * steps_left;
+                    if reach < f.amax() - opts.tol {
+                        return None;
+                    }
                     x -= step.column(0);
                     continue;
                 }

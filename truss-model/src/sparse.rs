@@ -634,11 +634,12 @@ impl Truss {
 }
 
 /// Largest relative size of the iterative-refinement correction accepted by the sparse
-/// least-squares solves ([`Truss::solve_constraint_least_squares_sparse`]): the correction
-/// estimates the error of the first normal-equations solve, which grows as ε·cond(K)², so a
-/// larger one means K is too ill-conditioned (or rank-deficient) for the normal equations and
-/// the caller's dense path is used instead. After one refinement step the remaining error is
-/// of the order of this bound squared (≈ 10⁻¹²) relative.
+/// least-squares solves ([`Truss::solve_constraint_least_squares_sparse`]), relative to the
+/// larger of the solution's and the right-hand side's norms: the correction estimates the error
+/// of the first normal-equations solve, which grows as ε·cond(K)², so a larger one means K is
+/// too ill-conditioned (or rank-deficient) for the normal equations and the caller's dense path
+/// is used instead. After one refinement step the remaining error is of the order of this bound
+/// squared (≈ 10⁻¹²) relative.
 pub const LSTSQ_REFINEMENT_TOL: f64 = 1e-6;
 
 /// The sparse Cholesky factorisation of KᵀK = RᵀR + A_fixedᵀA_fixed at one pose, for
@@ -703,13 +704,17 @@ impl<'a> NormalSolver<'a> {
         ));
     }
 
-    /// True when the refinement correction `delta` is small against the refined `value`, per
-    /// column ([`LSTSQ_REFINEMENT_TOL`]), and everything is finite.
-    fn accepted(delta: &DMatrix<f64>, value: &DMatrix<f64>) -> bool {
+    /// True when the refinement correction `delta` is small against the larger of the refined
+    /// `value` and the right-hand side `b`, per column ([`LSTSQ_REFINEMENT_TOL`]), and
+    /// everything is finite. (‖K‖ = O(1): R's entries are unit-vector components and A_fixed's
+    /// ones, so ‖b‖ is the scale of the solution; against ‖value‖ alone a nearly stationary
+    /// Gauss–Newton step, K⁺b ≈ 0 with a nonzero residual b, would always be rejected.)
+    fn accepted(delta: &DMatrix<f64>, value: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
         value.iter().all(|v| v.is_finite())
             && delta.iter().all(|v| v.is_finite())
             && (0..value.ncols()).all(|j| {
-                delta.column(j).norm() <= LSTSQ_REFINEMENT_TOL * value.column(j).norm()
+                let scale = value.column(j).norm().max(b.column(j).norm());
+                delta.column(j).norm() <= LSTSQ_REFINEMENT_TOL * scale
             })
     }
 
@@ -734,7 +739,7 @@ impl<'a> NormalSolver<'a> {
         }
         self.solve_normal(&mut delta);
         y += &delta;
-        Self::accepted(&delta, &y).then_some(y)
+        Self::accepted(&delta, &y, b).then_some(y)
     }
 
     /// The minimum-norm solution y ((N_L + F) × k) of Kᵀ y = b per column of b (D·N × k):
@@ -757,7 +762,7 @@ impl<'a> NormalSolver<'a> {
         }
         self.solve_normal(&mut delta);
         z += &delta;
-        if !Self::accepted(&delta, &z) {
+        if !Self::accepted(&delta, &z, b) {
             return None;
         }
         let mut y = DMatrix::zeros(rows, k);
