@@ -1,0 +1,127 @@
+//! The barrier on over-braced lattices, where [R(x⁺); A_fixed] is taller than wide and the
+//! kinematic prediction's gradient needs the minimum-norm solve of Kᵀy = g
+//! (`Truss::solve_constraint_least_squares_sparse`): sparse path against the forced-dense path
+//! (SVD least squares of ∂x⁺/∂ẋ), and the sparse rows against central differences.
+//!
+//! A lattice realises only the length changes its motions produce, so the kinematic prediction
+//! L(x_k) + Δt R(x_k) ẋ is realisable to second order in ẋ: the rows are evaluated at ẋ = 0
+//! and, for the differences, at ±h with h = 1e-6 m/s (second-order residual ≈ (Δt h)² ≪ the
+//! Newton tolerance). At a simple σ_crit the Jacobian row is basis independent, so the two
+//! paths must agree there; the poses are checked to be simple.
+
+use nalgebra::{DMatrix, DVector};
+use truss_model::{generators, RigiditySpectrum, SpectrumMethod, Truss};
+use truss_opt::{Barrier, NlpProblem, Prediction, Problem, StepInput};
+
+fn eval(t: &Truss, x: &DVector<f64>, b: Barrier, z: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let mut p = Problem::new(t).with(b);
+    p.set_state(&StepInput::new(x.clone(), DVector::zeros(t.dim())))
+        .expect("state");
+    let m = NlpProblem::num_nonlinear(&p);
+    let mut g = DVector::zeros(m);
+    let mut j = DMatrix::zeros(m, p.num_vars());
+    p.nonlinear(z, &mut g, &mut j).expect("nonlinear");
+    (g, j)
+}
+
+/// lattice-7 and lattice-10 at a perturbed pose with a simple σ_crit (gap ≥ 1 % checked).
+fn cases() -> Vec<(Truss, DVector<f64>)> {
+    [7, 10]
+        .into_iter()
+        .map(|k| {
+            let t = generators::lattice(k).expect("lattice");
+            let n = t.num_coords();
+            let dense = t.clone().with_spectrum_method(SpectrumMethod::Dense);
+            // The first of a fixed sequence of smooth perturbations whose σ_crit is simple.
+            let x = (0..20)
+                .map(|seed| {
+                    t.nominal_pose()
+                        + DVector::from_fn(n, |i, _| {
+                            0.1 * ((i * (7 + seed) + 3 * seed + 1) as f64).sin()
+                        })
+                })
+                .find(|x| {
+                    let s = RigiditySpectrum::new(&dense, x).expect("spectrum");
+                    s.sigma[1] - s.sigma[0] >= 0.01 * s.sigma[0]
+                })
+                .unwrap_or_else(|| panic!("lattice-{k}: no simple σ_crit in 20 poses"));
+            (t, x)
+        })
+        .collect()
+}
+
+#[test]
+fn overbraced_barrier_rows_match_the_dense_ones() {
+    for (t, x) in cases() {
+        let sigma = t.sigma_crit(&x).expect("σ");
+        assert!(t.num_edges() + t.fixed().len() > t.num_coords());
+        // The sparse rows below come from the sparse solve, not from its dense fallback.
+        let probe = DMatrix::from_element(t.num_coords(), 1, 1.0);
+        assert!(t
+            .solve_constraint_least_squares_sparse(&x, &probe, true)
+            .expect("sizes")
+            .is_some());
+        for prediction in Prediction::ALL {
+            let b = Barrier::new(0.5 * sigma, 0.2)
+                .expect("barrier")
+                .with_prediction(prediction);
+            let dense = t.clone().with_spectrum_method(SpectrumMethod::Dense);
+            let sparse = t.clone().with_spectrum_method(SpectrumMethod::Sparse);
+            let z = DVector::zeros(t.num_coords());
+            let (gd, jd) = eval(&dense, &x, b, &z);
+            let (gs, js) = eval(&sparse, &x, b, &z);
+            assert_eq!(gd.len(), gs.len(), "{} rows", t.name());
+            for r in 0..gd.len() {
+                assert!(
+                    (gd[r] - gs[r]).abs() <= 1e-9 * gd[r].abs().max(sigma),
+                    "{} {prediction} row {r}: {} vs {}",
+                    t.name(),
+                    gd[r],
+                    gs[r]
+                );
+            }
+            let scale = jd.amax();
+            assert!(scale > 0.0, "{} {prediction}: zero Jacobian", t.name());
+            let d = (&jd - &js).amax();
+            assert!(
+                d <= 1e-9 * scale.max(1.0),
+                "{} {prediction}: Jacobians differ by {d:e} (scale {scale:e})",
+                t.name()
+            );
+        }
+    }
+}
+
+/// Central differences (h = 1e-6: truncation h²|σ'''|, rounding ε/h ≈ 1e-10, and the
+/// realisation's unrealisable part (Δt h)² far below its tolerance) of the sparse kinematic
+/// rows at ẋ = 0: 1e-6 relative to the row scale.
+#[test]
+fn overbraced_kinematic_jacobian_matches_differences() {
+    for (t, x) in cases() {
+        let sparse = t.clone().with_spectrum_method(SpectrumMethod::Sparse);
+        let sigma = t.sigma_crit(&x).expect("σ");
+        let b = Barrier::new(0.5 * sigma, 0.2)
+            .expect("barrier")
+            .with_prediction(Prediction::Kinematic);
+        let n = t.num_coords();
+        let z = DVector::zeros(n);
+        let (g, j) = eval(&sparse, &x, b, &z);
+        let h = 1e-6;
+        for k in (0..n).step_by(1 + n / 12) {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[k] += h;
+            zm[k] -= h;
+            let fd = (eval(&sparse, &x, b, &zp).0 - eval(&sparse, &x, b, &zm).0) / (2.0 * h);
+            for r in 0..g.len() {
+                assert!(
+                    (j[(r, k)] - fd[r]).abs() <= 1e-6 * j.amax().max(1e-3),
+                    "{} row {r} coordinate {k}: {} vs {}",
+                    t.name(),
+                    j[(r, k)],
+                    fd[r]
+                );
+            }
+        }
+    }
+}
