@@ -697,11 +697,12 @@ impl<'a> NormalSolver<'a> {
     /// z ← (KᵀK)⁻¹ z for every column.
     fn solve_normal(&self, z: &mut DMatrix<f64>) {
         let (n, k) = z.shape();
-        self.llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(
-            z.as_mut_slice(),
-            n,
-            k,
-        ));
+        self.llt
+            .solve_in_place(faer::MatMut::from_column_major_slice_mut(
+                z.as_mut_slice(),
+                n,
+                k,
+            ));
     }
 
     /// True when the refinement correction `delta` is small against the larger of the refined

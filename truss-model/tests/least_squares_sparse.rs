@@ -44,19 +44,23 @@ fn tolerance(k: &DMatrix<f64>, what: &str) -> f64 {
     let sv = k.clone().singular_values();
     let cond = sv.max() / sv.min();
     let tol = 100.0 * f64::EPSILON * cond * cond;
-    assert!(tol <= 1e-9, "{what}: cond(K) = {cond:e} leaves no meaningful tolerance");
+    assert!(
+        tol <= 1e-9,
+        "{what}: cond(K) = {cond:e} leaves no meaningful tolerance"
+    );
     tol
 }
 
 fn rhs(rows: usize, cols: usize, seed: usize) -> DMatrix<f64> {
-    DMatrix::from_fn(rows, cols, |i, j| ((i * 31 + j * 17 + seed) as f64 * 0.61).sin())
+    DMatrix::from_fn(rows, cols, |i, j| {
+        ((i * 31 + j * 17 + seed) as f64 * 0.61).sin()
+    })
 }
 
 fn rel_col_diff(a: &DMatrix<f64>, b: &DMatrix<f64>, scale: &DMatrix<f64>) -> f64 {
     (0..a.ncols())
         .map(|j| {
-            (a.column(j) - b.column(j)).norm()
-                / a.column(j).norm().max(scale.column(j).norm())
+            (a.column(j) - b.column(j)).norm() / a.column(j).norm().max(scale.column(j).norm())
         })
         .fold(0.0, f64::max)
 }
@@ -93,16 +97,16 @@ fn least_squares_solves_match_a_dense_qr() {
 
             // Minimum-norm solution of Kᵀ y = c: the dense reference Q R⁻ᵀ c.
             let c = rhs(n, 3, 11 + p);
-            let dense_t = &q
-                * r.transpose()
-                    .solve_lower_triangular(&c)
-                    .expect("full rank");
+            let dense_t = &q * r.transpose().solve_lower_triangular(&c).expect("full rank");
             let sparse_t = t
                 .solve_constraint_least_squares_sparse(x, &c, true)
                 .expect("sizes")
                 .expect("the sparse path applies");
             let d = rel_col_diff(&dense_t, &sparse_t, &c);
-            assert!(d <= tol, "{what}: transposed solves differ by {d:e} > {tol:e}");
+            assert!(
+                d <= tol,
+                "{what}: transposed solves differ by {d:e} > {tol:e}"
+            );
             let consistency = k.tr_mul(&sparse_t) - &c;
             assert!(
                 consistency.amax() <= 1e-12 * c.amax(),
@@ -157,10 +161,13 @@ fn sparse_jacobian_matches_the_dense_one() {
             // satisfies the normal equations of [R; A_fixed] y = [Bᵀ; 0].
             let k = constraint(&t, x);
             let mut top = DMatrix::zeros(k.nrows(), t.num_rollers());
-            top.rows_mut(0, t.num_edges())
-                .copy_from(t.roller_matrix());
+            top.rows_mut(0, t.num_edges()).copy_from(t.roller_matrix());
             let normal = k.tr_mul(&(&top - &k * &js.matrix));
-            assert!(normal.amax() <= 1e-11, "{what}: normal residual {:e}", normal.amax());
+            assert!(
+                normal.amax() <= 1e-11,
+                "{what}: normal residual {:e}",
+                normal.amax()
+            );
         }
     }
 }
@@ -184,7 +191,11 @@ fn sparse_realisation_matches_the_dense_one() {
         let xs = sparse.realise(&lengths, start).expect("sparse realisation");
         for (path, x) in [("dense", &xd), ("sparse", &xs)] {
             let l = t.edge_lengths(x).expect("lengths");
-            assert!((l - &lengths).amax() < 1e-10, "{} {path}: lengths", t.name());
+            assert!(
+                (l - &lengths).amax() < 1e-10,
+                "{} {path}: lengths",
+                t.name()
+            );
             // The fixed rows are residuals like the lengths (least squares fits them
             // together), so they hold to the Newton tolerance, not bit for bit.
             for f in t.fixed() {
