@@ -14,6 +14,14 @@
 //! converged point differs from its sign at the run's start: every accepted pose lies on the
 //! start's branch. The sparse LU path and the least-squares path (over-braced trusses) carry no
 //! such guard.
+//!
+//! **Linear solves.** Each Newton step solves [R; A_fixed] Δx = F. Where the truss takes the
+//! dense paths ([`Truss::uses_sparse`] false) that is an LU when the matrix is square and the
+//! SVD least-squares solution when it is taller (over-braced). On the sparse paths it is the
+//! sparse LU ([`Truss::solve_constraint_sparse`]) or the sparse normal equations with one
+//! refinement step ([`Truss::solve_constraint_least_squares_sparse`]), the same step to
+//! rounding; where either does not apply (singular or too ill-conditioned at the iterate) the
+//! dense solve is used for that step.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -122,7 +130,7 @@ impl Truss {
         let mut x = x0.clone();
         // Sign of det [R; A_fixed] at x0 on the dense square path (the branch guard).
         let mut branch: Option<f64> = None;
-        for _ in 0..=opts.max_iter {
+        for iteration in 0..=opts.max_iter {
             let l = self.edge_lengths(&x).ok()?;
             let mut f = DVector::zeros(m + self.fixed().len());
             f.rows_mut(0, m).copy_from(&(&l - goal));
@@ -140,11 +148,31 @@ impl Truss {
                 }
                 return Some(x);
             }
-            if self.spectrum_method().resolve(n) == crate::SpectrumMethod::Sparse {
-                // Large trusses: the sparse LU of [R; A_fixed] (symbolic analysis cached).
+            if self.uses_sparse() {
+                // Large trusses: the sparse LU of [R; A_fixed] when it is square, the
+                // least-squares step through the sparse Cholesky of its normal matrix when it
+                // is taller (over-braced); symbolic analyses cached in the truss.
                 let mut dx = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
-                if f.len() == n && self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
-                    x -= dx.column(0);
+                if f.len() == n {
+                    if self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
+                        x -= dx.column(0);
+                        continue;
+                    }
+                } else if let Some(step) = self
+                    .solve_constraint_least_squares_sparse(&x, &dx, false)
+                    .ok()?
+                {
+                    // Stationary at a nonzero residual (lengths this over-braced truss cannot
+                    // realise): ‖K Δx‖∞ ≤ 2D ‖Δx‖∞, so when the steps left cannot close the
+                    // gap to the tolerance even to first order, assuming none is larger than
+                    // this one (near a stationary point of Gauss–Newton they shrink), the run
+                    // is given up as the full iteration count would end it, without spending it.
+                    let steps_left = (opts.max_iter - iteration + 1) as f64;
+                    let reach = 2.0 * self.dim() as f64 * step.amax() * steps_left;
+                    if reach < f.amax() - opts.tol {
+                        return None;
+                    }
+                    x -= step.column(0);
                     continue;
                 }
             }
