@@ -296,138 +296,366 @@ fn table_one() -> Vec<(
     ]
 }
 
-/// Time scale of the Table I comparison: what is left between a run over the wire and its
-/// in-process twin is the time the PC needs between the poll and the new setpoints (the
-/// previous command stays in force meanwhile: a few ms of wall clock, more on a loaded
-/// machine), and its share of the period grows with the time scale.
+/// Time scale of the real-time Table I pairs: what is left between a run over the wire in
+/// real time and its in-process twin is the time the PC needs between the poll and the new
+/// setpoints (the previous command stays in force meanwhile: a few ms of wall clock, more on
+/// a loaded machine), and its share of the period grows with the time scale.
 const TABLE_SCALE: &str = "1";
 
-/// Largest relative RMSE difference between two transports, or a transport and `track`.
+/// Largest relative RMSE difference between two transports in real time (the pty test).
 const TCP_BOUND: f64 = 0.05;
 
 /// A corner decision within this distance of the corner tolerance (one encoder count of the
 /// emulator, 0.1 mm) can go either way between a run over the wire and its in-process twin.
 const KNIFE_EDGE: f64 = 1e-4;
 
-/// Largest distance between the true paths of a run over the wire and its in-process twin
-/// before a knife-edge decision (m): 1 mm, a fifth of the corner tolerance.
-const PATH_BOUND: f64 = 1e-3;
+/// Largest distance between the true paths of an open-loop run in lockstep and its
+/// in-process twin (m). Both estimators integrate the same ẋ*, so the paths part only by
+/// the motion the int16 setpoints add: at most half a unit (5 µm/s) per roller for Δt, 2.5 µm
+/// a period, of alternating sign as the command varies, so that over the ~85 periods of a
+/// square they add up like a random walk of uniform steps, σ ≈ 2.5/√3 · √85 ≈ 13 µm per
+/// roller (about 110 µm if every rounding went the same way), and the µm of the truth frames.
+/// Measured: the signed sums reach 25 µm per roller, which the mechanism turns into 25–43 µm
+/// of the target with every roller on and up to 87 µm with R1 broken (fewer rollers move
+/// the target further per µm). Bound: 0.2 mm. An emulator that scaled setpoints by 1.001
+/// (a third of the rounding's own resolution at these speeds) parts the paths by 0.35 mm.
+const OPEN_PATH_BOUND: f64 = 2e-4;
+
+/// Largest distance between the true paths of a closed-loop run in lockstep and its
+/// in-process twin (m). The estimators read the encoders: where the two robots' rollers, a
+/// few µm apart (above), straddle a count boundary, a reading differs by one count (0.1 mm),
+/// the estimate moves by about that much and the loop follows it for a period or two.
+/// Measured: 63–241 µm (a few rollers flipping at once). Bound: five counts, 0.5 mm, a tenth
+/// of the corner tolerance.
+const CLOSED_PATH_BOUND: f64 = 5e-4;
 
 /// Seeds of the simulated robot per scenario: each seed's run over TCP is compared with the
 /// in-process run of the same seed.
 const SEEDS: [&str; 3] = ["1", "2", "3"];
 
-#[test]
-fn the_loop_over_tcp_reproduces_track_on_the_table_one_scenarios() {
-    // Every scenario and seed at once: each run sleeps most of its period. Device time runs
-    // at TABLE_SCALE × wall time here (see there). Both sides keep the same clearance (on by
-    // default in `truss run`).
+/// One Table I scenario and seed over TCP, and its in-process twin.
+struct Pair {
+    name: &'static str,
+    seed: &'static str,
+    got: Value,
+    report: EmulatorReport,
+    log: PathBuf,
+    want: Value,
+    periods: Periods,
+}
+
+/// Run Table I scenario `name` (options `t` for `track`, `e` for `emulate`, `r` for `run`)
+/// with `seed` over TCP, in lockstep or in real time at [`TABLE_SCALE`], and its in-process
+/// twin. Both sides keep the same clearance (on by default in `truss run`).
+fn table_pair(
+    tag: &str,
+    (name, t, e, r): (&'static str, Vec<&str>, Vec<&str>, Vec<&str>),
+    seed: &'static str,
+    lockstep: bool,
+) -> Pair {
     let clearance = ["--clearance", "0.05"];
-    let mut jobs = Vec::new();
-    for (k, (name, t, e, r)) in table_one().into_iter().enumerate() {
-        for seed in SEEDS {
-            let (e, r, t) = (
-                [e.as_slice(), &["--seed", seed]].concat(),
-                [r.as_slice(), &clearance].concat(),
-                [t.as_slice(), &clearance, &["--seed", seed]].concat(),
-            );
-            jobs.push(std::thread::spawn(move || {
-                let (endpoint, em) = emulator_at(Link::Tcp, TABLE_SCALE, &e);
-                let log = tmp(&format!("table-{k}-{seed}.jsonl"));
-                let got = run_at(&endpoint, TABLE_SCALE, &log, &r);
-                let report = em.join().unwrap().unwrap();
-                (name, seed, t, got, report, log)
-            }));
-        }
+    // In lockstep the wall clock plays no part: the link time-out only guards against a dead
+    // emulator, and is long so that a starved thread on a loaded machine is not taken for one.
+    let (e_lock, r_lock): (&[&str], &[&str]) = if lockstep {
+        (&["--lockstep"], &["--lockstep", "--link-timeout", "30"])
+    } else {
+        (&[], &[])
+    };
+    let e = [e.as_slice(), &["--seed", seed], e_lock].concat();
+    let r = [r.as_slice(), &clearance, r_lock].concat();
+    let t = [t.as_slice(), &clearance, &["--seed", seed]].concat();
+    let (endpoint, em) = emulator_at(Link::Tcp, TABLE_SCALE, &e);
+    let log = tmp(&format!("table-{tag}.jsonl"));
+    let got = run_at(&endpoint, TABLE_SCALE, &log, &r);
+    let report = em.join().unwrap().unwrap();
+    let got = got.unwrap_or_else(|e| panic!("{name} seed {seed}: {e}"));
+    let (want, periods) = track_with_periods(&t, &tmp(&format!("track-{tag}")));
+    Pair {
+        name,
+        seed,
+        got,
+        report,
+        log,
+        want,
+        periods,
     }
-    let finished: Vec<_> = jobs.into_iter().map(|j| j.join().unwrap()).collect();
-    let mut results: Vec<(&str, &str, f64, f64, Option<(usize, f64)>)> = Vec::new();
+}
+
+/// What every Table I run over the wire must show, whatever its timing.
+fn check_pair(p: &Pair) {
+    let (name, got) = (p.name, &p.got);
+    assert_eq!(got["rmse_source"], "truth");
+    assert_eq!(got["completed"], p.want["completed"], "{name}");
+    for key in [
+        "rmse_mm",
+        "endpoint_mm",
+        "steps",
+        "halted_steps",
+        "barrier_min",
+        "link",
+    ] {
+        assert!(got.get(key).is_some(), "{name}: --json lacks {key}");
+    }
+    assert_eq!(got["link"]["corrupt"], 0, "{name}: a clean link");
+    // The client ends the session: an orderly close, or a reset when its socket still held
+    // unread telemetry as it closed (a race on a loaded machine; the run completed).
+    assert!(
+        p.report.ended.contains("closed") || p.report.ended.contains("reset"),
+        "{name}: {}",
+        p.report.ended
+    );
+    check_log(
+        &log_lines(&p.log),
+        got["halted_steps"].as_u64().unwrap() as usize,
+    );
+}
+
+/// The true target after each period of a run over the wire, and the corner it was heading
+/// for in each period, from its log.
+fn logged_truth(log: &Path) -> (Vec<[f64; 2]>, Vec<usize>) {
+    log_lines(log)
+        .iter()
+        .filter(|l| l.get("event").is_none())
+        .map(|s| {
+            let v = &s["true_target_m"];
+            (
+                [v[0].as_f64().unwrap(), v[1].as_f64().unwrap()],
+                s["goal"].as_u64().unwrap() as usize,
+            )
+        })
+        .unzip()
+}
+
+/// The corner an in-process run was heading for in each period: the corners its estimate
+/// had reached (within `tolerance`) before the period began. None are reached at the start.
+fn goals_of(p: &Periods, tolerance: f64) -> Vec<usize> {
+    let dist = |e: &[f64; 2], c: &[f64; 2]| ((e[0] - c[0]).powi(2) + (e[1] - c[1]).powi(2)).sqrt();
+    let mut goal = 0;
+    let mut goals = vec![0];
+    for e in &p.estimate[..p.estimate.len().saturating_sub(1)] {
+        while goal < p.corners.len() && dist(e, &p.corners[goal]) <= tolerance {
+            goal += 1;
+        }
+        goals.push(goal);
+    }
+    goals
+}
+
+/// Largest distance between two paths over the periods both have (m).
+fn path_apart(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// The RMS distance between two paths from period `from` on (m).
+fn rms_apart(a: &[[f64; 2]], b: &[[f64; 2]], from: usize) -> f64 {
+    let n = a.len().min(b.len());
+    let sum: f64 = a[from..n]
+        .iter()
+        .zip(&b[from..n])
+        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+        .sum();
+    (sum / (n - from) as f64).sqrt()
+}
+
+/// Target displacement per unit roller displacement, at most, on the Table I runs: measured
+/// in lockstep, where the accumulated setpoint rounding (signed sums up to 25 µm per roller)
+/// moved the target by up to 87 µm (R1 broken), a ratio of 3.5.
+const ROLLER_TO_TARGET: f64 = 4.0;
+
+/// What the wall clock adds to the motion of period k on the robot over the wire: the
+/// previous command ran for the gap g_k between the poll and the new setpoints, and the
+/// period lasted T_k (the interval between its two samples) instead of Δt, so that roller i
+/// moved by (u_{k−1,i} − u_{k,i}) g_k + u_{k,i} (T_k − Δt) more than in process. Both are in
+/// the log (`interval_s` − `applied_s` and `interval_s`). Returns the largest over periods and
+/// rollers (m) and the largest gap (s).
+fn timing_error(log: &Path, dt: f64) -> (f64, f64) {
+    let lines = log_lines(log);
+    let mut worst: f64 = 0.0;
+    let mut worst_gap: f64 = 0.0;
+    let mut previous: Vec<f64> = Vec::new();
+    for s in lines.iter().filter(|l| l.get("event").is_none()) {
+        let (applied, interval) = (f(s, "applied_s"), f(s, "interval_s"));
+        let gap = interval - applied;
+        worst_gap = worst_gap.max(gap);
+        let u: Vec<f64> = s["command_mps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        previous.resize(u.len(), 0.0);
+        for (now, before) in u.iter().zip(&previous) {
+            worst = worst.max(((before - now) * gap + now * (interval - dt)).abs());
+        }
+        previous = u;
+    }
+    (worst, worst_gap)
+}
+
+#[test]
+fn the_real_time_loop_over_tcp_stays_near_track_on_two_table_one_scenarios() {
+    // The wall clock in charge (device time = TABLE_SCALE × wall time): the PC's time between
+    // the poll and the new setpoints is spent under the previous command, and a period lasts
+    // what the scheduler gives it. Both estimators know it (they integrate the two commands
+    // over the measured interval), so the loop corrects each period's timing error in the
+    // next instead of accumulating it: the paths stay within the lockstep bound plus what the
+    // worst period's timing error moves the target (ROLLER_TO_TARGET), however large the
+    // scheduling delays of a loaded machine make it. An estimator that lost the gap, or a
+    // plant that slept the wrong time, would accumulate its error over the ~85 periods and
+    // exceed it. Two pairs: all rollers on, open loop seed 1 and closed loop seed 2.
+    let table = table_one();
+    let jobs: Vec<_> = [(0, "1"), (1, "2")]
+        .into_iter()
+        .map(|(k, seed)| {
+            let s = table[k].clone();
+            std::thread::spawn(move || table_pair(&format!("realtime-{k}-{seed}"), s, seed, false))
+        })
+        .collect();
     let tolerance = truss_ctl::control::tracking::TrackConfig::default().corner_tolerance;
-    for (k, (name, seed, t, got, report, log)) in finished.into_iter().enumerate() {
-        let got = got.unwrap_or_else(|e| panic!("{name}: {e}"));
-        let (want, periods) = track_with_periods(&t, &tmp(&format!("track-{k}")));
-        let knife = knife_edge(&periods, tolerance, KNIFE_EDGE);
-        assert_eq!(got["rmse_source"], "truth");
-        assert_eq!(got["completed"], want["completed"], "{name}");
-        for key in [
-            "rmse_mm",
-            "endpoint_mm",
-            "steps",
-            "halted_steps",
-            "barrier_min",
-            "link",
-        ] {
-            assert!(got.get(key).is_some(), "{name}: --json lacks {key}");
-        }
-        assert_eq!(got["link"]["corrupt"], 0, "{name}: a clean link");
-        // The client ends the session: an orderly close, or a reset when its socket still held
-        // unread telemetry as it closed (a race on a loaded machine; the run completed).
+    for j in jobs {
+        let p = j.join().unwrap();
+        check_pair(&p);
+        let (name, seed) = (p.name, p.seed);
+        let (path, goals) = logged_truth(&p.log);
+        let (timing, gap) = timing_error(&p.log, 0.5);
+        let lockstep = if name.contains("OL") {
+            OPEN_PATH_BOUND
+        } else {
+            CLOSED_PATH_BOUND
+        };
+        let bound = lockstep + ROLLER_TO_TARGET * timing;
+        // A corner decision closer than the bound to the tolerance may go the other way.
+        let knife = knife_edge(&p.periods, tolerance, bound);
+        let compared = knife.map_or(path.len().max(p.periods.truth.len()), |(k, _)| k + 1);
         assert!(
-            report.ended.contains("closed") || report.ended.contains("reset"),
-            "{name}: {}",
-            report.ended
+            path.len() >= compared && p.periods.truth.len() >= compared,
+            "{name} seed {seed}: {} periods over TCP, {} in process",
+            path.len(),
+            p.periods.truth.len()
         );
-        check_log(
-            &log_lines(&log),
-            got["halted_steps"].as_u64().unwrap() as usize,
+        let apart = path_apart(&path[..compared], &p.periods.truth[..compared]);
+        let (tcp, local) = (f(&p.got, "rmse_mm"), f(&p.want, "rmse_mm"));
+        eprintln!(
+            "real time {name} seed {seed}: TCP {tcp:.4} mm, in process {local:.4} mm, paths {:.1} µm apart (bound {:.1} µm: largest gap {:.2} ms, timing error {:.1} µm), knife edge {knife:?}",
+            apart * 1e6,
+            bound * 1e6,
+            gap * 1e3,
+            timing * 1e6
         );
-        if let Some((period, _)) = knife {
-            // A corner decision this close may go either way over the wire: up to it the
-            // two runs must trace the same path; after it they may part by a period.
-            let lines = log_lines(&log);
-            let steps: Vec<&Value> = lines.iter().filter(|l| l.get("event").is_none()).collect();
-            for (j, want) in periods.truth.iter().enumerate().take(period + 1) {
-                let got = &steps[j]["true_target_m"];
-                let apart = ((got[0].as_f64().unwrap() - want[0]).powi(2)
-                    + (got[1].as_f64().unwrap() - want[1]).powi(2))
-                .sqrt();
-                assert!(
-                    apart < PATH_BOUND,
-                    "{name} seed {seed}, period {j}: the paths are {apart:.2e} m apart"
-                );
-            }
+        assert!(
+            apart <= bound,
+            "{name} seed {seed}: the paths are {:.1} µm apart (bound {:.1} µm)",
+            apart * 1e6,
+            bound * 1e6
+        );
+        if knife.is_none() {
+            // The same corner decisions: the RMSEs differ by at most the RMS path distance.
+            assert_eq!(goals, goals_of(&p.periods, tolerance), "{name} seed {seed}");
+            let from = goals.iter().position(|&g| g > 0).unwrap();
+            let rms = rms_apart(&path, &p.periods.truth, from);
+            assert!(
+                (tcp - local).abs() <= rms * 1e3 + 1e-6,
+                "{name} seed {seed}: RMSE {tcp} mm against {local} mm, paths {rms:.2e} m apart (RMS)"
+            );
         }
-        results.push((name, seed, f(&got, "rmse_mm"), f(&want, "rmse_mm"), knife));
     }
-    // The emulator draws the encoder noise of the in-process plant of the same seed
-    // (hardware/encoders.rs), so each run is compared with its own twin: what is left is the
-    // wire's rounding (int16 setpoints, integer counts) and the wall clock's timing. A run
-    // whose corner decision was on a knife edge is compared by its path up to that decision
-    // (above) instead of its RMSE, which depends on the side the decision fell on.
+}
+
+#[test]
+fn the_loop_over_tcp_in_lockstep_reproduces_track_on_the_table_one_scenarios() {
+    // Lockstep: the emulated robot advances exactly one period per poll, so the run over the
+    // wire is the in-process run of the same seed up to the wire's rounding, however loaded
+    // the machine. The runs do not sleep: a few workers take the pairs in turn.
+    let jobs: Vec<_> = table_one()
+        .into_iter()
+        .enumerate()
+        .flat_map(|(k, s)| SEEDS.map(|seed| (k, s.clone(), seed)))
+        .collect();
+    let jobs = std::sync::Mutex::new(jobs.into_iter());
+    let pairs = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| loop {
+                let Some((k, s, seed)) = jobs.lock().unwrap().next() else {
+                    break;
+                };
+                let p = table_pair(&format!("lockstep-{k}-{seed}"), s, seed, true);
+                pairs.lock().unwrap().push(p);
+            });
+        }
+    });
+    let pairs = pairs.into_inner().unwrap();
+    assert_eq!(pairs.len(), 30);
+    let tolerance = truss_ctl::control::tracking::TrackConfig::default().corner_tolerance;
+    let dt = 0.5;
     let mut report = String::new();
-    let mut worst: (f64, &str, &str) = (0.0, "", "");
-    let mut beyond = Vec::new();
     let mut knife_edges = Vec::new();
-    for (name, seed, tcp, local, knife) in &results {
-        let d = (tcp / local - 1.0).abs();
-        report += &format!("{name} seed {seed}: TCP {tcp:.3} mm, in process {local:.3} mm");
+    for p in &pairs {
+        check_pair(p);
+        let (name, seed) = (p.name, p.seed);
+        let steps = p.got["steps"].as_u64().unwrap() as usize;
+        let halted = p.got["halted_steps"].as_u64().unwrap();
+        // Lockstep itself: one setpoint frame per period that was not halted (none repeated),
+        // and the device clock advanced by exactly one period per poll.
+        assert_eq!(p.report.setpoints, steps as u64 - halted, "{name} seed {seed}");
+        assert!(
+            (p.report.time_s - steps as f64 * dt).abs() < 1e-9,
+            "{name} seed {seed}: device clock {} s after {steps} periods",
+            p.report.time_s
+        );
+        let (tcp, local) = (f(&p.got, "rmse_mm"), f(&p.want, "rmse_mm"));
+        let (path, goals) = logged_truth(&p.log);
+        let knife = knife_edge(&p.periods, tolerance, KNIFE_EDGE);
+        let open = p.name.contains("OL");
+        let bound = if open { OPEN_PATH_BOUND } else { CLOSED_PATH_BOUND };
+        // Up to a knife-edge decision (all of the run without one) the paths agree.
+        let compared = knife.map_or(path.len().max(p.periods.truth.len()), |(k, _)| k + 1);
+        assert!(
+            path.len() >= compared && p.periods.truth.len() >= compared,
+            "{name} seed {seed}: {} periods over TCP, {} in process",
+            path.len(),
+            p.periods.truth.len()
+        );
+        let apart = path_apart(&path[..compared], &p.periods.truth[..compared]);
+        assert!(
+            apart <= bound,
+            "{name} seed {seed}: the paths are {:.1} µm apart (bound {:.0} µm)",
+            apart * 1e6,
+            bound * 1e6
+        );
+        report += &format!(
+            "{name} seed {seed}: TCP {tcp:.4} mm, in process {local:.4} mm, paths ≤ {:.1} µm apart",
+            apart * 1e6
+        );
         if let Some((period, distance)) = knife {
             knife_edges.push(format!("{name} seed {seed}"));
             report += &format!(
-                " (knife edge after period {period}: {:.3} mm from the corner, {:.1} % apart)",
-                distance * 1e3,
-                d * 100.0
+                " up to a knife edge after period {period} ({:.3} mm from the corner)",
+                distance * 1e3
             );
         } else {
-            if d > worst.0 {
-                worst = (d, name, seed);
-            }
-            if d > TCP_BOUND {
-                beyond.push(format!("{name} seed {seed}"));
-            }
+            // The same corner decisions, so the same periods are scored: the distance to the
+            // square is 1-Lipschitz, and by the triangle inequality in ℓ² the two RMSEs differ
+            // by at most the RMS distance between the paths over the scored periods.
+            assert_eq!(p.got["steps"], p.want["steps"], "{name} seed {seed}");
+            assert_eq!(p.got["halted_steps"], p.want["halted_steps"]);
+            assert_eq!(goals, goals_of(&p.periods, tolerance), "{name} seed {seed}");
+            // RMSEs are scored from the period in which the first corner was reached.
+            let from = goals.iter().position(|&g| g > 0).unwrap();
+            let rms = rms_apart(&path, &p.periods.truth, from);
+            // 1e-6 mm: the in-process path is read back from CSV with 9 decimals (m).
+            assert!(
+                (tcp - local).abs() <= rms * 1e3 + 1e-6,
+                "{name} seed {seed}: RMSE {tcp} mm against {local} mm, paths {rms:.2e} m apart (RMS)"
+            );
+            report += &format!(" ({:.1} µm RMS)", rms * 1e6);
         }
-        report += "; ";
+        report += "\n";
     }
-    eprintln!(
-        "worst difference {:.2} % ({} seed {}), knife edges {knife_edges:?}: {report}",
-        worst.0 * 100.0,
-        worst.1,
-        worst.2
-    );
-    assert!(
-        beyond.is_empty(),
-        "RMSE over TCP differs from track by more than 5 % in {beyond:?}: {report}"
-    );
+    eprintln!("knife edges {knife_edges:?}:\n{report}");
     // Knife edges are rare, or the comparison would say little.
     assert!(knife_edges.len() <= 3, "{knife_edges:?}");
 }

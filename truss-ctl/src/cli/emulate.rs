@@ -13,6 +13,7 @@ use crate::analysis::table_one::{scenario_plant, Condition};
 use crate::cli::CliError;
 use crate::control::plant::{SpeedFactor, TimedFailure};
 use crate::hardware::{serve, serve_pty, EmulatorConfig, EmulatorReport, Faults, PtyDevice};
+use solvers::truss_opt::defaults;
 
 /// Arguments of `truss emulate`.
 #[derive(Debug, Clone, Args)]
@@ -112,6 +113,17 @@ pub struct EmulateArgs {
         allow_negative_numbers = true
     )]
     pub accept_timeout: Option<f64>,
+    /// Lockstep (with `truss run --lockstep`): device time stands still between polls and
+    /// each poll advances the robot by exactly one control period, whatever the wall clock
+    /// does. Removes the real-time latency between the poll and the next setpoints, so that a
+    /// session reproduces the in-process `truss track` run up to the wire's rounding; refuses
+    /// --loss, --corrupt and --latency (docs/hardware.md)
+    #[arg(long)]
+    pub lockstep: bool,
+    /// With --lockstep: the control rate (Hz) of the `truss run` it serves, Δt = 1/rate
+    /// (default: the default Δt of `truss run`, 2 Hz)
+    #[arg(long, requires = "lockstep", allow_negative_numbers = true)]
+    pub rate: Option<f64>,
 }
 
 /// Parse ROLLER:TIME entries of an emulator fault option.
@@ -163,6 +175,16 @@ pub fn emulator_config(
             });
         }
     }
+    let lockstep = match (args.lockstep, args.rate) {
+        (false, _) => None,
+        (true, None) => Some(defaults::DT),
+        (true, Some(rate)) if rate.is_finite() && rate > 0.0 => Some(1.0 / rate),
+        (true, Some(rate)) => {
+            return Err(CliError::Input {
+                message: format!("--rate {rate} must be finite and > 0 Hz"),
+            })
+        }
+    };
     Ok(EmulatorConfig {
         plant,
         faults: Faults {
@@ -181,6 +203,7 @@ pub fn emulator_config(
         addresses: args.addresses.clone(),
         truth: !args.no_truth,
         accept_timeout: args.accept_timeout,
+        lockstep,
     })
 }
 

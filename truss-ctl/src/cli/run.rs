@@ -46,6 +46,11 @@ pub struct RunArgs {
     /// Control rate (Hz); sets the period Δt = 1/rate, overriding --dt
     #[arg(long, allow_negative_numbers = true)]
     pub rate: Option<f64>,
+    /// Lockstep with `truss emulate --lockstep` (emulator only): no wall-clock pacing; each
+    /// period sends its command and polls at once, and the emulator advances exactly one
+    /// period per poll. Removes the real-time latency on purpose (docs/hardware.md)
+    #[arg(long)]
+    pub lockstep: bool,
     /// Device seconds per wall second (1 on a robot; the emulator must use the same)
     #[arg(
         long = "time-scale",
@@ -192,6 +197,7 @@ pub fn run_with(
         handshake_timeout: args.handshake_timeout,
         link_timeout: args.link_timeout,
         roller_timeout: args.roller_timeout,
+        lockstep: args.lockstep,
         ..HardwareConfig::default()
     };
     hw.validate().map_err(|e| CliError::Input {

@@ -18,6 +18,21 @@
 //! node stops sending and hearing frames, and its watchdog stops its motor), and the whole
 //! bridge can drop the connection at a time. `TRUTH` frames are instrumentation, exempt
 //! from loss and corruption.
+//!
+//! **Lockstep** ([`EmulatorConfig::lockstep`], `truss emulate --lockstep`, with `truss run
+//! --lockstep`): device time no longer follows the wall clock. It stands still until a poll
+//! arrives, and each poll after the session's first advances the plant by exactly one
+//! control period under the command in force, in the plant's own substeps (`substeps` of
+//! Δt/`substeps` each, the in-process plant's integration), before the nodes answer. The
+//! first poll is the reading the PC's estimator starts from. There are no periodic ticks; the
+//! nodes answer the stop-all frames of the handshake (before the first poll, so that it
+//! completes) and otherwise only polls, each answer ending with the bridge's heartbeat and the `TRUTH`
+//! frame. A setpoint or stop-all frame takes effect for the whole period that the next poll
+//! closes. What separates such a session from the in-process run of the same seed is then
+//! only the wire's rounding (int16 setpoints, integer counts, µm truth frames); the latency
+//! between the poll and the next setpoints, which a real robot and a real-time session have,
+//! is gone by construction. Lockstep needs a lossless, undelayed link (a lost poll would put
+//! the two clocks a period apart), so it refuses the loss, corruption and latency faults.
 
 use std::collections::VecDeque;
 use std::io::ErrorKind;
@@ -38,6 +53,10 @@ use super::protocol::{
 use super::transport::{Received, TcpTransport, Transport};
 use super::{positive, HardwareError};
 use crate::control::plant::{Plant, SimulatedPlant, SimulatedPlantConfig, TimedFailure};
+
+/// Lockstep: the longest wall-clock wait for the client's next bytes before the stop flag
+/// and the disconnect fault are looked at again.
+const LOCKSTEP_WAIT: Duration = Duration::from_millis(20);
 
 /// Faults the emulator injects.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -79,6 +98,10 @@ pub struct EmulatorConfig {
     pub truth: bool,
     /// Give up waiting for a client after this many wall seconds (None: wait for ever).
     pub accept_timeout: Option<f64>,
+    /// Lockstep with this control period (device s): every poll but the first advances the
+    /// plant by exactly one period (module documentation). None (the default): device time
+    /// runs at `time_scale` × wall time.
+    pub lockstep: Option<f64>,
 }
 
 impl Default for EmulatorConfig {
@@ -93,6 +116,7 @@ impl Default for EmulatorConfig {
             addresses: Vec::new(),
             truth: true,
             accept_timeout: None,
+            lockstep: None,
         }
     }
 }
@@ -143,6 +167,8 @@ struct Session<'a> {
     outbox: VecDeque<(f64, Vec<u8>)>,
     report: EmulatorReport,
     start: Instant,
+    /// Polls received (lockstep: every one but the first closes a period).
+    polls: u64,
 }
 
 /// Validate the configuration against `truss` (also done by [`serve`]; call it first to
@@ -206,6 +232,23 @@ pub fn validate(truss: &Truss, c: &EmulatorConfig) -> Result<(), HardwareError> 
             field: "addresses",
             reason: format!("{m} rollers do not fit the one-byte address space"),
         });
+    }
+    if let Some(period) = c.lockstep {
+        positive("lockstep period", period)?;
+        for (fault, on) in [
+            ("loss", f.loss > 0.0),
+            ("corrupt", f.corrupt > 0.0),
+            ("latency", f.latency > 0.0),
+        ] {
+            if on {
+                return Err(HardwareError::Config {
+                    field: "lockstep",
+                    reason: format!(
+                        "the {fault} fault needs real time (a lost or late poll would put the two clocks a period apart)"
+                    ),
+                });
+            }
+        }
     }
     Ok(())
 }
@@ -326,6 +369,7 @@ pub(crate) fn run_session(
         outbox: VecDeque::new(),
         report: EmulatorReport::default(),
         start: Instant::now(),
+        polls: 0,
     };
     if !first.is_empty() {
         s.incoming(&first);
@@ -339,8 +383,13 @@ pub(crate) fn run_session(
 }
 
 impl Session<'_> {
+    /// Device time: wall time × time scale, or in lockstep the plant's own clock.
     fn now(&self) -> f64 {
-        self.start.elapsed().as_secs_f64() * self.config.time_scale
+        if self.config.lockstep.is_some() {
+            self.plant.time()
+        } else {
+            self.start.elapsed().as_secs_f64() * self.config.time_scale
+        }
     }
 
     fn run(&mut self, stop: &AtomicBool) -> Result<String, HardwareError> {
@@ -358,7 +407,7 @@ impl Session<'_> {
                     return Ok(format!("disconnect fault at {t} s"));
                 }
             }
-            if now >= next_tick {
+            if self.config.lockstep.is_none() && now >= next_tick {
                 // Catch up at most one tick at a time; a late tick is sent late, not skipped.
                 self.advance_to(next_tick);
                 self.telemetry(next_tick);
@@ -378,8 +427,13 @@ impl Session<'_> {
             if let Some((due, _)) = self.inbox.front() {
                 wake = wake.min(*due);
             }
-            let wait = ((wake - self.now()) / self.config.time_scale).max(1e-5);
-            match self.link.recv(&mut buf, Duration::from_secs_f64(wait))? {
+            let wait = if self.config.lockstep.is_some() {
+                // Nothing is due by itself: wait for the client (and look at `stop` now and then).
+                LOCKSTEP_WAIT
+            } else {
+                Duration::from_secs_f64(((wake - self.now()) / self.config.time_scale).max(1e-5))
+            };
+            match self.link.recv(&mut buf, wait)? {
                 Received::Closed => return Ok("the client closed the connection".into()),
                 Received::Data(n) => {
                     let bytes = buf[..n].to_vec();
@@ -406,6 +460,21 @@ impl Session<'_> {
         if h <= 1e-9 {
             return;
         }
+        self.advance_by(h);
+    }
+
+    /// Lockstep: advance the plant by one control period under the command in force, in the
+    /// substeps of the in-process plant (`substeps` pieces of `period / substeps`).
+    fn advance_period(&mut self, period: f64) {
+        let n = self.config.plant.substeps.max(1);
+        let h = period / n as f64;
+        for _ in 0..n {
+            self.advance_by(h);
+        }
+    }
+
+    /// Advance the plant by `h` device seconds under the command in force.
+    fn advance_by(&mut self, h: f64) {
         let watchdog = self.config.watchdog;
         for i in 0..self.command.len() {
             if self.plant.time() - self.last_set[i] > watchdog {
@@ -591,8 +660,14 @@ impl Session<'_> {
                 }
             }
             Message::Heartbeat { .. } => {
-                // A poll: every node samples now and answers at once.
-                self.advance_to(t);
+                // A poll: every node samples now and answers at once. In lockstep every poll
+                // but the first closes a period.
+                match self.config.lockstep {
+                    Some(period) if self.polls > 0 => self.advance_period(period),
+                    Some(_) => {}
+                    None => self.advance_to(t),
+                }
+                self.polls += 1;
                 self.encoders.poll();
                 let now = self.now().max(t);
                 self.telemetry(now);
@@ -605,6 +680,11 @@ impl Session<'_> {
                         self.command[i] = 0.0;
                         self.last_set[i] = t;
                     }
+                }
+                if self.config.lockstep.is_some() && self.polls == 0 {
+                    // No ticks in lockstep: the nodes answer the handshake's stop-all.
+                    let now = self.now();
+                    self.telemetry(now);
                 }
             }
             _ => {}

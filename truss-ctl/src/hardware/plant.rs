@@ -13,6 +13,16 @@
 //! previous one, so the pace does not drift with the solve time. The plant has no ground
 //! truth unless the device sends `TRUTH` frames (the emulator does).
 //!
+//! **Lockstep** ([`HardwareConfig::lockstep`], `truss run --lockstep`, only against `truss
+//! emulate --lockstep`): the period is not paced by the wall clock. [`Plant::apply`] sends the
+//! command once and polls at once; the emulator advances its plant by exactly Δt at that poll
+//! and answers with every node's telemetry, its heartbeat (carrying its clock, which must
+//! equal the PC's period clock: a device that is not in lockstep, or at another period, is
+//! refused) and its truth. The command was then in force for the whole period
+//! ([`last_applied`](HardwarePlant::last_applied) = [`last_interval`](HardwarePlant::last_interval)
+//! = Δt), device time is the number of periods × Δt, and telemetry ages are counted on that
+//! clock. A poll's answer is awaited for up to the link time-out.
+//!
 //! Dropping the plant sends stop-all.
 
 use std::time::{Duration, Instant};
@@ -51,6 +61,9 @@ pub struct HardwareConfig {
     pub resend_interval: f64,
     /// Longest wait for the answers to the poll at the end of a period.
     pub poll_timeout: f64,
+    /// Lockstep with the emulator: one period per poll, no wall-clock pacing (module
+    /// documentation). Default false.
+    pub lockstep: bool,
 }
 
 impl Default for HardwareConfig {
@@ -62,6 +75,7 @@ impl Default for HardwareConfig {
             roller_timeout: 1.5,
             resend_interval: 0.1,
             poll_timeout: 0.05,
+            lockstep: false,
         }
     }
 }
@@ -104,6 +118,8 @@ struct RollerState {
     time_ms: u32,
     flags: Flags,
     seen: Option<Instant>,
+    /// Lockstep: the period clock (device s) when it was seen.
+    seen_device: f64,
 }
 
 /// A robot (or the emulator) behind the wire protocol.
@@ -127,6 +143,12 @@ pub struct HardwarePlant {
     last_sample: Instant,
     interval: f64,
     buf: Vec<u8>,
+    /// Lockstep: periods × Δt so far (device s).
+    clock: f64,
+    /// The device's latest heartbeat: when it arrived and the clock it carried (ms).
+    heartbeat: Option<(Instant, u32)>,
+    /// The clock of the latest truth frame (ms).
+    truth_ms: u32,
 }
 
 impl std::fmt::Debug for HardwarePlant {
@@ -172,6 +194,9 @@ impl HardwarePlant {
             last_sample: now,
             interval: 0.0,
             buf: vec![0; 4096],
+            clock: 0.0,
+            heartbeat: None,
+            truth_ms: 0,
         };
         let ident = p.identify()?;
         p.channels = resolve(rollers, &ident, map)?;
@@ -181,6 +206,7 @@ impl HardwarePlant {
                 time_ms: 0,
                 flags: Flags::default(),
                 seen: None,
+                seen_device: 0.0,
             };
             rollers
         ];
@@ -287,16 +313,24 @@ impl HardwarePlant {
                             time_ms,
                             flags,
                             seen: Some(Instant::now()),
+                            seen_device: self.clock,
                         };
                     }
                     None => self.counters.unknown_address += 1,
                 },
-                Message::Truth { positions_um, .. } if positions_um.len() == self.coords => {
+                Message::Truth {
+                    positions_um,
+                    time_ms,
+                } if positions_um.len() == self.coords => {
+                    self.truth_ms = time_ms;
                     self.truth = Some(DVector::from_iterator(
                         self.coords,
                         positions_um.iter().map(|&p| f64::from(p) * TRUTH_UNIT),
                     ));
                     self.truth_seen = Some(Instant::now());
+                }
+                Message::Heartbeat { time_ms } => {
+                    self.heartbeat = Some((Instant::now(), time_ms));
                 }
                 _ => {}
             }
@@ -373,6 +407,17 @@ impl HardwarePlant {
                 Message::StopAll
             }
         };
+        if self.config.lockstep {
+            // The device waits for the poll: the command is in force for exactly Δt.
+            self.send(&message)?;
+            self.clock += dt;
+            self.last_sample = self.poll()?;
+            self.applied = dt;
+            self.interval = dt;
+            self.check_silence()?;
+            self.update_encoders();
+            return Ok(());
+        }
         let period = self.config.wall(dt);
         let now = Instant::now();
         self.deadline += period;
@@ -443,6 +488,9 @@ impl HardwarePlant {
         let time_ms = (self.time() * 1e3).round() as u32;
         let sent = Instant::now();
         self.send(&Message::Heartbeat { time_ms })?;
+        if self.config.lockstep {
+            return self.lockstep_answer(sent, time_ms);
+        }
         let give_up = sent + self.config.wall(self.config.poll_timeout);
         let lost = self.lost_rollers();
         loop {
@@ -457,6 +505,42 @@ impl HardwarePlant {
             let now = Instant::now();
             if fresh || now >= give_up {
                 return Ok(sent);
+            }
+            self.receive(give_up - now)?;
+        }
+    }
+
+    /// Lockstep: wait (up to the link time-out) for the answer to the poll sent at `sent`:
+    /// the device's heartbeat and, from a device that reports truth, its truth frame, both at
+    /// the period clock `time_ms` (within a millisecond). The frames of an earlier instant
+    /// (the answers to the handshake's repeated stop-all) come before it and are passed over;
+    /// a device whose heartbeats carry another clock is not in lockstep with this run.
+    fn lockstep_answer(&mut self, sent: Instant, time_ms: u32) -> Result<Instant, HardwareError> {
+        let give_up = sent + self.config.wall(self.config.link_timeout);
+        let at_clock = |ms: u32| ms.abs_diff(time_ms) <= 1;
+        loop {
+            let heartbeat = self.heartbeat.filter(|&(t, _)| t >= sent);
+            let answered = heartbeat.is_some_and(|(_, ms)| at_clock(ms))
+                && self
+                    .truth_seen
+                    .is_none_or(|t| t >= sent && at_clock(self.truth_ms));
+            if answered {
+                return Ok(sent);
+            }
+            let now = Instant::now();
+            if now >= give_up {
+                return Err(match heartbeat {
+                    Some((_, device_ms)) if !at_clock(device_ms) => HardwareError::Config {
+                        field: "lockstep",
+                        reason: format!(
+                            "the device clock is at {device_ms} ms, the period clock at {time_ms} ms (is the emulator in lockstep, at the same rate?)"
+                        ),
+                    },
+                    _ => HardwareError::Silent {
+                        silent_s: (now - sent).as_secs_f64() * self.config.time_scale,
+                        timeout_s: self.config.link_timeout,
+                    },
+                });
             }
             self.receive(give_up - now)?;
         }
@@ -484,8 +568,19 @@ impl HardwarePlant {
         &self.setpoints
     }
 
-    /// Device seconds since each roller's latest telemetry arrived.
+    /// Device seconds since each roller's latest telemetry arrived (in lockstep, on the
+    /// period clock).
     pub fn telemetry_ages(&self) -> Vec<f64> {
+        if self.config.lockstep {
+            return self
+                .rollers
+                .iter()
+                .map(|r| {
+                    r.seen
+                        .map_or(f64::INFINITY, |_| self.clock - r.seen_device)
+                })
+                .collect();
+        }
         self.rollers
             .iter()
             .map(|r| {
@@ -541,9 +636,14 @@ impl Plant for HardwarePlant {
     fn roller_displacements(&self) -> Option<&DVector<f64>> {
         None
     }
-    /// Device seconds since the period clock started (wall clock × time scale).
+    /// Device seconds since the period clock started (wall clock × time scale; in lockstep
+    /// the periods run × Δt).
     fn time(&self) -> f64 {
-        self.start.elapsed().as_secs_f64() * self.config.time_scale
+        if self.config.lockstep {
+            self.clock
+        } else {
+            self.start.elapsed().as_secs_f64() * self.config.time_scale
+        }
     }
 }
 

@@ -21,6 +21,10 @@
 //!    new command alone over its own time would lose the solve gap every period (about 1 % of
 //!    the motion of an open-loop run at time scale 2).
 //!
+//! In lockstep ([`HardwareConfig::lockstep`](super::HardwareConfig::lockstep)) the device
+//! waits for the PC: there is no solve gap (the interval and the applied time are both Δt)
+//! and no budget to miss, so step 3 never halts for `missed-period`.
+//!
 //! Every period appends one JSON line to the log and flushes it, so a crash loses nothing.
 //! On any error, and when `interrupt` is set, stop-all is sent before returning.
 
@@ -300,7 +304,7 @@ fn run_inner(
                     HaltCause::SolveFailed,
                     out.halt_reason.unwrap_or_else(|| "no solution".into()),
                 ));
-            } else if wall > settings.solve_budget * period_wall {
+            } else if !plant.config().lockstep && wall > settings.solve_budget * period_wall {
                 halt = Some((
                     HaltCause::MissedPeriod,
                     format!(
