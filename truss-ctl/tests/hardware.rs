@@ -1,8 +1,9 @@
 //! The hardware bridge end to end on 127.0.0.1: the emulator (in-process on a thread, or the
 //! built binary) against `truss run`, compared with the in-process `truss track`.
 //!
-//! Runs are time-scaled (device time = 2 × wall time): every test stops by itself (the
-//! emulator has an accept time-out and ends with its session, the run has a step limit).
+//! Runs are time-scaled (device time = 2 × wall time), or in lockstep (device time advances
+//! one period per poll, whatever the wall clock): every test stops by itself (the emulator
+//! has an accept time-out and ends with its session, the run has a step limit).
 
 #![allow(clippy::unwrap_used)]
 
@@ -296,11 +297,14 @@ fn table_one() -> Vec<(
     ]
 }
 
-/// Time scale of the real-time Table I pairs: what is left between a run over the wire in
-/// real time and its in-process twin is the time the PC needs between the poll and the new
-/// setpoints (the previous command stays in force meanwhile: a few ms of wall clock, more on
-/// a loaded machine), and its share of the period grows with the time scale.
-const TABLE_SCALE: &str = "1";
+/// Time scale of the real-time Table I pairs (that of the other tests): what is left between
+/// a run over the wire in real time and its in-process twin is the time the PC needs between
+/// the poll and the new setpoints (the previous command stays in force meanwhile: a few ms of
+/// wall clock, more on a loaded machine) and the jitter of the period, and their share of the
+/// period grows with the time scale. Their bound is computed from the timing the run logged
+/// ([`timing_error`]), so it holds at any scale. The lockstep pairs ignore the scale except for
+/// their time-outs.
+const TABLE_SCALE: &str = SCALE;
 
 /// Largest relative RMSE difference between two transports in real time (the pty test).
 const TCP_BOUND: f64 = 0.05;
@@ -600,7 +604,11 @@ fn the_loop_over_tcp_in_lockstep_reproduces_track_on_the_table_one_scenarios() {
         let halted = p.got["halted_steps"].as_u64().unwrap();
         // Lockstep itself: one setpoint frame per period that was not halted (none repeated),
         // and the device clock advanced by exactly one period per poll.
-        assert_eq!(p.report.setpoints, steps as u64 - halted, "{name} seed {seed}");
+        assert_eq!(
+            p.report.setpoints,
+            steps as u64 - halted,
+            "{name} seed {seed}"
+        );
         assert!(
             (p.report.time_s - steps as f64 * dt).abs() < 1e-9,
             "{name} seed {seed}: device clock {} s after {steps} periods",
@@ -610,7 +618,11 @@ fn the_loop_over_tcp_in_lockstep_reproduces_track_on_the_table_one_scenarios() {
         let (path, goals) = logged_truth(&p.log);
         let knife = knife_edge(&p.periods, tolerance, KNIFE_EDGE);
         let open = p.name.contains("OL");
-        let bound = if open { OPEN_PATH_BOUND } else { CLOSED_PATH_BOUND };
+        let bound = if open {
+            OPEN_PATH_BOUND
+        } else {
+            CLOSED_PATH_BOUND
+        };
         // Up to a knife-edge decision (all of the run without one) the paths agree.
         let compared = knife.map_or(path.len().max(p.periods.truth.len()), |(k, _)| k + 1);
         assert!(
@@ -658,6 +670,56 @@ fn the_loop_over_tcp_in_lockstep_reproduces_track_on_the_table_one_scenarios() {
     eprintln!("knife edges {knife_edges:?}:\n{report}");
     // Knife edges are rare, or the comparison would say little.
     assert!(knife_edges.len() <= 3, "{knife_edges:?}");
+}
+
+#[test]
+fn lockstep_misuse_is_a_one_line_error() {
+    // Faults that need real time are refused before a port is bound.
+    for (fault, value) in [
+        ("--loss", "0.1"),
+        ("--corrupt", "0.01"),
+        ("--latency", "0.05"),
+    ] {
+        let argv = [
+            "truss",
+            "emulate",
+            "--listen",
+            "127.0.0.1:0",
+            "--lockstep",
+            fault,
+            value,
+        ];
+        let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("lockstep") && msg.contains(&fault[2..]) && !msg.contains('\n'),
+            "{fault}: {msg}"
+        );
+    }
+    for rate in ["0", "-2", "inf"] {
+        let argv = ["truss", "emulate", "--lockstep", "--rate", rate];
+        let e = cli::execute(&cli::parse_from(argv).unwrap(), &mut Vec::new()).unwrap_err();
+        assert!(e.to_string().contains("--rate"), "{rate}: {e}");
+    }
+    assert!(
+        cli::parse_from(["truss", "emulate", "--rate", "2"]).is_err(),
+        "--rate needs --lockstep"
+    );
+    // A run in lockstep against an emulator in real time: the device clock is not the
+    // period clock, and the run says so in one line (after stop-all) instead of running.
+    let (port, em) = emulator(&[]);
+    let log = tmp("lockstep-mismatch.jsonl");
+    let err = run(port, &log, &["--lockstep"]).unwrap_err();
+    em.join().unwrap().unwrap();
+    assert!(
+        err.contains("lockstep") && err.contains("device clock") && !err.contains('\n'),
+        "{err}"
+    );
+    // The same in lockstep at another rate: the first period's answer is a period off.
+    let (port, em) = emulator(&["--lockstep", "--rate", "4"]);
+    let err = run(port, &log, &["--lockstep"]).unwrap_err();
+    em.join().unwrap().unwrap();
+    assert!(err.contains("period clock at 500 ms"), "{err}");
 }
 
 #[test]

@@ -575,10 +575,7 @@ impl HardwarePlant {
             return self
                 .rollers
                 .iter()
-                .map(|r| {
-                    r.seen
-                        .map_or(f64::INFINITY, |_| self.clock - r.seen_device)
-                })
+                .map(|r| r.seen.map_or(f64::INFINITY, |_| self.clock - r.seen_device))
                 .collect();
         }
         self.rollers
