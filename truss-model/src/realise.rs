@@ -48,6 +48,18 @@ impl Default for RealiseOptions {
     }
 }
 
+/// Iterations of [`Truss::realise_least_squares`]'s run.
+pub const LSQ_MAX_ITER: usize = 50;
+/// [`Truss::realise_least_squares`] stops when its step is below this, relative to
+/// 1 + max |x_i| (m).
+pub const LSQ_STEP_TOL: f64 = 1e-14;
+/// Steps of [`Truss::realise_least_squares`] below this (relative, as above) are taken without
+/// the line search.
+pub const LSQ_FULL_STEP: f64 = 1e-8;
+/// ... or when its step is below this (relative, as above) and no longer halves from one
+/// iteration to the next: rounding, not convergence, sets its size there.
+pub const LSQ_NOISE_TOL: f64 = 1e-11;
+
 impl Truss {
     /// Joint positions with edge lengths `lengths` (N_L, m), starting from pose `start`
     /// (whose fixed coordinates are kept). Default [`RealiseOptions`].
@@ -62,30 +74,7 @@ impl Truss {
         start: &DVector<f64>,
         opts: &RealiseOptions,
     ) -> Result<DVector<f64>> {
-        self.check_pose(start)?;
-        if lengths.len() != self.num_edges() {
-            return Err(ModelError::SizeMismatch {
-                what: "lengths".into(),
-                expected: self.num_edges(),
-                got: lengths.len(),
-            });
-        }
-        if let Some(e) = lengths.iter().position(|l| !l.is_finite() || *l <= 0.0) {
-            return Err(ModelError::NoRealisation {
-                reason: format!("edge {} has length {}", e + 1, lengths[e]),
-            });
-        }
-        for t in 0..self.num_triangles() {
-            let (a, b, c) = (lengths[3 * t], lengths[3 * t + 1], lengths[3 * t + 2]);
-            if a + b <= c || b + c <= a || c + a <= b {
-                return Err(ModelError::NoRealisation {
-                    reason: format!(
-                        "triangle T{} violates the triangle inequality ({a:.4}, {b:.4}, {c:.4} m)",
-                        t + 1
-                    ),
-                });
-            }
-        }
+        self.check_target(lengths, start)?;
         let l_start = self.edge_lengths(start)?;
         let mut x = start.clone();
         let mut s: f64 = 0.0;
@@ -115,6 +104,225 @@ impl Truss {
             }
         }
         Ok(x)
+    }
+
+    /// The start pose is valid and every target length is positive, finite and obeys its
+    /// tube's triangle inequality.
+    fn check_target(&self, lengths: &DVector<f64>, start: &DVector<f64>) -> Result<()> {
+        self.check_pose(start)?;
+        if lengths.len() != self.num_edges() {
+            return Err(ModelError::SizeMismatch {
+                what: "lengths".into(),
+                expected: self.num_edges(),
+                got: lengths.len(),
+            });
+        }
+        if let Some(e) = lengths.iter().position(|l| !l.is_finite() || *l <= 0.0) {
+            return Err(ModelError::NoRealisation {
+                reason: format!("edge {} has length {}", e + 1, lengths[e]),
+            });
+        }
+        for t in 0..self.num_triangles() {
+            let (a, b, c) = (lengths[3 * t], lengths[3 * t + 1], lengths[3 * t + 2]);
+            if a + b <= c || b + c <= a || c + a <= b {
+                return Err(ModelError::NoRealisation {
+                    reason: format!(
+                        "triangle T{} violates the triangle inequality ({a:.4}, {b:.4}, {c:.4} m)",
+                        t + 1
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// True when [R; A_fixed] has more rows than columns (more edges than a minimally rigid
+    /// truss needs, as on the triangular lattices): not every length vector near L(x) is
+    /// realisable, and the kinematic prediction realises in the least-squares sense.
+    pub fn is_over_braced(&self) -> bool {
+        self.num_edges() + self.fixed().len() > self.num_coords()
+    }
+
+    /// The least-squares realisation of `lengths` from `start`: a local minimiser x of
+    /// ½‖L(x) − L*‖² with the fixed coordinates held at `start`'s (docs/conventions.md §6).
+    ///
+    /// - On a truss that is not over-braced ([`Truss::is_over_braced`] false) every length
+    ///   vector near L(x) is realisable, and this is [`Truss::realise`] itself.
+    /// - On an over-braced truss it minimises ½‖F(x)‖², F = [L(x) − L*; A_fixed (x − x_start)],
+    ///   from `start` by Newton steps H⁻¹KᵀF (H the exact Hessian,
+    ///   [`Truss::solve_realisation_hessian`]; the Gauss–Newton step K⁺F where Newton's is not a
+    ///   descent direction; K = [R(x); A_fixed]), each halved until ‖F‖² decreases,
+    ///   until the step is below [`LSQ_STEP_TOL`] relative to the pose, or stops shrinking
+    ///   below [`LSQ_NOISE_TOL`]. Where the lengths are realisable this is the exact
+    ///   realisation; where they are not (an over-braced truss realises only the length
+    ///   changes its motions produce, so L(x_k) + Δt R(x_k) ẋ is off that set at second order
+    ///   in ẋ) it is the pose of an elastic truss whose edges all have the same stiffness,
+    ///   pulled towards those lengths.
+    ///
+    /// The same length checks as [`Truss::realise`] apply (positive, finite lengths obeying
+    /// every tube's triangle inequality); no convergence within [`LSQ_MAX_ITER`] iterations
+    /// is [`ModelError::NoRealisation`].
+    pub fn realise_least_squares(
+        &self,
+        lengths: &DVector<f64>,
+        start: &DVector<f64>,
+    ) -> Result<DVector<f64>> {
+        if !self.is_over_braced() {
+            return self.realise(lengths, start);
+        }
+        self.check_target(lengths, start)?;
+        let m = self.num_edges();
+        let residual = |x: &DVector<f64>| -> Result<DVector<f64>> {
+            let l = self.edge_lengths(x)?;
+            let mut f = DVector::zeros(m + self.fixed().len());
+            f.rows_mut(0, m).copy_from(&(&l - lengths));
+            for (k, fc) in self.fixed().iter().enumerate() {
+                let i = self.coord(fc.vertex, fc.axis);
+                f[m + k] = x[i] - start[i];
+            }
+            Ok(f)
+        };
+        let no = |reason: String| ModelError::NoRealisation { reason };
+        let mut x = start.clone();
+        let mut f = residual(&x)?;
+        let mut phi = f.norm_squared();
+        let mut last_step = f64::INFINITY;
+        for _ in 0..LSQ_MAX_ITER {
+            let dx = self.least_squares_step(&x, lengths, &f)?;
+            let size = dx.amax();
+            let scale = 1.0 + x.amax();
+            if size <= LSQ_STEP_TOL * scale
+                || (size <= LSQ_NOISE_TOL * scale && size >= 0.5 * last_step)
+            {
+                return Ok(x);
+            }
+            last_step = size;
+            // Backtracking on ½‖F‖²: both steps are descent directions.
+            let mut t = 1.0;
+            loop {
+                let y = &x - &dx * t;
+                if let Ok(fy) = residual(&y) {
+                    let phi_y = fy.norm_squared();
+                    // Near the minimum the decrease (≈ ½ ∇φᵀΔx) falls below φ's own rounding,
+                    // so a small step is taken whole: that is where Newton converges
+                    // quadratically.
+                    if phi_y <= phi || size * t <= LSQ_FULL_STEP * scale {
+                        x = y;
+                        f = fy;
+                        phi = phi_y;
+                        break;
+                    }
+                }
+                t *= 0.5;
+                if t < 1e-6 {
+                    return Err(no(
+                        "least-squares realisation: no decrease along the Newton step".into(),
+                    ));
+                }
+            }
+        }
+        Err(no(format!(
+            "least-squares realisation did not converge in {LSQ_MAX_ITER} iterations"
+        )))
+    }
+
+    /// The step at x towards the least-squares realisation of `target` (F = `f` there): the
+    /// Newton step H⁻¹ Kᵀ F of ½‖F‖² ([`Truss::solve_realisation_hessian`]) where it is a
+    /// descent direction, otherwise the Gauss–Newton step K⁺ F (K = [R(x); A_fixed] taller than
+    /// wide). Gauss–Newton alone converges only linearly, at a rate near 1 when the residual is
+    /// large against K's smallest singular value squared; Newton's is quadratic.
+    fn least_squares_step(
+        &self,
+        x: &DVector<f64>,
+        target: &DVector<f64>,
+        f: &DVector<f64>,
+    ) -> Result<DVector<f64>> {
+        let k = self.constraint_matrix(&self.rigidity_matrix(x)?);
+        let grad = k.tr_mul(f);
+        let b = DMatrix::from_column_slice(grad.len(), 1, grad.as_slice());
+        if let Ok(newton) = self.solve_realisation_hessian(x, target, &b) {
+            let dx = newton.column(0).into_owned();
+            if dx.dot(&grad) > 0.0 {
+                return Ok(dx);
+            }
+        }
+        if self.uses_sparse() {
+            let b = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
+            if let Some(step) = self.solve_constraint_least_squares_sparse(x, &b, false)? {
+                return Ok(step.column(0).into_owned());
+            }
+        }
+        k.svd(true, true)
+            .solve(f, 1e-12)
+            .ok()
+            .filter(|dx| dx.iter().all(|v| v.is_finite()))
+            .ok_or(ModelError::SingularPose { sigma: 0.0 })
+    }
+
+    /// H⁻¹ b per column of `b` (D·N rows), H = KᵀK + Σ_e r_e ∇²L_e(x) the Hessian of
+    /// ½‖F‖² at the least-squares realisation x of `target` ([`Truss::realise_least_squares`];
+    /// r = L(x) − L*, K = [R(x); A_fixed]). Since Kᵀ F = 0 there, ∂x/∂L* = H⁻¹ R(x)ᵀ: the
+    /// derivative the kinematic prediction's gradient needs on over-braced trusses. Where the
+    /// lengths are realisable (r = 0) H = KᵀK, and H⁻¹ R(x)ᵀ = K⁺ [I; 0].
+    ///
+    /// Sparse Cholesky on the cached pattern of RᵀR with one refinement step on the sparse
+    /// paths ([`Truss::uses_sparse`]), falling back to the dense solve, which is a Cholesky of
+    /// the dense H (an LU where H is not positive definite). A singular H is
+    /// [`ModelError::SingularPose`].
+    pub fn solve_realisation_hessian(
+        &self,
+        x: &DVector<f64>,
+        target: &DVector<f64>,
+        b: &DMatrix<f64>,
+    ) -> Result<DMatrix<f64>> {
+        let n = self.num_coords();
+        if b.nrows() != n {
+            return Err(ModelError::SizeMismatch {
+                what: "right-hand side".into(),
+                expected: n,
+                got: b.nrows(),
+            });
+        }
+        if target.len() != self.num_edges() {
+            return Err(ModelError::SizeMismatch {
+                what: "target lengths".into(),
+                expected: self.num_edges(),
+                got: target.len(),
+            });
+        }
+        let residual = self.edge_lengths(x)? - target;
+        if self.uses_sparse() {
+            if let Some(y) = self.solve_realisation_hessian_sparse(x, &residual, b)? {
+                return Ok(y);
+            }
+        }
+        let k = self.constraint_matrix(&self.rigidity_matrix(x)?);
+        let mut h = k.tr_mul(&k);
+        let s = crate::sparse::hessian::Curvature::new(self, x, &residual)?;
+        let dim = self.dim();
+        for (e, edge) in self.edges().iter().enumerate() {
+            for p in 0..2 * dim {
+                let gp = if p < dim {
+                    dim * edge.a + p
+                } else {
+                    dim * edge.b + p - dim
+                };
+                for q in 0..2 * dim {
+                    let gq = if q < dim {
+                        dim * edge.a + q
+                    } else {
+                        dim * edge.b + q - dim
+                    };
+                    h[(gp, gq)] += s.local(dim, e, p, q);
+                }
+            }
+        }
+        let y = match h.clone().cholesky() {
+            Some(c) => Some(c.solve(b)),
+            None => h.lu().solve(b),
+        };
+        y.filter(|y| y.iter().all(|v| v.is_finite()))
+            .ok_or(ModelError::SingularPose { sigma: 0.0 })
     }
 
     /// Newton iterations towards `goal` from `x0`; `None` unless converged.

@@ -47,6 +47,8 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::{ModelError, Result, Truss};
 
+pub(crate) mod hessian;
+
 /// Largest residual ‖Rᵀu_j − σ_j v_j‖ accepted for a returned singular pair (R's entries are
 /// unit-vector components, so this is relative to ‖R‖ = O(1)).
 /// Scaled by √(D·N/36) on trusses with more than 36 coordinates.

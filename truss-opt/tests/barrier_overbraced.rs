@@ -125,3 +125,59 @@ fn overbraced_kinematic_jacobian_matches_differences() {
         }
     }
 }
+
+/// Away from ẋ = 0 the kinematic prediction's lengths are off the lattice's realisable set, and
+/// x⁺ is their least-squares realisation (docs/conventions.md §6): the rows are finite, above
+/// the no-pose fallback, and their Jacobian matches central differences (h = 1e-6, as above)
+/// on the sparse path and the forced-dense one, which agree with each other.
+#[test]
+fn overbraced_kinematic_rows_away_from_rest_match_differences() {
+    for (t, x) in cases() {
+        let sigma = t.sigma_crit(&x).expect("σ");
+        let b = Barrier::new(0.5 * sigma, 0.2)
+            .expect("barrier")
+            .with_prediction(Prediction::Kinematic);
+        let n = t.num_coords();
+        // A motion of 0.05 m/s per coordinate, fixed coordinates at rest.
+        let mut z = DVector::from_fn(n, |i, _| 0.05 * ((3 * i + 1) as f64).sin());
+        for fc in t.fixed() {
+            z[t.coord(fc.vertex, fc.axis)] = 0.0;
+        }
+        let sparse = t.clone().with_spectrum_method(SpectrumMethod::Sparse);
+        let dense = t.clone().with_spectrum_method(SpectrumMethod::Dense);
+        let (g, j) = eval(&sparse, &x, b, &z);
+        let (gd, jd) = eval(&dense, &x, b, &z);
+        // Realised (not the fallback, which is below −c < 0 − σ_min): σ_crit(x⁺) − c > −c.
+        let c = b.sigma_min() + 0.8 * (sigma - b.sigma_min());
+        assert!(g[0] > -c, "{}: row {} at the fallback", t.name(), g[0]);
+        assert!(
+            (g[0] - gd[0]).abs() <= 1e-9 * sigma,
+            "{}: {} vs {}",
+            t.name(),
+            g[0],
+            gd[0]
+        );
+        let scale = j.amax().max(1e-3);
+        assert!(
+            (j.row(0) - jd.row(0)).amax() <= 1e-7 * scale,
+            "{}: sparse and dense rows differ by {:e}",
+            t.name(),
+            (j.row(0) - jd.row(0)).amax()
+        );
+        let h = 1e-6;
+        for k in (0..n).step_by(1 + n / 12) {
+            let mut zp = z.clone();
+            let mut zm = z.clone();
+            zp[k] += h;
+            zm[k] -= h;
+            let fd = (eval(&sparse, &x, b, &zp).0 - eval(&sparse, &x, b, &zm).0) / (2.0 * h);
+            assert!(
+                (j[(0, k)] - fd[0]).abs() <= 1e-6 * scale,
+                "{} coordinate {k}: {} vs {}",
+                t.name(),
+                j[(0, k)],
+                fd[0]
+            );
+        }
+    }
+}

@@ -185,7 +185,7 @@ impl Barrier {
             Prediction::Euler => Ok(&ctx.x + xdot * ctx.dt),
             Prediction::Kinematic => {
                 let lengths = &ctx.lengths + (&ctx.rigidity * xdot) * ctx.dt;
-                Ok(ctx.truss.realise(&lengths, &ctx.x)?)
+                Ok(ctx.truss.realise_least_squares(&lengths, &ctx.x)?)
             }
         }
     }
@@ -322,6 +322,29 @@ fn sparse_prediction_rows(
     }))
 }
 
+/// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j on an over-braced truss, where x⁺ is
+/// the least-squares realisation of L* = L(x_k) + Δt R(x_k) ẋ
+/// ([`truss_model::Truss::realise_least_squares`]). Stationarity of ½‖F‖² gives
+/// ∂x⁺/∂L* = H⁻¹ R(x⁺)ᵀ with H = KᵀK + Σ_e r_e ∇²L_e(x⁺) symmetric
+/// ([`truss_model::Truss::solve_realisation_hessian`]), so
+/// (∂x⁺/∂ẋ)ᵀ g = Δt R(x_k)ᵀ R(x⁺) H⁻¹ g: one solve with H per row, sparse on large trusses.
+fn overbraced_prediction_rows(
+    ctx: &StepContext,
+    xdot: &DVector<f64>,
+    xp: &DVector<f64>,
+    grads: &[DVector<f64>],
+) -> Result<Vec<DVector<f64>>> {
+    let n = ctx.truss.num_coords();
+    let target = &ctx.lengths + (&ctx.rigidity * xdot) * ctx.dt;
+    let g = DMatrix::from_fn(n, grads.len(), |i, j| grads[j][i]);
+    let y = ctx.truss.solve_realisation_hessian(xp, &target, &g)?;
+    let r_next = ctx.truss.rigidity_matrix(xp)?;
+    let ry = r_next * y;
+    Ok((0..grads.len())
+        .map(|j| ctx.rigidity.tr_mul(&ry.column(j)) * ctx.dt)
+        .collect())
+}
+
 /// σ_crit(R(x)) from the singular values alone: the value of [`truss_model::Truss::sigma_crit`]
 /// (same SVD, same ordering and structural-zero count as [`RigiditySpectrum::from_matrix`];
 /// nalgebra's singular values do not depend on whether the vectors are accumulated), without
@@ -410,6 +433,9 @@ impl ConstraintSet for Barrier {
         let sparse = ctx.truss.uses_sparse();
         let rows: Vec<DVector<f64>> = match self.prediction {
             Prediction::Euler => grads.iter().map(|g| g * ctx.dt).collect(),
+            Prediction::Kinematic if ctx.truss.is_over_braced() => {
+                overbraced_prediction_rows(ctx, &xdot, &xp, &grads)?
+            }
             Prediction::Kinematic if sparse => match sparse_prediction_rows(ctx, &xp, &grads)? {
                 Some(rows) => rows,
                 None => {
