@@ -310,11 +310,27 @@ impl NloptSlsqp {
         }
         let feasible = violation(problem, z, false) <= self.settings.feas_tol;
         match (feasible, end) {
+            (true, End::Converged) if !self.stationary(problem, z) => Some(Status::Feasible),
             (true, End::Converged) => Some(Status::Solved),
             (true, End::Roundoff) => Some(Status::AlmostSolved),
             (true, _) => Some(Status::NumericalFailure),
             (false, _) => None,
         }
+    }
+
+    /// Whether a converged run's `z` is a KKT point: truss-opt's least-squares stationarity
+    /// measure (rows active within 10·feas_tol) within [`truss_opt::defaults::KKT_TOL`] on problems with
+    /// nonlinear rows. SLSQP's own test is on the change in the objective and in z
+    /// (ftol/xtol), which on a nonconvex problem can stop it short of a stationary point (a
+    /// lattice step was measured at a relative KKT residual of 1.1e-3); such an end is then
+    /// reported as [`Status::Feasible`], not as solved. Convex problems (no nonlinear rows)
+    /// are not re-checked.
+    fn stationary(&self, problem: &dyn NlpProblem, z: &DVector<f64>) -> bool {
+        if problem.num_nonlinear() + problem.num_nonlinear_eq() == 0 {
+            return true;
+        }
+        truss_opt::stationarity(problem, z, 10.0 * self.settings.feas_tol)
+            .is_ok_and(|s| s.residual <= truss_opt::defaults::KKT_TOL)
     }
 
     /// Phase 1 from an infeasible `z`, then one restart, within the `budget` iterations left;

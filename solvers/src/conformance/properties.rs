@@ -131,7 +131,8 @@ fn problem(s: &Scenario, prediction: Prediction) -> Result<Problem<'_>, TestCase
 }
 
 /// The pose the robot reaches when it applies the answer: lengths L(x_k) + Δt Bᵀ ḋ realised
-/// exactly from x_k (ḋ from the inverse kinematics at x_k).
+/// from x_k (ḋ from the inverse kinematics at x_k): exactly, or on an over-braced truss in the
+/// least-squares sense, as the kinematic prediction defines it (docs/conventions.md §6).
 pub fn realised_next_pose(s: &Scenario, sol: &Solution) -> Result<DVector<f64>, String> {
     let ddot = s
         .truss
@@ -139,7 +140,9 @@ pub fn realised_next_pose(s: &Scenario, sol: &Solution) -> Result<DVector<f64>, 
         .map_err(|e| e.to_string())?;
     let lengths = s.truss.edge_lengths(&s.x).map_err(|e| e.to_string())?
         + s.truss.roller_matrix() * ddot * defaults::DT;
-    s.truss.realise(&lengths, &s.x).map_err(|e| e.to_string())
+    s.truss
+        .realise_least_squares(&lengths, &s.x)
+        .map_err(|e| e.to_string())
 }
 
 fn h(s: &Scenario, x: &DVector<f64>) -> Result<f64, String> {
@@ -504,11 +507,13 @@ fn active_cases(suite: &Suite) -> Arc<ActiveSet> {
         if s.barrier_active {
             active_drawn += 1;
         }
-        // Lattices are left out of this set (not of the counts): every barrier-active
-        // lattice-3 step drawn was infeasible for every backend (15 of 15 measured: the
-        // kinematic prediction's lengths are not realisable near the candidates, so each
-        // barrier evaluation runs the Newton realisation to its continuation cap), which
-        // tests no liveness and cost 15–70 s per reference solve. They stay in every other
+        // Lattices are left out of this set (not of the counts). When the kinematic
+        // prediction realised lengths exactly, every barrier-active lattice-3 step drawn was
+        // infeasible for every backend (15 of 15 measured: its lengths were not realisable
+        // near the candidates), which tested no liveness and cost 15–70 s per reference
+        // solve. With the least-squares prediction of over-braced trusses
+        // (docs/conventions.md §6) these steps take milliseconds and are solvable, but the
+        // set was not re-measured with them in it, so they stay out. They are in every other
         // property.
         if s.truss_name.starts_with("lattice") {
             continue;

@@ -22,8 +22,13 @@ pub const TRUSSES: [&str; 5] = [
 ];
 
 /// Probability that a drawn case asks for a barrier-active step (pose at the rigidity
-/// boundary, velocity chosen so that the barrier-free optimum would break the bound).
-pub const ACTIVE_WEIGHT: f64 = 0.7;
+/// boundary, velocity chosen so that the barrier-free optimum would break the bound). About
+/// nine in ten of these draws find no binding step and are redrawn, so the share of
+/// barrier-active cases among those accepted is far below this weight (0.26 at 0.7 with the
+/// default seed, 0.4 expected at 0.85; at least 1/3 is asserted). Until the lattices'
+/// kinematic prediction became a least-squares realisation (docs/conventions.md §6), every
+/// lattice draw counted as barrier-active (its prediction had no pose), which hid this.
+pub const ACTIVE_WEIGHT: f64 = 0.85;
 
 /// One generated control step.
 #[derive(Clone)]
@@ -181,14 +186,20 @@ fn walk_step(truss: &Truss, x: &DVector<f64>, w: &DVector<f64>, h: f64) -> Optio
     None
 }
 
+/// Where a walk to the boundary stops: σ_crit just above this many σ_min.
+const WALK_TARGET: f64 = 1.3;
+/// The closer stop used when nothing binds at [`WALK_TARGET`].
+const WALK_TARGET_CLOSE: f64 = 1.05;
+
 /// A pose reached from the nominal one by walking along `w`: `magnitude` in total, or (when
-/// `near_boundary`) until σ_crit first drops below 1.3 σ_min, the last step bisected so that
-/// σ_crit ends in [1, 1.6]·σ_min.
+/// `near_boundary`) until σ_crit first drops below `target`·σ_min, the last step bisected so
+/// that σ_crit ends in [1, 1.6]·σ_min (just above `target`·σ_min).
 fn walk(
     truss: &Truss,
     w: &DVector<f64>,
     magnitude: f64,
     near_boundary: bool,
+    target: f64,
 ) -> Option<DVector<f64>> {
     let smin = defaults::SIGMA_MIN;
     let mut x = truss.nominal_pose().clone();
@@ -199,7 +210,7 @@ fn walk(
         }
         return (truss.sigma_crit(&x).ok()? >= smin).then_some(x);
     }
-    let target = 1.3 * smin;
+    let target = target * smin;
     for _ in 0..80 {
         let next = walk_step(truss, &x, w, WALK_STEP);
         let sigma = next.as_ref().and_then(|p| truss.sigma_crit(p).ok());
@@ -277,7 +288,7 @@ pub fn build_scenario(p: &ScenarioParams) -> Option<Scenario> {
     let n = truss.num_coords();
     let w = DVector::from_fn(n, |i, _| p.walk[i % p.walk.len()]);
     let near = p.near_boundary || p.want_active;
-    let x = walk(&truss, &w, p.magnitude, near)?;
+    let mut x = walk(&truss, &w, p.magnitude, near, WALK_TARGET)?;
     let d = truss.dim();
     let mut v = DVector::from_fn(d, |i, _| p.direction[i % p.direction.len()]);
     let vn = v.norm();
@@ -310,10 +321,22 @@ pub fn build_scenario(p: &ScenarioParams) -> Option<Scenario> {
                 candidates.push(c);
             }
         }
-        if let Some(c) = candidates
-            .into_iter()
-            .find(|c| barrier_binds(&truss, &x, c, &failed) == Some(true))
-        {
+        let binding = |x: &DVector<f64>| {
+            candidates
+                .iter()
+                .find(|c| barrier_binds(&truss, x, c, &failed) == Some(true))
+                .cloned()
+        };
+        // At σ_crit ≈ 1.3 σ_min one step at the largest speed often lowers σ_crit by less than
+        // α·h(x_k), so nothing binds; walking on to σ_crit ≈ 1.05 σ_min shrinks h(x_k) five
+        // times over, and there most of these directions bind.
+        let found = binding(&x).or_else(|| {
+            let closer = walk(&truss, &w, p.magnitude, true, WALK_TARGET_CLOSE)?;
+            let c = binding(&closer)?;
+            x = closer;
+            Some(c)
+        });
+        if let Some(c) = found {
             v = c;
             active = true;
         } else {

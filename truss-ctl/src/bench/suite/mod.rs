@@ -45,7 +45,11 @@ use thiserror::Error;
 /// Version 2: boundary poses from one warm-started ray per direction serving every margin
 /// (other poses than version 1's), and infeasibility certificates in the files
 /// ([`problem::Infeasibility`]).
-pub const SUITE_VERSION: u32 = 2;
+///
+/// Version 3: on over-braced trusses (the lattices of the scale and boundary subsets) the
+/// barrier's kinematic prediction is the least-squares realisation (docs/conventions.md §6),
+/// which changes those problems' feasible sets and best known objectives.
+pub const SUITE_VERSION: u32 = 3;
 
 /// The three accuracies: (name, tolerance). A solve succeeds at one when every constraint
 /// holds within the tolerance and the objective is within it, relatively, of the best known.
