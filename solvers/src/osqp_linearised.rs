@@ -91,6 +91,7 @@
 //! [`truss_opt::Multipliers`]: y_eq = y, y_in = max(y, 0), y_g = max(−y, 0); the multipliers
 //! of h are not reported (the struct has no field for them).
 
+mod consistency;
 mod iteration;
 mod model;
 mod qp;
@@ -99,9 +100,43 @@ use nalgebra::{DMatrix, DVector};
 use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, StartPolicy, Status};
 
 use crate::catalogue::OSQP_LINEARISED;
+use consistency::{SparseEqualityCheck, Verdict};
 use iteration::{raw, Relaxation};
-use model::{equalities_consistent, CurvatureMetric, NonlinearEval};
-use qp::{QpData, QpWorkspace, Shape};
+use model::{dense_equalities_consistent, CurvatureMetric, NonlinearEval};
+use qp::{HessianPattern, QpData, QpWorkspace, Shape};
+
+/// From this many variables on, [`Staging::Auto`] stages the QPs sparse: the same threshold as
+/// the truss's own dense/sparse decision ([`truss_model::SPARSE_MIN_COORDS`]; a truss step has
+/// one variable per coordinate), so the presets (testbed, octahedron) keep the dense path bit
+/// for bit.
+pub const SPARSE_MIN_VARS: usize = truss_model::SPARSE_MIN_COORDS;
+
+/// How the QPs are handed to OSQP and how the equalities' consistency is checked
+/// (docs/solvers/osqp-linearised.md, items 1 and 10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Staging {
+    /// [`Staging::Sparse`] from [`SPARSE_MIN_VARS`] variables on, [`Staging::Dense`] below.
+    #[default]
+    Auto,
+    /// H stored dense once there are nonlinear rows (every QP of a call is an in-place update,
+    /// the KKT factor is dense), consistency by a dense SVD of A_eq.
+    Dense,
+    /// H stored by its structural nonzeros and its diagonal (set up again, with the union, when
+    /// the curvature metric fills it), consistency by refinement on a sparse Cholesky factor of
+    /// A_eq A_eqᵀ + δI, falling back to the SVD when that does not decide.
+    Sparse,
+}
+
+impl Staging {
+    /// Whether `n` variables take the sparse path.
+    pub fn is_sparse(self, n: usize) -> bool {
+        match self {
+            Staging::Auto => n >= SPARSE_MIN_VARS,
+            Staging::Dense => false,
+            Staging::Sparse => true,
+        }
+    }
+}
 
 /// Settings specific to this backend (the common ones are [`SolverSettings`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -123,6 +158,9 @@ pub struct OsqpLinearisedOptions {
     /// Relative step length below which the unweighted (ρ = 0) iteration has converged.
     /// Default 1e-9.
     pub step_tol: f64,
+    /// Dense or sparse staging of the QPs (and of the equality pre-check). Default
+    /// [`Staging::Auto`]: by size.
+    pub staging: Staging,
 }
 
 impl Default for OsqpLinearisedOptions {
@@ -134,6 +172,7 @@ impl Default for OsqpLinearisedOptions {
             eps_inf: 1e-6,
             admm_max_iter: 50_000,
             step_tol: 1e-9,
+            staging: Staging::Auto,
         }
     }
 }
@@ -157,6 +196,10 @@ pub struct OsqpLinearised {
     /// Nonlinear rows at z_k and at the trial point.
     current: NonlinearEval,
     trial: NonlinearEval,
+    /// Whether this call stages sparse ([`Staging::is_sparse`]).
+    sparse: bool,
+    /// The sparse equality pre-check and its symbolic analysis.
+    eq_check: SparseEqualityCheck,
 }
 
 impl OsqpLinearised {
@@ -179,6 +222,8 @@ impl OsqpLinearised {
             loaded: false,
             current: NonlinearEval::default(),
             trial: NonlinearEval::default(),
+            sparse: false,
+            eq_check: SparseEqualityCheck::default(),
         }
     }
 
@@ -196,6 +241,30 @@ impl OsqpLinearised {
     /// How many OSQP workspaces have been set up (every other QP was an in-place update).
     pub fn setups(&self) -> usize {
         self.qp.setups
+    }
+
+    /// How H is staged for a QP with nonlinear rows (the relaxation, the iterations and the
+    /// elastic QP) in this call.
+    fn h_pattern(&self) -> HessianPattern {
+        if self.sparse {
+            HessianPattern::NonzerosAndDiagonal
+        } else {
+            HessianPattern::Dense
+        }
+    }
+
+    /// The pre-check of A_eq z = b_eq: the dense SVD on the dense path; on the sparse one the
+    /// refinement of [`consistency`], the SVD only when that does not decide.
+    fn equalities_consistent(&mut self, problem: &dyn NlpProblem) -> bool {
+        let (a, b, tol) = (problem.a_eq(), problem.b_eq(), self.settings.feas_tol);
+        if !self.sparse {
+            return dense_equalities_consistent(a, b, tol);
+        }
+        match self.eq_check.check(a, b, tol) {
+            Verdict::Consistent => true,
+            Verdict::Inconsistent => false,
+            Verdict::Undecided => dense_equalities_consistent(a, b, tol),
+        }
     }
 
     fn resize(&mut self, problem: &dyn NlpProblem, s: Shape) {
@@ -253,7 +322,8 @@ impl NlpSolver for OsqpLinearised {
         if s.n == 0 {
             return Ok(raw(start, Status::Solved, 0, None));
         }
-        if !equalities_consistent(problem, self.settings.feas_tol) {
+        self.sparse = self.options.staging.is_sparse(s.n);
+        if !self.equalities_consistent(problem) {
             return Ok(raw(start, Status::Infeasible, 0, None));
         }
         self.resize(problem, s);

@@ -5,7 +5,7 @@ use nalgebra::DVector;
 use truss_opt::{Multipliers, NlpProblem, OptError, RawSolution, Result, Status};
 
 use super::model::{merit, objective};
-use super::qp::{QpOutcome, Shape};
+use super::qp::{HessianPattern, QpOutcome, Shape};
 use super::OsqpLinearised;
 use crate::catalogue::OSQP_LINEARISED;
 use crate::common::{self, input::Accepts, line_search::sufficient_decrease};
@@ -72,7 +72,9 @@ impl OsqpLinearised {
         self.data.linearise(start, &c.g, &c.jg, &c.h, &c.jh);
         self.data.relax_nonlinear();
         self.set_model(problem.q(), start, 0.0);
-        self.loaded = self.qp.load(&self.data, true, start, &self.options)?;
+        self.loaded = self
+            .qp
+            .load(&self.data, self.h_pattern(), start, &self.options)?;
         if !self.loaded {
             return Ok(Relaxation::Unavailable);
         }
@@ -112,7 +114,7 @@ impl OsqpLinearised {
         start.rows_mut(z.len(), mg).copy_from(&slack);
         if !self
             .elastic_qp
-            .load(&self.elastic_data, true, &start, &self.options)?
+            .load(&self.elastic_data, self.h_pattern(), &start, &self.options)?
         {
             return Ok(QpOutcome::Failure);
         }
@@ -305,11 +307,21 @@ impl OsqpLinearised {
             let c = &self.current;
             self.data.linearise(&z, &c.g, &c.jg, &c.h, &c.jh);
             self.set_model(q, &z, rho);
-            let loaded = if self.loaded {
-                self.qp.update(&self.data)
+            let h_pattern = if s.nonlinear_rows() > 0 {
+                self.h_pattern()
             } else {
-                self.qp
-                    .load(&self.data, s.nonlinear_rows() > 0, z0, &self.options)?
+                HessianPattern::Nonzeros
+            };
+            // On the sparse path the curvature metric W can fill H beyond the stored pattern:
+            // then the workspace is set up again (with the union), warm-started from z_k.
+            let covered =
+                h_pattern == HessianPattern::Dense || self.qp.covers(&self.data, h_pattern);
+            let loaded = if self.loaded && covered {
+                self.qp.update(&self.data)
+            } else if self.loaded {
+                self.qp.load(&self.data, h_pattern, &z, &self.options)?
+            } else {
+                self.qp.load(&self.data, h_pattern, z0, &self.options)?
             };
             self.loaded = loaded;
             if !loaded {

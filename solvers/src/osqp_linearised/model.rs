@@ -86,10 +86,10 @@ pub(super) fn merit(
     objective(problem, z) + mu * (problem.linear_violation(z).sum + at.sum_violation())
 }
 
-/// Whether A_eq z = b_eq has a solution: its least-squares residual (SVD) within
-/// `tol`·max(1, ‖b‖∞).
-pub(super) fn equalities_consistent(problem: &dyn NlpProblem, tol: f64) -> bool {
-    let (a, b) = (problem.a_eq(), problem.b_eq());
+/// Whether A z = b has a solution: its least-squares residual (dense SVD) within
+/// `tol`·max(1, ‖b‖∞). The small-problem path, and the reference of the sparse check
+/// ([`super::consistency`]).
+pub(super) fn dense_equalities_consistent(a: &DMatrix<f64>, b: &DVector<f64>, tol: f64) -> bool {
     if a.nrows() == 0 {
         return true;
     }

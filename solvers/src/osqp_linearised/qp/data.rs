@@ -38,6 +38,21 @@ impl Shape {
     }
 }
 
+/// Which entries of H's upper triangle the OSQP workspace stores (docs/solvers/osqp-linearised.md,
+/// item 10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum HessianPattern {
+    /// Every entry: the pattern never changes while the iteration adds ρI and W, so every QP
+    /// after the first is an in-place update; the KKT factor is dense (small problems).
+    Dense,
+    /// The structural nonzeros only (a convex problem's one QP).
+    Nonzeros,
+    /// The structural nonzeros and the diagonal (where ρI goes): the KKT factor stays sparse
+    /// until the curvature metric W fills H, when the workspace is set up again with the union
+    /// (large problems, [`super::super::SPARSE_MIN_VARS`]).
+    NonzerosAndDiagonal,
+}
+
 /// The QP min ½xᵀHx + cᵀx s.t. l ≤ A x ≤ u, staged densely before it goes to OSQP, with its
 /// solution (x, y). Rows of A: [A_eq; A_in; J_g; J_h].
 #[derive(Debug, Clone, Default)]
@@ -122,14 +137,18 @@ impl QpData {
         }
     }
 
-    /// Nonzero masks (column-major): H's upper triangle, dense when `dense_h`; the linear
-    /// rows of A, the nonlinear rows dense. Dense parts never change pattern.
-    pub(super) fn masks(&self, dense_h: bool) -> (Vec<bool>, Vec<bool>) {
+    /// Nonzero masks (column-major): H's upper triangle as `h` says; the linear rows of A by
+    /// their nonzeros, the nonlinear rows dense. Dense parts never change pattern.
+    pub(super) fn masks(&self, h: HessianPattern) -> (Vec<bool>, Vec<bool>) {
         let s = self.shape;
         let mut hm = vec![false; s.n * s.n];
         for j in 0..s.n {
             for i in 0..=j {
-                hm[j * s.n + i] = dense_h || self.h[(i, j)] != 0.0;
+                hm[j * s.n + i] = match h {
+                    HessianPattern::Dense => true,
+                    HessianPattern::Nonzeros => self.h[(i, j)] != 0.0,
+                    HessianPattern::NonzerosAndDiagonal => i == j || self.h[(i, j)] != 0.0,
+                };
             }
         }
         let m = s.rows();

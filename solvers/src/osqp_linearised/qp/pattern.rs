@@ -32,6 +32,11 @@ impl Pattern {
             indices,
         }
     }
+    /// Number of stored entries.
+    #[cfg(test)]
+    pub(super) fn entries(&self) -> usize {
+        self.indices.len()
+    }
     pub(super) fn covers(&self, mask: &[bool]) -> bool {
         self.mask.len() == mask.len()
             && self

@@ -31,7 +31,12 @@ fn the_polished_solution_passes_the_independent_check_and_a_wrong_one_fails() {
     let mut data = small_qp();
     let mut ws = QpWorkspace::default();
     assert!(ws
-        .load(&data, false, &DVector::zeros(2), &options)
+        .load(
+            &data,
+            HessianPattern::Nonzeros,
+            &DVector::zeros(2),
+            &options
+        )
         .expect("load"));
     assert_eq!(
         ws.solve(&mut data, &options),
@@ -58,10 +63,14 @@ fn the_workspace_is_updated_in_place_until_the_pattern_grows() {
     let mut data = small_qp();
     let mut ws = QpWorkspace::default();
     let start = DVector::zeros(2);
-    assert!(ws.load(&data, false, &start, &options).expect("load"));
+    assert!(ws
+        .load(&data, HessianPattern::Nonzeros, &start, &options)
+        .expect("load"));
     // New values on the same pattern: in place.
     data.c[0] = -2.0;
-    assert!(ws.load(&data, false, &start, &options).expect("load"));
+    assert!(ws
+        .load(&data, HessianPattern::Nonzeros, &start, &options)
+        .expect("load"));
     assert_eq!(ws.setups, 1);
     assert_eq!(
         ws.solve(&mut data, &options),
@@ -70,7 +79,9 @@ fn the_workspace_is_updated_in_place_until_the_pattern_grows() {
     // A new nonzero (H off-diagonal): set up again with the union pattern ...
     data.h[(0, 1)] = 0.5;
     data.h[(1, 0)] = 0.5;
-    assert!(ws.load(&data, false, &start, &options).expect("load"));
+    assert!(ws
+        .load(&data, HessianPattern::Nonzeros, &start, &options)
+        .expect("load"));
     assert_eq!(ws.setups, 2);
     assert_eq!(
         ws.solve(&mut data, &options),
@@ -80,7 +91,9 @@ fn the_workspace_is_updated_in_place_until_the_pattern_grows() {
     // ... which then also covers the old, sparser data.
     data.h[(0, 1)] = 0.0;
     data.h[(1, 0)] = 0.0;
-    assert!(ws.load(&data, false, &start, &options).expect("load"));
+    assert!(ws
+        .load(&data, HessianPattern::Nonzeros, &start, &options)
+        .expect("load"));
     assert_eq!(ws.setups, 2);
     assert_eq!(
         ws.solve(&mut data, &options),
@@ -110,14 +123,14 @@ fn the_elastic_qp_is_feasible_where_the_linearisation_is_not() {
     let options = OsqpLinearisedOptions::default();
     let mut ws = QpWorkspace::default();
     assert!(ws
-        .load(&d, true, &DVector::zeros(2), &options)
+        .load(&d, HessianPattern::Dense, &DVector::zeros(2), &options)
         .expect("load"));
     assert_eq!(ws.solve(&mut d, &options), QpOutcome::Infeasible);
     let mut e = QpData::default();
     d.elastic_into(1e3, &mut e);
     let mut ews = QpWorkspace::default();
     assert!(ews
-        .load(&e, true, &DVector::zeros(3), &options)
+        .load(&e, HessianPattern::Dense, &DVector::zeros(3), &options)
         .expect("load"));
     assert!(matches!(
         ews.solve(&mut e, &options),

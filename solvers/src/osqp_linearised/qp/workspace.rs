@@ -6,7 +6,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use nalgebra::DVector;
 use truss_opt::{OptError, Result};
 
-use super::data::{QpData, Shape};
+use super::data::{HessianPattern, QpData, Shape};
 use super::pattern::Pattern;
 use crate::catalogue::OSQP_LINEARISED;
 use crate::osqp_linearised::OsqpLinearisedOptions;
@@ -65,17 +65,17 @@ fn guarded(f: impl FnOnce()) -> bool {
 impl QpWorkspace {
     /// Load the whole QP: update the cached workspace in place when its shape matches and its
     /// pattern covers the data, set a new one up otherwise (pattern = union with the old one,
-    /// so it only grows). H is stored dense when `dense_h`. Primal warm start `start`; dual
-    /// warm start the previous call's y. `Ok(false)` on a wrapper failure.
+    /// so it only grows). H's stored entries as `h_pattern` says. Primal warm start `start`;
+    /// dual warm start the previous call's y. `Ok(false)` on a wrapper failure.
     pub fn load(
         &mut self,
         data: &QpData,
-        dense_h: bool,
+        h_pattern: HessianPattern,
         start: &DVector<f64>,
         options: &OsqpLinearisedOptions,
     ) -> Result<bool> {
         let s = data.shape;
-        let (hm, am) = data.masks(dense_h);
+        let (hm, am) = data.masks(h_pattern);
         if let Some(c) = self
             .cache
             .as_mut()
@@ -145,6 +145,28 @@ impl QpWorkspace {
             }),
             _ => Ok(false),
         }
+    }
+
+    /// Whether the cached workspace has `data`'s shape and its patterns cover `data` staged
+    /// as `h_pattern` says (then [`QpWorkspace::update`] loses no entry).
+    pub fn covers(&self, data: &QpData, h_pattern: HessianPattern) -> bool {
+        let Some(c) = self.cache.as_ref() else {
+            return false;
+        };
+        if c.shape != data.shape {
+            return false;
+        }
+        let (hm, am) = data.masks(h_pattern);
+        c.h_pattern.covers(&hm) && c.a_pattern.covers(&am)
+    }
+
+    /// Stored entries of the cached workspace's H (upper triangle) and A, for tests and
+    /// measurements.
+    #[cfg(test)]
+    pub fn stored_entries(&self) -> Option<(usize, usize)> {
+        self.cache
+            .as_ref()
+            .map(|c| (c.h_pattern.entries(), c.a_pattern.entries()))
     }
 
     /// In-place update after [`QpWorkspace::load`] of everything that changes between the
