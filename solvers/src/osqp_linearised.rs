@@ -363,4 +363,6 @@ impl NlpSolver for OsqpLinearised {
 }
 
 #[cfg(test)]
+mod sparse_tests;
+#[cfg(test)]
 mod tests;

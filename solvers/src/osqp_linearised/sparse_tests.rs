@@ -1,0 +1,334 @@
+//! Tests of the large-problem path: sparse staging against dense staging on large truss
+//! steps, and the sparse equality pre-check against the dense SVD on constructed matrices.
+
+use super::consistency::{SparseEqualityCheck, Verdict};
+use super::*;
+use truss_model::generators::strip;
+use truss_model::Truss;
+use truss_opt::{
+    Barrier, BrokenRollers, GenericNlp, KktOracle, LengthRateObjective, LoopClosure, Motion,
+    Problem, RigidBody, StepInput,
+};
+
+fn with_staging(staging: Staging) -> OsqpLinearised {
+    OsqpLinearised::with_options(
+        SolverSettings::default(),
+        OsqpLinearisedOptions {
+            staging,
+            ..OsqpLinearisedOptions::default()
+        },
+    )
+}
+
+/// The controller's step (as in `examples/step_phases.rs`): σ_min = `fraction`·σ_crit at the
+/// nominal pose, α = 0.2, Euler prediction, target velocity `v`, at pose `x`.
+fn step<'a>(
+    t: &'a Truss,
+    fraction: f64,
+    x: &DVector<f64>,
+    v: &[f64],
+    barrier: bool,
+) -> Problem<'a> {
+    let mut p = Problem::new(t)
+        .with_objective(LengthRateObjective::default())
+        .with(Motion::all_axes())
+        .with(RigidBody)
+        .with(LoopClosure)
+        .with(BrokenRollers::new(vec![]));
+    if barrier {
+        let b = Barrier::relative(t, fraction, 0.2)
+            .expect("barrier")
+            .with_prediction(truss_opt::Prediction::Euler);
+        p = p.with(b);
+    }
+    p.set_state(&StepInput::new(x.clone(), DVector::from_column_slice(v)))
+        .expect("state");
+    p
+}
+
+/// Smallest eigenvalue of P restricted to the null space of A_eq (dense, test-only), and the
+/// smallest nonzero singular value of A_eq: the constants of the error bound below.
+fn conditioning(problem: &dyn NlpProblem) -> (f64, f64) {
+    let a = problem.a_eq();
+    let svd = a.clone().svd(false, false);
+    let smax = svd.singular_values.max();
+    let rank = svd
+        .singular_values
+        .iter()
+        .filter(|&&s| s > 1e-12 * smax)
+        .count();
+    let sigma_a = svd
+        .singular_values
+        .iter()
+        .copied()
+        .filter(|&s| s > 1e-12 * smax)
+        .fold(f64::INFINITY, f64::min);
+    // Complement of the row space of A_eq: the last n − rank right singular vectors of the
+    // full SVD of [A_eq; 0] (pad to square so that V is complete).
+    let n = problem.num_vars();
+    let mut padded = DMatrix::zeros(n.max(a.nrows()), n);
+    padded.rows_mut(0, a.nrows()).copy_from(a);
+    let full = padded.svd(false, true);
+    let v_full = full.v_t.expect("V").transpose();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &j| full.singular_values[j].total_cmp(&full.singular_values[i]));
+    let null: Vec<_> = order[rank..]
+        .iter()
+        .map(|&k| v_full.column(k).into_owned())
+        .collect();
+    let z = DMatrix::from_columns(&null);
+    let reduced = z.transpose() * problem.p() * &z;
+    let mu = reduced.symmetric_eigenvalues().min();
+    (mu, sigma_a)
+}
+
+#[test]
+fn sparse_and_dense_staging_agree_on_a_large_step_without_an_active_barrier() {
+    let t = strip(31).expect("strip");
+    assert!(t.num_coords() >= SPARSE_MIN_VARS);
+    let p = step(&t, 0.5, t.nominal_pose(), &[0.02, 0.01], true);
+    let (mut dense, mut sparse) = (with_staging(Staging::Dense), with_staging(Staging::Sparse));
+    let d = dense.solve(&p, None).expect("dense");
+    let s = sparse.solve(&p, None).expect("sparse");
+    for sol in [&d, &s] {
+        assert_eq!(sol.status, Status::Solved);
+        assert_eq!(sol.iterations, 1, "the relaxation is feasible: one QP");
+    }
+    // The exact reference: the barrier-free problem by the KKT oracle (the relaxation's QP).
+    let free = step(&t, 0.5, t.nominal_pose(), &[0.02, 0.01], false);
+    let exact = KktOracle::new().solve(&free, None).expect("oracle");
+    // Error bound of an approximate solution z of this equality-constrained, strongly convex
+    // QP from its residuals, measured here from the problem data (not from OSQP's y):
+    // r_p = A_eq z − b_eq, r_d = P z + q + A_eqᵀ y with y the least-squares multiplier. With
+    // z = z* + e_R + e_N (row space of A_eq, null space): ‖e_R‖ ≤ ‖r_p‖/σ_min(A_eq), and
+    // ‖e_N‖ ≤ (‖r_d‖ + ‖P‖‖e_R‖)/μ, μ the smallest eigenvalue of P on the null space, so
+    // ‖z − z*‖₂ ≤ ‖r_p‖/σ_min(A_eq)·(1 + ‖P‖/μ) + ‖r_d‖/μ.
+    let (mu, sigma_a) = conditioning(&p);
+    assert!(mu > 0.0 && sigma_a > 0.0);
+    let p_norm = p.p().symmetric_eigenvalues().amax();
+    let qp_tol = OsqpLinearisedOptions::default().qp_tol;
+    let (n, m) = (p.num_vars() as f64, p.a_eq().nrows() as f64);
+    let at = p.a_eq().transpose();
+    let bound = |z: &DVector<f64>| {
+        let r_p = p.a_eq() * z - p.b_eq();
+        let g = p.p() * z + p.q();
+        let y = at
+            .clone()
+            .svd(true, true)
+            .solve(&(-&g), 1e-12)
+            .expect("lsq");
+        let r_d = &g + &at * y;
+        // The independent check OSQP's answer passed bounds both (∞-norms, there with OSQP's
+        // y; the least-squares y can only do better in the 2-norm).
+        assert!(r_p.amax() <= qp_tol, "primal {:e}", r_p.amax());
+        assert!(
+            r_d.norm() <= n.sqrt() * qp_tol * p.q().amax().max(1.0),
+            "dual {:e}",
+            r_d.norm()
+        );
+        let _ = m;
+        r_p.norm() / sigma_a * (1.0 + p_norm / mu) + r_d.norm() / mu
+    };
+    let (bd, bs) = (bound(&d.z), bound(&s.z));
+    for (sol, b) in [(&d, bd), (&s, bs)] {
+        let e = (&sol.z - &exact.z).norm();
+        assert!(e <= b, "{e:e} > {b:e}");
+    }
+    assert!((&d.z - &s.z).norm() <= bd + bs);
+    // The bound is tight enough to mean something: far below the size of the step.
+    assert!(bd + bs < 1e-6 * exact.z.norm(), "{bd:e} {bs:e}");
+    // And the sparse workspace really is sparse: H holds the nonzeros of P and the
+    // diagonal, a small fraction of the dense upper triangle.
+    let (h_sparse, _) = sparse.qp.stored_entries().expect("cached");
+    let (h_dense, _) = dense.qp.stored_entries().expect("cached");
+    let nn = p.num_vars();
+    assert_eq!(h_dense, nn * (nn + 1) / 2);
+    let p_upper = (0..nn)
+        .flat_map(|j| (0..=j).map(move |i| (i, j)))
+        .filter(|&(i, j)| i == j || p.p()[(i, j)] != 0.0)
+        .count();
+    assert_eq!(h_sparse, p_upper);
+    assert!(4 * h_sparse < h_dense, "{h_sparse} of {h_dense}");
+}
+
+#[test]
+fn sparse_and_dense_staging_agree_on_a_large_step_with_an_active_barrier() {
+    // σ_min = 0.999 σ_crit(nominal): moving at (0.05, 0) would cut σ_crit by more than α·h,
+    // so the barrier binds and the iteration runs past the relaxation.
+    let t = strip(31).expect("strip");
+    let p = step(&t, 0.999, t.nominal_pose(), &[0.05, 0.0], true);
+    let (mut dense, mut sparse) = (with_staging(Staging::Dense), with_staging(Staging::Sparse));
+    let d = dense.solve(&p, None).expect("dense");
+    let s = sparse.solve(&p, None).expect("sparse");
+    let settings = SolverSettings::default();
+    for sol in [&d, &s] {
+        // `solve` verifies from the problem data: every row within feas_tol.
+        assert_eq!(sol.status, Status::Solved);
+        assert!(sol.max_violation <= settings.feas_tol);
+        assert!(
+            sol.iterations > 1,
+            "the barrier binds: more than the relaxation"
+        );
+    }
+    // The barrier binds at both answers (g = 0 to feas_tol), measured from the problem.
+    for z in [&d.z, &s.z] {
+        let (mut g, mut j) = (DVector::zeros(1), DMatrix::zeros(1, p.num_vars()));
+        p.nonlinear(z, &mut g, &mut j).expect("g");
+        assert!(g[0].abs() <= 1e-6, "g = {:e}", g[0]);
+    }
+    // Same local optimum: both runs stop at a KKT residual ≤ opt_tol = 1e-7 with every row
+    // within feas_tol, from the same start; the staging changes only OSQP's rounding. The
+    // backends' agreement contract (conformance suite): 1e-6, relative objective and z.
+    let rel = (d.objective - s.objective).abs() / d.objective.abs().max(1e-12);
+    assert!(rel <= 1e-6, "objectives {} {}", d.objective, s.objective);
+    assert!((&d.z - &s.z).amax() <= 1e-6 * d.z.amax().max(1.0));
+    // The dense workspace is set up once; the sparse one again when W filled H.
+    assert_eq!(dense.setups(), 1);
+    assert!(sparse.setups() >= 2, "{}", sparse.setups());
+}
+
+/// A deterministic generator of values in [−1, 1) (no rand dependency here).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+/// A sparse m × n matrix, about `per_row` nonzeros per row, rows scaled by 10^[-2, 2].
+fn sparse_matrix(rng: &mut Lcg, m: usize, n: usize, per_row: usize) -> DMatrix<f64> {
+    let mut a = DMatrix::zeros(m, n);
+    for i in 0..m {
+        let scale = 10f64.powf(2.0 * rng.next());
+        for _ in 0..per_row {
+            let j = ((rng.next() + 1.0) * 0.5 * n as f64) as usize % n;
+            a[(i, j)] = scale * rng.next();
+        }
+        // A banded entry so that rows overlap (AAᵀ is not diagonal).
+        a[(i, (i * n) / m)] += scale;
+    }
+    a
+}
+
+/// Left null vector of A of unit ∞-norm (dense SVD, test-only): exists when rank < m.
+fn left_null_vector(a: &DMatrix<f64>) -> DVector<f64> {
+    let svd = a.clone().svd(true, false);
+    let u = svd.u.expect("U");
+    let k = (0..svd.singular_values.len())
+        .min_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]))
+        .expect("nonempty");
+    let smax = svd.singular_values.max();
+    assert!(svd.singular_values[k] < 1e-12 * smax, "rank-deficient");
+    let w = u.column(k).into_owned();
+    &w / w.amax()
+}
+
+/// The sparse check's verdict and the dense SVD's answer on (a, b).
+fn both(a: &DMatrix<f64>, b: &DVector<f64>, tol: f64) -> (Verdict, bool) {
+    let mut check = SparseEqualityCheck::default();
+    (
+        check.check(a, b, tol),
+        model::dense_equalities_consistent(a, b, tol),
+    )
+}
+
+#[test]
+fn the_sparse_consistency_check_agrees_with_the_dense_svd() {
+    let tol = SolverSettings::default().feas_tol;
+    let mut rng = Lcg(14);
+    let (m, n) = (40, 90);
+    // Full row rank: every b is consistent.
+    let a = sparse_matrix(&mut rng, m, n, 4);
+    let b = DVector::from_fn(m, |_, _| 10.0 * rng.next());
+    assert_eq!(both(&a, &b, tol), (Verdict::Consistent, true));
+
+    // Rank-deficient by 3 (three rows are combinations of others, one is zero).
+    let mut r = a.clone();
+    let r0 = r.row(0) * 2.0 - r.row(5) * 0.5;
+    r.row_mut(7).copy_from(&r0);
+    let r1 = r.row(1) + r.row(2) + r.row(3);
+    r.row_mut(11).copy_from(&r1);
+    r.row_mut(20).fill(0.0);
+    let z0 = DVector::from_fn(n, |_, _| rng.next());
+    let consistent = &r * &z0;
+    assert_eq!(both(&r, &consistent, tol), (Verdict::Consistent, true));
+
+    // Inconsistent along a left null vector, far above the tolerance ...
+    let w = left_null_vector(&r);
+    let scale = consistent.amax().max(1.0);
+    for size in [1e-3, 1.0, 1e3] {
+        let b = &consistent + &w * (size * scale);
+        assert_eq!(
+            both(&r, &b, tol),
+            (Verdict::Inconsistent, false),
+            "size {size}"
+        );
+    }
+    // ... and below it (a rounding-size inconsistency is tolerated by both).
+    let b = &consistent + &w * (1e-3 * tol * scale);
+    assert_eq!(both(&r, &b, tol), (Verdict::Consistent, true));
+
+    // The zero row alone: b_20 = 0 is consistent, b_20 = 1 is not.
+    let mut b = consistent.clone();
+    b[20] = 0.0;
+    assert_eq!(both(&r, &b, tol), (Verdict::Consistent, true));
+    b[20] = 1.0;
+    assert_eq!(both(&r, &b, tol), (Verdict::Inconsistent, false));
+
+    // A zero matrix: only b = 0.
+    let zero = DMatrix::zeros(5, n);
+    assert_eq!(
+        both(&zero, &DVector::zeros(5), tol),
+        (Verdict::Consistent, true)
+    );
+    assert_eq!(
+        both(&zero, &DVector::from_element(5, 1.0), tol),
+        (Verdict::Inconsistent, false)
+    );
+}
+
+#[test]
+fn the_symbolic_analysis_is_reused_while_the_pattern_is_unchanged() {
+    let mut rng = Lcg(7);
+    let a = sparse_matrix(&mut rng, 30, 70, 3);
+    let mut check = SparseEqualityCheck::default();
+    let b = &a * DVector::from_fn(70, |_, _| rng.next());
+    for k in 0..3 {
+        let scaled = &a * (1.0 + k as f64);
+        assert_eq!(check.check(&scaled, &b, 1e-7), Verdict::Consistent);
+    }
+    assert_eq!(check.analyses, 1);
+    let mut other = a.clone();
+    other[(0, 69)] = 1.0;
+    other[(29, 69)] = 1.0;
+    check.check(&other, &b, 1e-7);
+    assert_eq!(check.analyses, 2);
+}
+
+#[test]
+fn a_large_inconsistent_problem_is_infeasible_before_any_qp_on_both_paths() {
+    let mut rng = Lcg(3);
+    let (m, n) = (30, 80);
+    let mut a = sparse_matrix(&mut rng, m, n, 4);
+    let dup = a.row(4) * 3.0;
+    a.row_mut(9).copy_from(&dup);
+    let mut b = &a * DVector::from_fn(n, |_, _| rng.next());
+    b[9] += 0.5;
+    let nlp = GenericNlp::new(n)
+        .quadratic(DMatrix::identity(n, n), DVector::zeros(n))
+        .expect("P")
+        .equalities(a.clone(), b)
+        .expect("A");
+    for staging in [Staging::Dense, Staging::Sparse, Staging::Auto] {
+        let sol = with_staging(staging)
+            .solve_raw(&nlp, &DVector::zeros(n))
+            .expect("solve");
+        assert_eq!(sol.status, Status::Infeasible, "{staging:?}");
+        assert_eq!(sol.iterations, 0, "{staging:?}");
+    }
+}
