@@ -70,7 +70,8 @@
 //! **Status mapping.** [`Status::Solved`]: converged (or the relaxation was feasible), the last
 //! QP Solved and checked. [`Status::AlmostSolved`]: the same with the last QP SolvedInaccurate
 //! or failing the check. [`Status::Infeasible`]: inconsistent linear equalities (least-squares
-//! residual of A_eq z = b_eq by SVD, before any QP); OSQP PrimalInfeasible(Inaccurate) on the
+//! residual of A_eq z = b_eq, before any QP: by a dense SVD, or on large problems by
+//! refinement on a sparse Cholesky factor of A_eq A_eqᵀ + δI, [`Staging`]); OSQP PrimalInfeasible(Inaccurate) on the
 //! relaxation or on a QP without an elastic form (inconsistent linear rows, or h rows).
 //! [`Status::IterationLimit`]: `max_iter` QPs, or OSQP MaxIterationsReached /
 //! TimeLimitReached on one QP. [`Status::NumericalFailure`]: OSQP DualInfeasible (unbounded
@@ -83,8 +84,11 @@
 //!
 //! **Reuse.** The OSQP workspace is kept between calls and updated in place (P, q, A, l, u)
 //! while the shape (n and the row counts) is unchanged and the stored sparsity pattern covers
-//! the new data; the pattern only grows (union); H is stored dense when there are nonlinear
-//! rows, and so are those rows, so the iterations never change it. The primal is warm-started
+//! the new data; the pattern only grows (union). The nonlinear rows are stored dense. With
+//! nonlinear rows, H is stored dense on small problems, so the iterations never change the
+//! pattern; from [`SPARSE_MIN_VARS`] variables on ([`Staging`]) it is stored by the nonzeros
+//! of P and the diagonal, so the KKT factor stays sparse, and the workspace is set up again
+//! (with the union) when the curvature metric fills H. The primal is warm-started
 //! from `start`, the dual from the previous call's final y.
 //!
 //! **Multipliers.** OSQP's y of the last QP (KKT Hx + c + Aᵀy = 0) mapped to the convention of
