@@ -332,3 +332,46 @@ fn a_large_inconsistent_problem_is_infeasible_before_any_qp_on_both_paths() {
         assert_eq!(sol.iterations, 0, "{staging:?}");
     }
 }
+
+#[test]
+fn forced_sparse_staging_agrees_with_the_dense_path_on_the_testbed() {
+    use super::tests::{near_boundary_pose, paper_at, v2};
+    let t = truss_model::testbed_2d();
+    let x = near_boundary_pose(&t);
+    let settings = SolverSettings::default();
+    // Barrier active (several QPs, W filled), barrier-free nominal step, broken R1.
+    let cases = [
+        paper_at(&t, &x, vec![], v2(0.05, 0.0), true),
+        paper_at(&t, t.nominal_pose(), vec![], v2(0.02, 0.01), true),
+        paper_at(&t, t.nominal_pose(), vec![0], v2(0.02, 0.01), true),
+    ];
+    for (k, p) in cases.iter().enumerate() {
+        let d = with_staging(Staging::Dense).solve(p, None).expect("dense");
+        let s = with_staging(Staging::Sparse)
+            .solve(p, None)
+            .expect("sparse");
+        assert_eq!(d.status, Status::Solved, "case {k}");
+        assert_eq!(s.status, Status::Solved, "case {k}");
+        assert!(s.max_violation <= settings.feas_tol, "case {k}");
+        // The backends' agreement contract (conformance suite): 1e-6.
+        let rel = (d.objective - s.objective).abs() / d.objective.abs().max(1e-12);
+        assert!(rel <= 1e-6, "case {k}: {} {}", d.objective, s.objective);
+        assert!((&d.z - &s.z).amax() <= 1e-6, "case {k}");
+    }
+    // Five broken rollers: the sparse pre-check finds the inconsistency itself (A_eq has more
+    // rows than its rank, so the verdict is not the SVD's fallback) and no QP is solved.
+    let p = paper_at(
+        &t,
+        t.nominal_pose(),
+        vec![0, 1, 2, 3, 4],
+        v2(0.02, 0.01),
+        true,
+    );
+    let verdict = SparseEqualityCheck::default().check(p.a_eq(), p.b_eq(), settings.feas_tol);
+    assert_eq!(verdict, Verdict::Inconsistent);
+    let s = with_staging(Staging::Sparse)
+        .solve(&p, None)
+        .expect("sparse");
+    assert_eq!(s.status, Status::Infeasible);
+    assert_eq!(s.iterations, 0);
+}

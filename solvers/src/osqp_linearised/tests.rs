@@ -13,11 +13,11 @@ fn backend() -> OsqpLinearised {
     OsqpLinearised::new(SolverSettings::default())
 }
 
-fn v2(x: f64, y: f64) -> DVector<f64> {
+pub(super) fn v2(x: f64, y: f64) -> DVector<f64> {
     DVector::from_vec(vec![x, y])
 }
 
-fn paper_at<'a>(
+pub(super) fn paper_at<'a>(
     t: &'a Truss,
     x: &DVector<f64>,
     broken: Vec<usize>,
@@ -40,7 +40,7 @@ fn relative(a: f64, b: f64) -> f64 {
 /// outward at (0.05, 0) m/s by Euler steps x += Δt ẋ of the barrier-free step solved by the
 /// KKT oracle, stopped at the first pose with σ_crit < 0.1 (σ_min = 0.05). There the
 /// barrier-free step would cut σ_crit by more than α·h, so the barrier must bite.
-fn near_boundary_pose(t: &Truss) -> DVector<f64> {
+pub(super) fn near_boundary_pose(t: &Truss) -> DVector<f64> {
     let mut x = t.nominal_pose().clone();
     let mut oracle = KktOracle::new();
     for _ in 0..200 {
