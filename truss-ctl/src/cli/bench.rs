@@ -125,7 +125,7 @@ pub struct BenchArgs {
     /// Suite: problems on trusses with more triangles are skipped (reported)
     #[arg(
         long = "size-cap",
-        default_value_t = 100,
+        default_value_t = crate::bench::suite::DEFAULT_SIZE_CAP,
         allow_negative_numbers = true
     )]
     pub size_cap: usize,

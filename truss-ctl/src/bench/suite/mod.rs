@@ -33,7 +33,7 @@ pub use report::{
     SuiteOptions, SuiteReport,
 };
 pub use rollout::{run_rollouts, RolloutOptions, RolloutSummary};
-pub use run::{fill_best_known, run_problem, verdict, Record, RunOptions};
+pub use run::{fill_best_known, run_problem, verdict, Record, RunOptions, DEFAULT_SIZE_CAP};
 pub use solvers::truss_opt::hs::{hs_problem, HsProblem, HS_NAMES};
 pub use stats::{performance_profile, shifted_geometric_mean, wins, Cell};
 

@@ -37,6 +37,12 @@ use super::{Progress, SuiteError, ACCURACIES};
 use solvers::truss_opt::hs::HsProblem;
 
 /// How each problem is run.
+/// Default size cap (triangles) of a suite run: 1001, the scale subset's largest trusses
+/// (strip-1001). It was 100 while the large trusses' steps took seconds to minutes; with the
+/// sparse paths of issue 14 and the least-squares prediction of over-braced trusses every
+/// scale problem has a reference within the time limit.
+pub const DEFAULT_SIZE_CAP: usize = 1001;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunOptions {
     /// Timed solves per backend and problem (after one untimed one); the recorded time is
@@ -44,7 +50,8 @@ pub struct RunOptions {
     pub repeats: usize,
     /// A solve slower than this is a failure, charged this time. Default 1 s.
     pub time_limit: Duration,
-    /// Problems on trusses with more triangles are skipped (reported, not run). Default 100.
+    /// Problems on trusses with more triangles are skipped (reported, not run). Default
+    /// [`DEFAULT_SIZE_CAP`]: the largest truss of the library, so every problem runs.
     pub size_cap: usize,
     /// Extra starts per backend for the best known objective. Default 3.
     pub multistart: usize,
@@ -57,7 +64,7 @@ impl Default for RunOptions {
         Self {
             repeats: 3,
             time_limit: Duration::from_secs(1),
-            size_cap: 100,
+            size_cap: DEFAULT_SIZE_CAP,
             multistart: 3,
             seed: 1,
         }
