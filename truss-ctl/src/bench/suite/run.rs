@@ -36,13 +36,13 @@ use super::problem::{
 use super::{Progress, SuiteError, ACCURACIES};
 use solvers::truss_opt::hs::HsProblem;
 
-/// How each problem is run.
 /// Default size cap (triangles) of a suite run: 1001, the scale subset's largest trusses
 /// (strip-1001). It was 100 while the large trusses' steps took seconds to minutes; with the
 /// sparse paths of issue 14 and the least-squares prediction of over-braced trusses every
 /// scale problem has a reference within the time limit.
 pub const DEFAULT_SIZE_CAP: usize = 1001;
 
+/// How each problem is run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunOptions {
     /// Timed solves per backend and problem (after one untimed one); the recorded time is
