@@ -590,3 +590,45 @@ fn the_plant_is_usable_as_a_trait_object() {
     assert!(plant.pose().is_some_and(|x| x != truss.nominal_pose()));
     assert!(plant.roller_displacements().is_some());
 }
+
+/// On an over-braced lattice the tube lengths the rollers set are in general not realisable
+/// (before the least-squares realisation the plant failed at its first substep); the plant's
+/// pose is then the least-squares one (docs/conventions.md §6): perimeters still exact in
+/// roller space, the fixed coordinates held, and the pose stationary for ½‖L(x) − ℓ‖², i.e.
+/// Rᵀ(L(x) − ℓ) = 0 on the free coordinates, checked here with a dense R.
+#[test]
+fn on_an_over_braced_lattice_the_pose_is_the_least_squares_realisation() {
+    let truss = truss_model::generators::lattice(3).unwrap();
+    assert!(truss.is_over_braced());
+    let mut plant = SimulatedPlant::new(&truss, SimulatedPlantConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let p0 = perimeters(&truss, truss.nominal_lengths());
+    let mut worst_residual: f64 = 0.0;
+    for _ in 0..20 {
+        let u = bounded_command(&mut rng, plant.roller_displacements());
+        plant.apply(&u, DT).unwrap();
+        for (p, q) in perimeters(&truss, &plant.tube_lengths()).iter().zip(&p0) {
+            assert!((p - q).abs() < 1e-12, "tube perimeter {p} drifted from {q}");
+        }
+        let x = plant.pose();
+        let r = truss.edge_lengths(x).unwrap() - plant.tube_lengths();
+        worst_residual = worst_residual.max(r.amax());
+        let mut grad = truss.rigidity_matrix(x).unwrap().tr_mul(&r);
+        for f in truss.fixed() {
+            let i = truss.coord(f.vertex, f.axis);
+            assert_eq!(x[i], truss.nominal_pose()[i], "fixed coordinate moved");
+            grad[i] = 0.0;
+        }
+        assert!(
+            grad.amax() <= 1e-10 * r.norm().max(1e-12),
+            "not stationary: ‖Rᵀr‖∞ = {:e}, ‖r‖ = {:e}",
+            grad.amax(),
+            r.norm()
+        );
+    }
+    // The commands made the lengths unrealisable (else the test would not test this path).
+    assert!(
+        worst_residual > 1e-6,
+        "every length was realisable ({worst_residual:e})"
+    );
+}

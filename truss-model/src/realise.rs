@@ -200,7 +200,12 @@ impl Truss {
             // Backtracking on ½‖F‖²: both steps are descent directions.
             let mut t = 1.0;
             loop {
-                let y = &x - &dx * t;
+                let mut y = &x - &dx * t;
+                // The fixed coordinates are held exactly (the step moves them by rounding).
+                for fc in self.fixed() {
+                    let i = self.coord(fc.vertex, fc.axis);
+                    y[i] = start[i];
+                }
                 if let Ok(fy) = residual(&y) {
                     let phi_y = fy.norm_squared();
                     // Near the minimum the decrease (≈ ½ ∇φᵀΔx) falls below φ's own rounding,

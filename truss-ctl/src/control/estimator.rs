@@ -325,7 +325,8 @@ impl ForwardKinematicsEstimator {
         }
     }
 
-    /// [`Integrator::Realise`]: advance the lengths by Bᵀ ḋ̂ Δt and realise them.
+    /// [`Integrator::Realise`]: advance the lengths by Bᵀ ḋ̂ Δt and realise them (in the
+    /// least-squares sense on an over-braced truss, docs/conventions.md §6; exactly otherwise).
     fn realise_step(
         &self,
         x: &DVector<f64>,
@@ -339,7 +340,7 @@ impl ForwardKinematicsEstimator {
             None => joint + step,
             Some(r) => t.joint_lengths_from_tubes(&(t.tube_lengths(&joint, r)? + step), r)?,
         };
-        Ok(t.realise(&lengths, x)?)
+        Ok(t.realise_least_squares(&lengths, x)?)
     }
 
     /// Integrate ẋ = J(x) ḋ̂ from `x` over `dt` in the configured substeps.

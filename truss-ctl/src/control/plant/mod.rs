@@ -9,7 +9,10 @@
 //! so tube perimeters never drift, whatever the commands. Joint positions are the realisation
 //! x = realise(β ∘ ℓ, x_prev) (Newton with continuation from the previous pose, fixed
 //! coordinates held; [`Truss::realise_with`]), where β_e = 1 − fraction_e shortens the
-//! straight-line joint distance of bowed edges and β_e = 1 elsewhere.
+//! straight-line joint distance of bowed edges and β_e = 1 elsewhere. On an over-braced
+//! truss (the lattices), whose rollers can set lengths no pose has, the realisation is the
+//! least-squares one ([`Truss::realise_least_squares`], docs/conventions.md §6): the pose of an
+//! elastic truss with equally stiff edges.
 //!
 //! Each roller i follows its command u_i (m/s, held constant over a control period) through
 //! a first-order motor lag of time constant τ and a speed factor f_i:
@@ -252,7 +255,7 @@ impl SimulatedPlant {
             if compliant {
                 lengths += plant.deflection(&start, &tube)?;
             }
-            plant.x = truss.realise_with(&lengths, &start, &plant.realise)?;
+            plant.x = realise_pose(truss, &lengths, &start, &plant.realise)?;
         }
         plant.sample_encoders();
         Ok(plant)
@@ -507,9 +510,7 @@ impl Plant for SimulatedPlant {
                 lengths += self.deflection(&x, &tube).map_err(|e| failed_at(s, e))?;
             }
             tube_prev = tube;
-            x = self
-                .truss
-                .realise_with(&lengths, &x, &self.realise)
+            x = realise_pose(&self.truss, &lengths, &x, &self.realise)
                 .map_err(|e| failed_at(s, PlantError::Model(e)))?;
         }
         self.d = d;
@@ -536,5 +537,22 @@ impl Plant for SimulatedPlant {
 
     fn time(&self) -> f64 {
         self.time
+    }
+}
+
+/// The pose at `lengths` from `start`: the exact realisation ([`Truss::realise_with`]), or on
+/// an over-braced truss, where the lengths its rollers set are in general not all realisable,
+/// the least-squares one ([`Truss::realise_least_squares`]: an elastic truss with equally
+/// stiff edges; docs/conventions.md §6).
+fn realise_pose(
+    truss: &Truss,
+    lengths: &DVector<f64>,
+    start: &DVector<f64>,
+    options: &RealiseOptions,
+) -> Result<DVector<f64>, truss_model::ModelError> {
+    if truss.is_over_braced() {
+        truss.realise_least_squares(lengths, start)
+    } else {
+        truss.realise_with(lengths, start, options)
     }
 }
