@@ -2,6 +2,12 @@
 //! truss at its nominal pose, the controller's problem with σ_min = ½ σ_crit(nominal):
 //! `cargo run --release -p truss-solvers --example step_phases -- strip-101 sqp-clarabel 21`.
 //! Medians in µs on stdout. For profiling (perf, callgrind) and docs/performance.md.
+//!
+//! Arguments: truss, backend, timed steps, prediction (`kinematic` | `euler`), spectrum method
+//! (`auto` | `dense` | `sparse`), path (`fixed` | `closed-loop`). `fixed` solves the same step at
+//! the nominal pose every time; `closed-loop` moves the pose along the solutions, x_{k+1} =
+//! realise(L(x_k) + Δt R(x_k) ẋ*) (the exact kinematics of the commanded motion), so that the
+//! warm starts across steps are measured on moving poses, not on a repeated one.
 
 use std::time::Instant;
 
@@ -34,6 +40,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(m) = args.get(5) {
         truss.set_spectrum_method(m.parse()?);
     }
+    let closed_loop = match args.get(6).map(String::as_str) {
+        None | Some("fixed") => false,
+        Some("closed-loop") => true,
+        Some(other) => return Err(format!("unknown path {other:?}: fixed or closed-loop").into()),
+    };
     let barrier = Barrier::relative(&truss, 0.5, 0.2)?.with_prediction(prediction);
     let mut problem = Problem::new(&truss)
         .with_objective(LengthRateObjective::default())
@@ -44,7 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .with(barrier);
     let mut v = vec![0.02, 0.01, 0.0];
     v.truncate(truss.dim());
-    let input = StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(v));
+    let mut input = StepInput::new(truss.nominal_pose().clone(), DVector::from_vec(v));
     let mut solver = solvers::backend(backend)?;
     let (mut assembly, mut call, mut verify, mut whole) = (vec![], vec![], vec![], vec![]);
     let mut last = None;
@@ -63,12 +74,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             verify.push((t3 - t2).as_secs_f64() * 1e6);
             whole.push((t3 - t0).as_secs_f64() * 1e6);
         }
+        if closed_loop {
+            let ctx = problem.context()?;
+            let xdot = raw.z.rows(0, truss.num_coords()).into_owned();
+            let lengths = &ctx.lengths + (&ctx.rigidity * xdot) * input.dt;
+            input.x = truss.realise(&lengths, &input.x)?;
+        }
         last = Some((raw, violations));
     }
     let (raw, violations) = last.ok_or("no repeats")?;
     let worst = violations.iter().map(|v| v.worst).fold(0.0, f64::max);
     println!(
-        "{name} {backend} {prediction:?} n={} status={:?} it={} worst={worst:.1e} | assembly {:.0} call {:.0} verify {:.0} whole {:.0} µs",
+        "{name} {backend} {prediction:?} {} n={} status={:?} it={} worst={worst:.1e} | assembly {:.0} call {:.0} verify {:.0} whole {:.0} µs",
+        if closed_loop { "closed-loop" } else { "fixed" },
         problem.num_vars(),
         raw.status,
         raw.iterations,

@@ -1,8 +1,10 @@
 //! The per-step context shared by every piece: the state, the period and the kinematic
 //! quantities at x_k computed once per step.
 
+use std::sync::{Arc, Mutex};
+
 use nalgebra::{DMatrix, DVector};
-use truss_model::{RigiditySpectrum, Truss};
+use truss_model::{RigiditySpectrum, SpectrumOptions, Truss};
 
 use crate::{OptError, Result};
 
@@ -49,11 +51,78 @@ pub struct StepContext<'a> {
     pub delta_lengths: DVector<f64>,
     /// SVD of R(x_k), present when some piece asked for it.
     pub spectrum: Option<RigiditySpectrum>,
+    /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
+    /// keyed bitwise on ẋ: see [`PredictionMemo`].
+    pub(crate) prediction_memo: PredictionMemo,
+}
+
+/// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
+/// barrier computed from it, x⁺ and the spectrum of R(x⁺).
+#[derive(Debug, Clone)]
+pub(crate) struct MemoEntry {
+    /// The barrier setting that produced the entry ([`crate::Prediction::name`]).
+    pub(crate) prediction: crate::Prediction,
+    /// The barrier's cluster width, bitwise.
+    pub(crate) cluster_tol_bits: u64,
+    /// The candidate ẋ (D·N), compared bitwise.
+    pub(crate) xdot: DVector<f64>,
+    /// The predicted pose x⁺(ẋ).
+    pub(crate) xp: DVector<f64>,
+    /// The spectrum of R(x⁺) the barrier rows were computed from.
+    pub(crate) spectrum: RigiditySpectrum,
+}
+
+/// The barrier's memo of its last (ẋ → x⁺, spectrum of R(x⁺)) at one step, shared by the
+/// clones of a context. Only the large-truss (sparse) path uses it; its entries are what the
+/// barrier itself computed (never a backend's numbers), and a lookup hits only on a bit-identical
+/// ẋ with the same prediction and cluster width, so a hit returns exactly what a recomputation
+/// would (both are the same deterministic computation).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PredictionMemo(Arc<Mutex<Option<MemoEntry>>>);
+
+impl PredictionMemo {
+    /// The entry for this key, if it is the remembered one.
+    pub(crate) fn get(
+        &self,
+        prediction: crate::Prediction,
+        cluster_tol: f64,
+        xdot: &DVector<f64>,
+    ) -> Option<(DVector<f64>, RigiditySpectrum)> {
+        let guard = self.0.lock().ok()?;
+        let e = guard.as_ref()?;
+        let same = e.prediction == prediction
+            && e.cluster_tol_bits == cluster_tol.to_bits()
+            && e.xdot.len() == xdot.len()
+            && e.xdot.iter().zip(xdot.iter()).all(|(a, b)| a.to_bits() == b.to_bits());
+        same.then(|| (e.xp.clone(), e.spectrum.clone()))
+    }
+
+    /// Remember one evaluation (replacing the previous one).
+    pub(crate) fn put(&self, entry: MemoEntry) {
+        // A poisoned lock only means another thread panicked mid-update: just skip the memo.
+        if let Ok(mut guard) = self.0.lock() {
+            *guard = Some(entry);
+        }
+    }
 }
 
 impl<'a> StepContext<'a> {
     /// Compute the context at `input`; the spectrum only when `with_spectrum`.
     pub fn new(truss: &'a Truss, input: &StepInput, with_spectrum: bool) -> Result<Self> {
+        Self::with_warm_start(truss, input, with_spectrum, None)
+    }
+
+    /// [`Self::new`], the spectrum at x_k warm-started from `warm` (on the sparse path: the
+    /// block iteration starts from its vectors; [`crate::Problem::set_state`] passes the previous
+    /// step's spectrum). The dense SVD ignores it, so small trusses are unchanged bit for bit;
+    /// on the sparse path the result does not depend on the warm start beyond the spectrum's
+    /// residual tolerance ([`truss_model::sparse`]).
+    pub fn with_warm_start(
+        truss: &'a Truss,
+        input: &StepInput,
+        with_spectrum: bool,
+        warm: Option<&RigiditySpectrum>,
+    ) -> Result<Self> {
         truss.check_pose(&input.x)?;
         if !(input.dt.is_finite() && input.dt > 0.0) {
             return Err(OptError::InvalidParameter {
@@ -80,11 +149,18 @@ impl<'a> StepContext<'a> {
         let inverse_kinematics = truss.roller_pinv_times(&rigidity)?;
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
-            Some(RigiditySpectrum::from_matrix(
-                truss,
-                &input.x,
-                rigidity.clone(),
-            )?)
+            let warm = warm.filter(|w| truss.uses_sparse() && w.v.iter().all(|v| v.len() == truss.num_coords()));
+            Some(match warm {
+                Some(w) => RigiditySpectrum::with_options(
+                    truss,
+                    &input.x,
+                    &SpectrumOptions {
+                        warm_start: Some(w),
+                        ..SpectrumOptions::default()
+                    },
+                )?,
+                None => RigiditySpectrum::from_matrix(truss, &input.x, rigidity.clone())?,
+            })
         } else {
             None
         };
@@ -98,6 +174,7 @@ impl<'a> StepContext<'a> {
             lengths,
             delta_lengths,
             spectrum,
+            prediction_memo: PredictionMemo::default(),
         })
     }
 

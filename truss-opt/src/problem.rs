@@ -149,7 +149,10 @@ impl<'a> Problem<'a> {
     /// Assemble at a new state. Reuses every buffer when the dimensions are unchanged.
     pub fn set_state(&mut self, input: &StepInput) -> Result<()> {
         let needs_spectrum = self.pieces.iter().any(|p| p.needs_spectrum());
-        let ctx = StepContext::new(self.truss, input, needs_spectrum)?;
+        // The previous step's spectrum warm-starts this one on the sparse path (the poses of
+        // consecutive steps are close); the dense SVD ignores it.
+        let warm = self.state.as_ref().and_then(|s| s.ctx.spectrum.as_ref());
+        let ctx = StepContext::with_warm_start(self.truss, input, needs_spectrum, warm)?;
         let nx = self.truss.num_coords();
         let mut rows = Vec::with_capacity(self.pieces.len());
         let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);

@@ -13,6 +13,17 @@
 //! [`Prediction::Kinematic`] realises the predicted lengths, x⁺ = realise(L(x_k) + Δt R(x_k) ẋ),
 //! with ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (implicit function theorem); it is what the
 //! exact plant does, so the guarantee then holds on the plant and not only in the model.
+//!
+//! **Verification.** [`ConstraintSet::independent_violation`] measures h(x⁺) at the returned ẋ
+//! itself: it predicts x⁺ and computes σ_crit(R(x⁺)) in truss-opt, whatever the backend
+//! reported. On the large-truss (sparse) path, when the barrier rows were evaluated at that very
+//! ẋ during the step (bitwise equal, same prediction and cluster width), the x⁺ and spectrum
+//! that evaluation computed are reused instead of being computed a second time: they come from
+//! the same deterministic code on the same inputs, so the number is the one a recomputation
+//! gives, bit for bit. What is verified is independent of the *solver* (a backend supplies only
+//! ẋ, never σ values), not of truss-model's spectrum. At any other ẋ (a backend that returns a
+//! point it never evaluated) the measure is computed afresh. Small trusses always recompute
+//! (the dense singular values).
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
 use truss_model::{RigiditySpectrum, SpectrumOptions};
@@ -374,6 +385,18 @@ impl ConstraintSet for Barrier {
         let k = g.len();
         let predicted = self.predict(ctx, &xdot).and_then(|xp| {
             let s = self.spectrum_at(ctx, &xp)?;
+            if ctx.truss.uses_sparse() {
+                // Remembered for the verification's independent h(x⁺) at this same ẋ
+                // (`independent_violation`), which would otherwise repeat both the prediction
+                // and the spectrum.
+                ctx.prediction_memo.put(crate::context::MemoEntry {
+                    prediction: self.prediction,
+                    cluster_tol_bits: self.cluster_tol.to_bits(),
+                    xdot: xdot.clone(),
+                    xp: xp.clone(),
+                    spectrum: s.clone(),
+                });
+            }
             Ok((xp, s))
         });
         let (xp, spectrum) = match predicted {
@@ -443,6 +466,16 @@ impl ConstraintSet for Barrier {
     ) -> Result<Option<f64>> {
         let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
         let c = self.bound(ctx)?;
+        if ctx.truss.uses_sparse() {
+            // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
+            // (module docs, "Verification").
+            if let Some((_, s)) = ctx
+                .prediction_memo
+                .get(self.prediction, self.cluster_tol, &xdot)
+            {
+                return Ok(Some((c - s.sigma_crit()).max(0.0)));
+            }
+        }
         match self.h_next(ctx, &xdot) {
             Ok(h) => Ok(Some((c - (h + self.sigma_min)).max(0.0))),
             Err(OptError::Model(_)) => Ok(Some(c)),
