@@ -220,6 +220,22 @@ impl Barrier {
             .as_ref()
             .filter(|s| s.is_complete_for(self.cluster_tol))
             .map_or(0, |s| s.cluster(self.cluster_tol));
+        if let Some(now) = ctx.spectrum.as_ref() {
+            // x⁺ = x_k bit for bit (ẋ = 0, a backend's usual first point: both predictions
+            // return x_k itself there): on the sparse path the spectrum at x_k is already known,
+            // complete for this width with every row's value; recomputing it from its own
+            // vectors would only reproduce it to the residual tolerance.
+            let same_pose = xp.len() == ctx.x.len()
+                && xp.iter().zip(ctx.x.iter()).all(|(a, b)| a.to_bits() == b.to_bits());
+            if ctx.truss.uses_sparse()
+                && same_pose
+                && now.method() == truss_model::SpectrumMethod::Sparse
+                && now.is_complete_for(self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL))
+                && now.sigma.len() > rows
+            {
+                return Ok(now.clone());
+            }
+        }
         let options = SpectrumOptions {
             method: None,
             cluster_tol: self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL),
