@@ -4,10 +4,13 @@
 //! Medians in µs on stdout. For profiling (perf, callgrind) and docs/performance.md.
 //!
 //! Arguments: truss, backend, timed steps, prediction (`kinematic` | `euler`), spectrum method
-//! (`auto` | `dense` | `sparse`), path (`fixed` | `closed-loop`). `fixed` solves the same step at
-//! the nominal pose every time; `closed-loop` moves the pose along the solutions, x_{k+1} =
-//! realise(L(x_k) + Δt R(x_k) ẋ*) (the exact kinematics of the commanded motion), so that the
-//! warm starts across steps are measured on moving poses, not on a repeated one.
+//! (`auto` | `dense` | `sparse`), path (`fixed` | `closed-loop` | `drift`). `fixed` solves the same
+//! step at the nominal pose every time; `closed-loop` moves the pose along the solutions,
+//! x_{k+1} = realise(L(x_k) + Δt R(x_k) ẋ*) (the exact kinematics of the commanded motion, which
+//! is also the barrier's kinematic prediction of the step), so that the warm starts across steps
+//! are measured on moving poses, not on a repeated one; `drift` adds to those lengths a roller
+//! error Bᵀ δd, |δd_i| ≤ 1 µm changing every step (a plant that is not the model), so that the
+//! next pose is never exactly the predicted one.
 
 use std::time::Instant;
 
@@ -41,9 +44,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         truss.set_spectrum_method(m.parse()?);
     }
     let closed_loop = match args.get(6).map(String::as_str) {
-        None | Some("fixed") => false,
-        Some("closed-loop") => true,
-        Some(other) => return Err(format!("unknown path {other:?}: fixed or closed-loop").into()),
+        None | Some("fixed") => None,
+        Some("closed-loop") => Some(false),
+        Some("drift") => Some(true),
+        Some(other) => {
+            return Err(format!("unknown path {other:?}: fixed, closed-loop or drift").into())
+        }
     };
     let barrier = Barrier::relative(&truss, 0.5, 0.2)?.with_prediction(prediction);
     let mut problem = Problem::new(&truss)
@@ -74,10 +80,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             verify.push((t3 - t2).as_secs_f64() * 1e6);
             whole.push((t3 - t0).as_secs_f64() * 1e6);
         }
-        if closed_loop {
+        if let Some(drift) = closed_loop {
             let ctx = problem.context()?;
             let xdot = raw.z.rows(0, truss.num_coords()).into_owned();
-            let lengths = &ctx.lengths + (&ctx.rigidity * xdot) * input.dt;
+            let mut lengths = &ctx.lengths + (&ctx.rigidity * xdot) * input.dt;
+            if drift {
+                let error = DVector::from_fn(truss.num_rollers(), |i, _| {
+                    1e-6 * ((i * 7 + k * 13) as f64).sin()
+                });
+                lengths += truss.roller_matrix() * error;
+            }
             input.x = truss.realise(&lengths, &input.x)?;
         }
         last = Some((raw, violations));
@@ -86,7 +98,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let worst = violations.iter().map(|v| v.worst).fold(0.0, f64::max);
     println!(
         "{name} {backend} {prediction:?} {} n={} status={:?} it={} worst={worst:.1e} | assembly {:.0} call {:.0} verify {:.0} whole {:.0} µs",
-        if closed_loop { "closed-loop" } else { "fixed" },
+        match closed_loop {
+            None => "fixed",
+            Some(false) => "closed-loop",
+            Some(true) => "drift",
+        },
         problem.num_vars(),
         raw.status,
         raw.iterations,

@@ -97,6 +97,12 @@ impl PredictionMemo {
         same.then(|| (e.xp.clone(), e.spectrum.clone()))
     }
 
+    /// The remembered pose x⁺ and its spectrum, whatever ẋ produced them.
+    pub(crate) fn last(&self) -> Option<(DVector<f64>, RigiditySpectrum)> {
+        let guard = self.0.lock().ok()?;
+        guard.as_ref().map(|e| (e.xp.clone(), e.spectrum.clone()))
+    }
+
     /// Remember one evaluation (replacing the previous one).
     pub(crate) fn put(&self, entry: MemoEntry) {
         // A poisoned lock only means another thread panicked mid-update: just skip the memo.
@@ -109,19 +115,22 @@ impl PredictionMemo {
 impl<'a> StepContext<'a> {
     /// Compute the context at `input`; the spectrum only when `with_spectrum`.
     pub fn new(truss: &'a Truss, input: &StepInput, with_spectrum: bool) -> Result<Self> {
-        Self::with_warm_start(truss, input, with_spectrum, None)
+        Self::with_warm_start(truss, input, with_spectrum, &[])
     }
 
-    /// [`Self::new`], the spectrum at x_k warm-started from `warm` (on the sparse path: the
-    /// block iteration starts from its vectors; [`crate::Problem::set_state`] passes the previous
-    /// step's spectrum). The dense SVD ignores it, so small trusses are unchanged bit for bit;
-    /// on the sparse path the result does not depend on the warm start beyond the spectrum's
-    /// residual tolerance ([`truss_model::sparse`]).
+    /// [`Self::new`] with earlier spectra to start from on the sparse path: `warm` lists
+    /// (pose, spectrum at that pose) pairs ([`crate::Problem::set_state`] passes the previous
+    /// step's spectrum at x_{k−1} and the barrier's last one at its predicted x⁺, which on exact
+    /// kinematics is the next pose). A sparse spectrum at exactly x_k (every coordinate equal) that is complete
+    /// for [`truss_model::SPARSE_CLUSTER_TOL`] is taken as it is; otherwise the one whose pose is
+    /// nearest x_k (max norm) starts the block iteration. The dense SVD ignores them all, so small
+    /// trusses are unchanged bit for bit; on the sparse path the result does not depend on the
+    /// start beyond the spectrum's residual tolerance ([`truss_model::sparse`]).
     pub fn with_warm_start(
         truss: &'a Truss,
         input: &StepInput,
         with_spectrum: bool,
-        warm: Option<&RigiditySpectrum>,
+        warm: &[(&DVector<f64>, &RigiditySpectrum)],
     ) -> Result<Self> {
         truss.check_pose(&input.x)?;
         if !(input.dt.is_finite() && input.dt > 0.0) {
@@ -149,9 +158,27 @@ impl<'a> StepContext<'a> {
         let inverse_kinematics = truss.roller_pinv_times(&rigidity)?;
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
-            let warm = warm.filter(|w| truss.uses_sparse() && w.v.iter().all(|v| v.len() == truss.num_coords()));
-            Some(match warm {
-                Some(w) => RigiditySpectrum::with_options(
+            let n = truss.num_coords();
+            let usable: Vec<(f64, &RigiditySpectrum)> = if truss.uses_sparse() {
+                warm.iter()
+                    .filter(|(x, w)| x.len() == n && w.v.iter().all(|v| v.len() == n))
+                    .map(|(x, w)| ((*x - &input.x).amax(), *w))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let same = usable.iter().find(|(d, w)| {
+                *d == 0.0
+                    && w.method() == truss_model::SpectrumMethod::Sparse
+                    && w.is_complete_for(truss_model::SPARSE_CLUSTER_TOL)
+            });
+            let nearest = usable
+                .iter()
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, w)| *w);
+            Some(match (same, nearest) {
+                (Some((_, w)), _) => (*w).clone(),
+                (None, Some(w)) => RigiditySpectrum::with_options(
                     truss,
                     &input.x,
                     &SpectrumOptions {
@@ -159,7 +186,7 @@ impl<'a> StepContext<'a> {
                         ..SpectrumOptions::default()
                     },
                 )?,
-                None => RigiditySpectrum::from_matrix(truss, &input.x, rigidity.clone())?,
+                (None, None) => RigiditySpectrum::from_matrix(truss, &input.x, rigidity.clone())?,
             })
         } else {
             None

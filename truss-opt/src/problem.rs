@@ -151,8 +151,19 @@ impl<'a> Problem<'a> {
         let needs_spectrum = self.pieces.iter().any(|p| p.needs_spectrum());
         // The previous step's spectrum warm-starts this one on the sparse path (the poses of
         // consecutive steps are close); the dense SVD ignores it.
-        let warm = self.state.as_ref().and_then(|s| s.ctx.spectrum.as_ref());
-        let ctx = StepContext::with_warm_start(self.truss, input, needs_spectrum, warm)?;
+        // The barrier's last x⁺ (on exact kinematics the pose of this step) and the previous
+        // step's x_k are candidates too.
+        let memo = self.state.as_ref().and_then(|s| s.ctx.prediction_memo.last());
+        let mut warm = Vec::with_capacity(2);
+        if let Some((xp, spectrum)) = &memo {
+            warm.push((xp, spectrum));
+        }
+        if let Some(s) = self.state.as_ref() {
+            if let Some(spectrum) = s.ctx.spectrum.as_ref() {
+                warm.push((&s.ctx.x, spectrum));
+            }
+        }
+        let ctx = StepContext::with_warm_start(self.truss, input, needs_spectrum, &warm)?;
         let nx = self.truss.num_coords();
         let mut rows = Vec::with_capacity(self.pieces.len());
         let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);
