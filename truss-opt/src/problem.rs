@@ -17,6 +17,16 @@ use crate::{
     ConstraintSet, LengthRateObjective, Objective, OptError, Result, StepContext, StepInput,
 };
 
+/// True when every entry is finite (its exponent bits are not all ones), by a branch-free
+/// integer reduction that the compiler vectorises.
+fn all_finite(values: &[f64]) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    values
+        .iter()
+        .fold(0u64, |acc, &v| acc | u64::from(v.to_bits() & EXP == EXP))
+        == 0
+}
+
 /// Which rows of the stacked problem belong to one piece.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct PieceRows {
@@ -240,14 +250,18 @@ impl<'a> Problem<'a> {
             piece.linear(&st.ctx, &r.vars, eq_rows, in_rows)?;
             piece.objective(&st.ctx, &r.vars, &mut st.p, &mut st.q);
         }
-        let finite =
-            st.p.iter()
-                .chain(st.q.iter())
-                .chain(st.a_eq.iter())
-                .chain(st.b_eq.iter())
-                .chain(st.a_in.iter())
-                .chain(st.b_in.iter())
-                .all(|v| v.is_finite());
+        // One pass per buffer over its contiguous storage (a chained iterator does not
+        // vectorise; on large trusses P alone has (D·N)² entries).
+        let finite = [
+            st.p.as_slice(),
+            st.q.as_slice(),
+            st.a_eq.as_slice(),
+            st.b_eq.as_slice(),
+            st.a_in.as_slice(),
+            st.b_in.as_slice(),
+        ]
+        .iter()
+        .all(|buf| all_finite(buf));
         if !finite {
             return Err(OptError::NonFinite {
                 what: "assembled problem data".into(),
