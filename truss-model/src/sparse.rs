@@ -42,7 +42,7 @@ use std::sync::{Arc, OnceLock};
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, Lu, SymbolicLlt, SymbolicLu};
-use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMatRef, Triplet};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMatRef};
 use nalgebra::{DMatrix, DVector};
 
 use crate::{ModelError, Result, Truss};
@@ -129,12 +129,132 @@ impl std::str::FromStr for SpectrumMethod {
 }
 
 /// The per-truss cache of the sparsity pattern of RᵀR and its symbolic Cholesky analysis,
-/// built on first use. Ignored by `PartialEq` (it is a function of the topology).
+/// the pattern of [R; A_fixed] and its symbolic LU, built on first use, and the last few
+/// numeric LUs of [R(x); A_fixed] keyed bitwise on x. Ignored by `PartialEq` (a function of the
+/// topology and of the poses asked for).
 #[derive(Clone, Default)]
 pub(crate) struct PatternCache(
     OnceLock<Option<Arc<NormalPattern>>>,
     OnceLock<Option<SymbolicLu<usize>>>,
+    OnceLock<Option<Arc<ConstraintPattern>>>,
+    LuCache,
 );
+
+/// How many numeric LUs of [R(x); A_fixed] a truss keeps ([`LuCache`]).
+const LU_CACHE_ENTRIES: usize = 4;
+
+/// The last [`LU_CACHE_ENTRIES`] numeric LUs of [R(x); A_fixed], most recently used last, each
+/// keyed on the bits of its pose x. A hit returns the factorisation a fresh one would compute
+/// (the same matrix, the same deterministic code), so results do not depend on what is cached;
+/// only the time does. Within one barrier evaluation the Newton realisation starts at x_k
+/// every time, and in a closed loop the next step's pose is often the last prediction, so the
+/// same poses recur. A clone of the truss starts with an empty cache.
+#[derive(Default)]
+pub(crate) struct LuCache(std::sync::Mutex<Vec<(Vec<u64>, Arc<Lu<usize, f64>>)>>);
+
+impl Clone for LuCache {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl LuCache {
+    fn key(x: &DVector<f64>) -> Vec<u64> {
+        x.iter().map(|v| v.to_bits()).collect()
+    }
+
+    fn get(&self, key: &[u64]) -> Option<Arc<Lu<usize, f64>>> {
+        // A poisoned or contended lock only costs the cache.
+        let mut entries = self.0.try_lock().ok()?;
+        let at = entries.iter().position(|(k, _)| k.as_slice() == key)?;
+        let entry = entries.remove(at);
+        let lu = Arc::clone(&entry.1);
+        entries.push(entry);
+        Some(lu)
+    }
+
+    fn put(&self, key: Vec<u64>, lu: Arc<Lu<usize, f64>>) {
+        if let Ok(mut entries) = self.0.try_lock() {
+            if entries.len() >= LU_CACHE_ENTRIES {
+                entries.remove(0);
+            }
+            entries.push((key, lu));
+        }
+    }
+
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        self.0.lock().map_or(0, |e| e.len())
+    }
+}
+
+/// The CSC pattern of the square [R; A_fixed] (rows sorted in every column) and where each
+/// stored value comes from: `source[k] = Some((e, c))` for D·e + c into the unit edge vectors
+/// with the sign `signs[k]`, `None` for a fixed-coordinate row (value 1).
+pub(crate) struct ConstraintPattern {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    source: Vec<Option<usize>>,
+    signs: Vec<f64>,
+}
+
+impl ConstraintPattern {
+    fn build(truss: &Truss) -> Option<Self> {
+        let (m, n, dim) = (truss.num_edges(), truss.num_coords(), truss.dim());
+        if m + truss.fixed().len() != n {
+            return None;
+        }
+        // (column, row, source, sign) for every stored entry, then sorted by column and row.
+        let mut entries: Vec<(usize, usize, Option<usize>, f64)> =
+            Vec::with_capacity(2 * dim * m + truss.fixed().len());
+        for (e, edge) in truss.edges().iter().enumerate() {
+            for k in 0..dim {
+                entries.push((dim * edge.a + k, e, Some(dim * e + k), 1.0));
+                entries.push((dim * edge.b + k, e, Some(dim * e + k), -1.0));
+            }
+        }
+        for (r, f) in truss.fixed().iter().enumerate() {
+            entries.push((truss.coord(f.vertex, f.axis), m + r, None, 1.0));
+        }
+        entries.sort_unstable_by_key(|&(c, r, _, _)| (c, r));
+        if entries.windows(2).any(|w| (w[0].0, w[0].1) == (w[1].0, w[1].1)) {
+            return None;
+        }
+        let mut col_ptr = vec![0; n + 1];
+        for &(c, _, _, _) in &entries {
+            col_ptr[c + 1] += 1;
+        }
+        for j in 0..n {
+            col_ptr[j + 1] += col_ptr[j];
+        }
+        Some(Self {
+            n,
+            col_ptr,
+            row_idx: entries.iter().map(|e| e.1).collect(),
+            source: entries.iter().map(|e| e.2).collect(),
+            signs: entries.iter().map(|e| e.3).collect(),
+        })
+    }
+
+    /// The matrix at the unit edge vectors `units`.
+    fn matrix(&self, units: &[f64]) -> SparseColMat<usize, f64> {
+        let values: Vec<f64> = self
+            .source
+            .iter()
+            .zip(&self.signs)
+            .map(|(s, sign)| s.map_or(1.0, |k| sign * units[k]))
+            .collect();
+        let symbolic = faer::sparse::SymbolicSparseColMat::new_checked(
+            self.n,
+            self.n,
+            self.col_ptr.clone(),
+            None,
+            self.row_idx.clone(),
+        );
+        SparseColMat::new(symbolic, values)
+    }
+}
 
 impl std::fmt::Debug for PatternCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -556,33 +676,35 @@ fn collect(sigma: &[f64], u: &DMatrix<f64>, v: &DMatrix<f64>, count: usize) -> S
     }
 }
 
-/// [R(x); A_fixed] as a sparse square matrix (None when it is not square: over-braced or
-/// flexible topologies keep the dense least-squares path).
+/// [R(x); A_fixed] as a sparse square matrix on the pattern cached in the truss (None when it
+/// is not square: over-braced or flexible topologies keep the least-squares paths).
 fn constraint_matrix_sparse(
     truss: &Truss,
     x: &DVector<f64>,
 ) -> Result<Option<SparseColMat<usize, f64>>> {
-    let (m, n, dim) = (truss.num_edges(), truss.num_coords(), truss.dim());
-    if m + truss.fixed().len() != n {
+    let Some(pattern) = truss
+        .pattern_cache
+        .2
+        .get_or_init(|| ConstraintPattern::build(truss).map(Arc::new))
+        .as_deref()
+    else {
         return Ok(None);
-    }
+    };
     let units = unit_edge_vectors(truss, x)?;
-    let mut triplets = Vec::with_capacity(2 * dim * m + truss.fixed().len());
-    for (e, edge) in truss.edges().iter().enumerate() {
-        for k in 0..dim {
-            triplets.push(Triplet::new(e, dim * edge.a + k, units[dim * e + k]));
-            triplets.push(Triplet::new(e, dim * edge.b + k, -units[dim * e + k]));
-        }
-    }
-    for (r, f) in truss.fixed().iter().enumerate() {
-        triplets.push(Triplet::new(m + r, truss.coord(f.vertex, f.axis), 1.0));
-    }
-    Ok(SparseColMat::try_new_from_triplets(n, n, &triplets).ok())
+    Ok(Some(pattern.matrix(&units)))
 }
 
 /// The sparse LU of [R(x); A_fixed], its symbolic analysis cached in the truss (the pattern
-/// depends on the topology only). `Ok(None)`: not square, or singular at x.
-pub(crate) fn constraint_lu(truss: &Truss, x: &DVector<f64>) -> Result<Option<Lu<usize, f64>>> {
+/// depends on the topology only) and the numeric factorisation taken from the truss's
+/// [`LuCache`] when x was factored recently. `Ok(None)`: not square, or singular at x.
+pub(crate) fn constraint_lu(
+    truss: &Truss,
+    x: &DVector<f64>,
+) -> Result<Option<Arc<Lu<usize, f64>>>> {
+    let key = LuCache::key(x);
+    if let Some(lu) = truss.pattern_cache.3.get(&key) {
+        return Ok(Some(lu));
+    }
     let Some(k) = constraint_matrix_sparse(truss, x)? else {
         return Ok(None);
     };
@@ -593,7 +715,12 @@ pub(crate) fn constraint_lu(truss: &Truss, x: &DVector<f64>) -> Result<Option<Lu
     let Some(symbolic) = symbolic.clone() else {
         return Ok(None);
     };
-    Ok(Lu::try_new_with_symbolic(symbolic, k.as_ref()).ok())
+    let Ok(lu) = Lu::try_new_with_symbolic(symbolic, k.as_ref()) else {
+        return Ok(None);
+    };
+    let lu = Arc::new(lu);
+    truss.pattern_cache.3.put(key, Arc::clone(&lu));
+    Ok(Some(lu))
 }
 
 impl Truss {
@@ -812,5 +939,83 @@ impl Truss {
         } else {
             solver.least_squares(b)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::Triplet;
+
+    fn perturbed(t: &Truss, scale: f64) -> DVector<f64> {
+        t.nominal_pose()
+            + DVector::from_fn(t.num_coords(), |i, _| scale * ((i * 7 + 3) as f64).sin())
+    }
+
+    /// The cached-pattern matrix is the one built from triplets (what the previous code
+    /// factored), entry for entry and bit for bit, so the LU and every solve are unchanged.
+    #[test]
+    fn cached_pattern_matrix_equals_the_triplet_matrix() -> Result<()> {
+        for t in [crate::generators::strip(21)?, crate::generators::octahedron_chain(4)?] {
+            let x = perturbed(&t, 0.02);
+            let (m, n, dim) = (t.num_edges(), t.num_coords(), t.dim());
+            let units = unit_edge_vectors(&t, &x)?;
+            let mut triplets = Vec::new();
+            for (e, edge) in t.edges().iter().enumerate() {
+                for k in 0..dim {
+                    triplets.push(Triplet::new(e, dim * edge.a + k, units[dim * e + k]));
+                    triplets.push(Triplet::new(e, dim * edge.b + k, -units[dim * e + k]));
+                }
+            }
+            for (r, f) in t.fixed().iter().enumerate() {
+                triplets.push(Triplet::new(m + r, t.coord(f.vertex, f.axis), 1.0));
+            }
+            let reference = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
+                .expect("triplets");
+            let cached = constraint_matrix_sparse(&t, &x)?.expect("square");
+            let (rs, rv) = reference.parts();
+            let (cs, cv) = cached.parts();
+            assert_eq!(rs.col_ptr(), cs.col_ptr(), "{}", t.name());
+            assert_eq!(rs.row_idx(), cs.row_idx(), "{}", t.name());
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(rv), bits(cv), "{}", t.name());
+        }
+        Ok(())
+    }
+
+    /// The numeric LU cache is keyed on the pose: after factoring at x, a solve at another pose
+    /// x' gives what a truss with an empty cache gives at x' (bit for bit), not x's solution;
+    /// and a solve at x again (a hit) repeats x's solution bit for bit.
+    #[test]
+    fn lu_cache_is_keyed_on_the_pose() -> Result<()> {
+        let t = crate::generators::strip(21)?;
+        let n = t.num_coords();
+        let (x, x2) = (perturbed(&t, 0.02), perturbed(&t, 0.021));
+        let rhs = DMatrix::from_fn(n, 2, |i, j| ((i + 3 * j) as f64 * 0.3).cos());
+        let solve = |truss: &Truss, at: &DVector<f64>| -> Result<Vec<u64>> {
+            let mut b = rhs.clone();
+            assert!(truss.solve_constraint_sparse(at, &mut b, true)?);
+            Ok(b.iter().map(|v| v.to_bits()).collect())
+        };
+        let first = solve(&t, &x)?;
+        assert_eq!(t.pattern_cache.3.len(), 1);
+        let second = solve(&t, &x2)?;
+        assert_eq!(t.pattern_cache.3.len(), 2);
+        let fresh = t.clone();
+        assert_eq!(fresh.pattern_cache.3.len(), 0, "a clone starts empty");
+        assert_eq!(second, solve(&fresh, &x2)?);
+        assert_ne!(first, second, "the two poses must give different solutions");
+        // One changed bit of one coordinate is another key.
+        let mut x3 = x.clone();
+        x3[4] = f64::from_bits(x3[4].to_bits() + 1);
+        let third = solve(&t, &x3)?;
+        assert_eq!(third, solve(&t.clone(), &x3)?);
+        assert_eq!(first, solve(&t, &x)?, "a hit repeats the factorisation");
+        // The cache holds at most LU_CACHE_ENTRIES poses.
+        for k in 0..2 * LU_CACHE_ENTRIES {
+            solve(&t, &perturbed(&t, 0.01 + 1e-3 * k as f64))?;
+        }
+        assert_eq!(t.pattern_cache.3.len(), LU_CACHE_ENTRIES);
+        Ok(())
     }
 }
