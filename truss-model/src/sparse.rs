@@ -138,6 +138,7 @@ pub(crate) struct PatternCache(
     OnceLock<Option<SymbolicLu<usize>>>,
     OnceLock<Option<Arc<ConstraintPattern>>>,
     LuCache,
+    OnceLock<Arc<Vec<Vec<(usize, f64)>>>>,
 );
 
 /// How many numeric LUs of [R(x); A_fixed] a truss keeps ([`LuCache`]).
@@ -760,6 +761,54 @@ impl Truss {
     }
 }
 
+impl Truss {
+    /// (Bᵀ)⁺ R for a rigidity matrix `r` = R(x) of this truss (N_L × D·N), edge by edge: row
+    /// e of R(x) is nonzero only in the 2D columns of its two vertices, so only those are
+    /// read (any other entry of `r` is ignored). Each output entry sums the same nonzero
+    /// products in the same order (edges ascending) as [`Truss::roller_pinv_times`], so the
+    /// result is the same bit for bit, at O(N_L·D) instead of a pass over all of R.
+    pub fn roller_pinv_times_rigidity(&self, r: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let (m, n, dim) = (self.num_edges(), self.num_coords(), self.dim());
+        if r.nrows() != m || r.ncols() != n {
+            return Err(ModelError::SizeMismatch {
+                what: "rigidity matrix".into(),
+                expected: m * n,
+                got: r.nrows() * r.ncols(),
+            });
+        }
+        // Per edge, the rollers whose row of (Bᵀ)⁺ is nonzero there, with the weight.
+        let weights = self.pattern_cache.4.get_or_init(|| {
+            let pinv = self.roller_matrix_pinv();
+            Arc::new(
+                (0..m)
+                    .map(|e| {
+                        (0..pinv.nrows())
+                            .filter(|&i| pinv[(i, e)] != 0.0)
+                            .map(|i| (i, pinv[(i, e)]))
+                            .collect()
+                    })
+                    .collect(),
+            )
+        });
+        let mut out = DMatrix::zeros(self.num_rollers(), n);
+        for (e, edge) in self.edges().iter().enumerate() {
+            for vertex in [edge.a, edge.b] {
+                for k in 0..dim {
+                    let c = dim * vertex + k;
+                    let v = r[(e, c)];
+                    if v == 0.0 {
+                        continue;
+                    }
+                    for &(i, w) in &weights[e] {
+                        out[(i, c)] += w * v;
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// Largest relative size of the iterative-refinement correction accepted by the sparse
 /// least-squares solves ([`Truss::solve_constraint_least_squares_sparse`]), relative to the
 /// larger of the solution's and the right-hand side's norms: the correction estimates the error
@@ -979,6 +1028,28 @@ mod tests {
             assert_eq!(rs.row_idx(), cs.row_idx(), "{}", t.name());
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(rv), bits(cv), "{}", t.name());
+        }
+        Ok(())
+    }
+
+    /// The edge-by-edge (Bᵀ)⁺ R equals the block product bit for bit, on small and large
+    /// trusses, at nominal and generic poses.
+    #[test]
+    fn roller_pinv_times_rigidity_equals_the_block_product() -> Result<()> {
+        for t in [
+            crate::testbed_2d(),
+            crate::octahedron_3d(),
+            crate::generators::strip(21)?,
+            crate::generators::octahedron_chain(4)?,
+        ] {
+            for scale in [0.0, 0.02] {
+                let r = t.rigidity_matrix(&perturbed(&t, scale))?;
+                let a = t.roller_pinv_times(&r)?;
+                let b = t.roller_pinv_times_rigidity(&r)?;
+                let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "{} at scale {scale}", t.name());
+                assert!(a.amax() > 0.0);
+            }
         }
         Ok(())
     }

@@ -155,7 +155,12 @@ impl<'a> StepContext<'a> {
         let rigidity = truss.rigidity_matrix(&input.x)?;
         let lengths = truss.edge_lengths(&input.x)?;
         // (Bᵀ)⁺ R block by block: one small block per tube (truss_model::RollerBlocks).
-        let inverse_kinematics = truss.roller_pinv_times(&rigidity)?;
+        // On the sparse path edge by edge over R's nonzeros (the same numbers bit for bit).
+        let inverse_kinematics = if truss.uses_sparse() {
+            truss.roller_pinv_times_rigidity(&rigidity)?
+        } else {
+            truss.roller_pinv_times(&rigidity)?
+        };
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
             let n = truss.num_coords();
