@@ -590,14 +590,18 @@ pub(crate) fn sparse_triplets(
     // tolerance by √(n/36) past 36 coordinates; after half the iteration budget accept the
     // looser [`STAGNATION_TOL`].
     let strict = RESIDUAL_TOL * (n as f64 / 36.0).sqrt().max(1.0);
+    deflate(&q, &mut v);
     for iteration in 0..MAX_ITERATIONS {
         let tol = if iteration < MAX_ITERATIONS / 2 {
             strict
         } else {
             STAGNATION_TOL
         };
-        // One step of inverse iteration on the deflated K.
-        deflate(&q, &mut v);
+        // One step of inverse iteration on the deflated K. The iterate is in the complement of
+        // the rigid motions already (deflated before the loop and after every solve, and then
+        // only orthonormalised and rotated within its span), so the solve amplifies their
+        // rounding-level remainder by at most (σ_crit² + s)/s and the deflation after it removes
+        // that again.
         llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(
             v.as_mut_slice(),
             n,
@@ -649,6 +653,7 @@ pub(crate) fn sparse_triplets(
             let mut bigger = DMatrix::zeros(n, grown);
             bigger.columns_mut(0, b).copy_from(&v);
             fill_start(&mut bigger, b);
+            deflate(&q, &mut bigger);
             v = bigger;
             b = grown;
             continue;
