@@ -219,7 +219,10 @@ impl ConstraintPattern {
             entries.push((truss.coord(f.vertex, f.axis), m + r, None, 1.0));
         }
         entries.sort_unstable_by_key(|&(c, r, _, _)| (c, r));
-        if entries.windows(2).any(|w| (w[0].0, w[0].1) == (w[1].0, w[1].1)) {
+        if entries
+            .windows(2)
+            .any(|w| (w[0].0, w[0].1) == (w[1].0, w[1].1))
+        {
             return None;
         }
         let mut col_ptr = vec![0; n + 1];
@@ -1010,7 +1013,10 @@ mod tests {
     /// factored), entry for entry and bit for bit, so the LU and every solve are unchanged.
     #[test]
     fn cached_pattern_matrix_equals_the_triplet_matrix() -> Result<()> {
-        for t in [crate::generators::strip(21)?, crate::generators::octahedron_chain(4)?] {
+        for t in [
+            crate::generators::strip(21)?,
+            crate::generators::octahedron_chain(4)?,
+        ] {
             let x = perturbed(&t, 0.02);
             let (m, n, dim) = (t.num_edges(), t.num_coords(), t.dim());
             let units = unit_edge_vectors(&t, &x)?;

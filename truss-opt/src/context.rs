@@ -93,7 +93,10 @@ impl PredictionMemo {
         let same = e.prediction == prediction
             && e.cluster_tol_bits == cluster_tol.to_bits()
             && e.xdot.len() == xdot.len()
-            && e.xdot.iter().zip(xdot.iter()).all(|(a, b)| a.to_bits() == b.to_bits());
+            && e.xdot
+                .iter()
+                .zip(xdot.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits());
         same.then(|| (e.xp.clone(), e.spectrum.clone()))
     }
 

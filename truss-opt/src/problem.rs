@@ -163,7 +163,10 @@ impl<'a> Problem<'a> {
         // consecutive steps are close); the dense SVD ignores it.
         // The barrier's last x⁺ (on exact kinematics the pose of this step) and the previous
         // step's x_k are candidates too.
-        let memo = self.state.as_ref().and_then(|s| s.ctx.prediction_memo.last());
+        let memo = self
+            .state
+            .as_ref()
+            .and_then(|s| s.ctx.prediction_memo.last());
         let mut warm = Vec::with_capacity(2);
         if let Some((xp, spectrum)) = &memo {
             warm.push((xp, spectrum));

@@ -40,7 +40,9 @@ fn xdot(n: usize, k: usize, scale: f64) -> DVector<f64> {
 #[test]
 fn warm_started_steps_match_cold_and_dense() {
     for t in [generators::strip(21), generators::octahedron_chain(4)] {
-        let t = t.expect("generator").with_spectrum_method(SpectrumMethod::Sparse);
+        let t = t
+            .expect("generator")
+            .with_spectrum_method(SpectrumMethod::Sparse);
         assert!(t.uses_sparse(), "{} must take the sparse path", t.name());
         let dense = t.clone().with_spectrum_method(SpectrumMethod::Dense);
         let n = t.num_coords();
@@ -51,8 +53,8 @@ fn warm_started_steps_match_cold_and_dense() {
         for drift in [false, true] {
             let mut reused = problem(&t, b);
             // A generic pose (σ_crit simple, so the Jacobian rows are basis independent).
-            let mut x = t.nominal_pose()
-                + DVector::from_fn(n, |i, _| 0.02 * ((i * 7 + 3) as f64).sin());
+            let mut x =
+                t.nominal_pose() + DVector::from_fn(n, |i, _| 0.02 * ((i * 7 + 3) as f64).sin());
             for k in 0..6 {
                 state(&mut reused, &x);
                 let mut cold = problem(&t, b);
@@ -72,8 +74,18 @@ fn warm_started_steps_match_cold_and_dense() {
                         other.sigma_crit()
                     );
                 }
-                assert_eq!(s_r.cluster(1e-3), s_d.cluster(1e-3), "{} step {k}", t.name());
-                assert_eq!(s_d.cluster(1e-3), 1, "{} step {k}: a simple σ_crit", t.name());
+                assert_eq!(
+                    s_r.cluster(1e-3),
+                    s_d.cluster(1e-3),
+                    "{} step {k}",
+                    t.name()
+                );
+                assert_eq!(
+                    s_d.cluster(1e-3),
+                    1,
+                    "{} step {k}: a simple σ_crit",
+                    t.name()
+                );
                 assert_eq!(reused.num_nonlinear(), exact.num_nonlinear());
                 // The barrier rows at ẋ = 0 (reuse of the spectrum at x_k) and at the step.
                 let z = xdot(n, k, 0.004);
@@ -98,7 +110,11 @@ fn warm_started_steps_match_cold_and_dense() {
                 let v_r = reused.verify(&z).expect("verify");
                 let v_c = cold.verify(&z).expect("verify");
                 for (a, c) in v_r.iter().zip(&v_c) {
-                    assert!((a.worst - c.worst).abs() <= tol, "{}: {a:?} vs {c:?}", t.name());
+                    assert!(
+                        (a.worst - c.worst).abs() <= tol,
+                        "{}: {a:?} vs {c:?}",
+                        t.name()
+                    );
                 }
                 // The next pose: the barrier's own prediction at z, exactly (the memo's x⁺ is
                 // then the new pose) or with a roller error.
@@ -150,7 +166,10 @@ fn verification_memo_is_keyed_on_the_step() {
     };
     let after_memo = barrier(&p.verify(&bad).expect("verify"));
     let measured = barrier(&fresh.verify(&bad).expect("verify"));
-    assert!(measured > 0.01 * sigma, "the test step must break the barrier: {measured:e}");
+    assert!(
+        measured > 0.01 * sigma,
+        "the test step must break the barrier: {measured:e}"
+    );
     assert_eq!(after_memo.to_bits(), measured.to_bits());
     // At the evaluated ẋ: memo hit, the same number as a recomputation.
     let _ = rows(&p, &bad);
@@ -175,7 +194,9 @@ fn verification_memo_is_keyed_on_the_step() {
 #[test]
 fn barrier_jacobian_at_zero_matches_differences() {
     for t in [generators::strip(21), generators::octahedron_chain(4)] {
-        let t = t.expect("generator").with_spectrum_method(SpectrumMethod::Sparse);
+        let t = t
+            .expect("generator")
+            .with_spectrum_method(SpectrumMethod::Sparse);
         let n = t.num_coords();
         let x = t.nominal_pose() + DVector::from_fn(n, |i, _| 0.02 * ((i * 7 + 3) as f64).sin());
         let sigma = t.sigma_crit(&x).expect("σ");

@@ -226,7 +226,10 @@ impl Barrier {
             // complete for this width with every row's value; recomputing it from its own
             // vectors would only reproduce it to the residual tolerance.
             let same_pose = xp.len() == ctx.x.len()
-                && xp.iter().zip(ctx.x.iter()).all(|(a, b)| a.to_bits() == b.to_bits());
+                && xp
+                    .iter()
+                    .zip(ctx.x.iter())
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
             if ctx.truss.uses_sparse()
                 && same_pose
                 && now.method() == truss_model::SpectrumMethod::Sparse
