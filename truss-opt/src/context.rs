@@ -122,11 +122,12 @@ impl<'a> StepContext<'a> {
     }
 
     /// [`Self::new`] with earlier spectra to start from on the sparse path: `warm` lists
-    /// (pose, spectrum at that pose) pairs ([`crate::Problem::set_state`] passes the previous
-    /// step's spectrum at x_{k−1} and the barrier's last one at its predicted x⁺, which on exact
-    /// kinematics is the next pose). A sparse spectrum at exactly x_k (every coordinate equal) that is complete
-    /// for [`truss_model::SPARSE_CLUSTER_TOL`] is taken as it is; otherwise the one whose pose is
-    /// nearest x_k (max norm) starts the block iteration. The dense SVD ignores them all, so small
+    /// (pose, spectrum of this truss at that pose) pairs ([`crate::Problem::set_state`] passes
+    /// the previous step's spectrum at x_{k−1} and the barrier's last one at its predicted x⁺,
+    /// which on exact kinematics is the next pose). A sparse spectrum at exactly x_k (every
+    /// coordinate equal) that is complete for [`truss_model::SPARSE_CLUSTER_TOL`] is taken as it
+    /// is, so the pairing of poses and spectra must be right; otherwise the one whose pose is
+    /// nearest x_k (max norm) only starts the block iteration. The dense SVD ignores them all, so small
     /// trusses are unchanged bit for bit; on the sparse path the result does not depend on the
     /// start beyond the spectrum's residual tolerance ([`truss_model::sparse`]).
     pub fn with_warm_start(
