@@ -1,8 +1,10 @@
 //! The per-step context shared by every piece: the state, the period and the kinematic
 //! quantities at x_k computed once per step.
 
+use std::sync::{Arc, Mutex};
+
 use nalgebra::{DMatrix, DVector};
-use truss_model::{RigiditySpectrum, Truss};
+use truss_model::{RigiditySpectrum, SpectrumOptions, Truss};
 
 use crate::{OptError, Result};
 
@@ -49,11 +51,91 @@ pub struct StepContext<'a> {
     pub delta_lengths: DVector<f64>,
     /// SVD of R(x_k), present when some piece asked for it.
     pub spectrum: Option<RigiditySpectrum>,
+    /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
+    /// keyed bitwise on ẋ: see [`PredictionMemo`].
+    pub(crate) prediction_memo: PredictionMemo,
+}
+
+/// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
+/// barrier computed from it, x⁺ and the spectrum of R(x⁺).
+#[derive(Debug, Clone)]
+pub(crate) struct MemoEntry {
+    /// The barrier setting that produced the entry ([`crate::Prediction::name`]).
+    pub(crate) prediction: crate::Prediction,
+    /// The barrier's cluster width, bitwise.
+    pub(crate) cluster_tol_bits: u64,
+    /// The candidate ẋ (D·N), compared bitwise.
+    pub(crate) xdot: DVector<f64>,
+    /// The predicted pose x⁺(ẋ).
+    pub(crate) xp: DVector<f64>,
+    /// The spectrum of R(x⁺) the barrier rows were computed from.
+    pub(crate) spectrum: RigiditySpectrum,
+}
+
+/// The barrier's memo of its last (ẋ → x⁺, spectrum of R(x⁺)) at one step, shared by the
+/// clones of a context. Only the large-truss (sparse) path uses it; its entries are what the
+/// barrier itself computed (never a backend's numbers), and a lookup hits only on a bit-identical
+/// ẋ with the same prediction and cluster width, so a hit returns exactly what a recomputation
+/// would (both are the same deterministic computation).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PredictionMemo(Arc<Mutex<Option<MemoEntry>>>);
+
+impl PredictionMemo {
+    /// The entry for this key, if it is the remembered one.
+    pub(crate) fn get(
+        &self,
+        prediction: crate::Prediction,
+        cluster_tol: f64,
+        xdot: &DVector<f64>,
+    ) -> Option<(DVector<f64>, RigiditySpectrum)> {
+        let guard = self.0.lock().ok()?;
+        let e = guard.as_ref()?;
+        let same = e.prediction == prediction
+            && e.cluster_tol_bits == cluster_tol.to_bits()
+            && e.xdot.len() == xdot.len()
+            && e.xdot
+                .iter()
+                .zip(xdot.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        same.then(|| (e.xp.clone(), e.spectrum.clone()))
+    }
+
+    /// The remembered pose x⁺ and its spectrum, whatever ẋ produced them.
+    pub(crate) fn last(&self) -> Option<(DVector<f64>, RigiditySpectrum)> {
+        let guard = self.0.lock().ok()?;
+        guard.as_ref().map(|e| (e.xp.clone(), e.spectrum.clone()))
+    }
+
+    /// Remember one evaluation (replacing the previous one).
+    pub(crate) fn put(&self, entry: MemoEntry) {
+        // A poisoned lock only means another thread panicked mid-update: just skip the memo.
+        if let Ok(mut guard) = self.0.lock() {
+            *guard = Some(entry);
+        }
+    }
 }
 
 impl<'a> StepContext<'a> {
     /// Compute the context at `input`; the spectrum only when `with_spectrum`.
     pub fn new(truss: &'a Truss, input: &StepInput, with_spectrum: bool) -> Result<Self> {
+        Self::with_warm_start(truss, input, with_spectrum, &[])
+    }
+
+    /// [`Self::new`] with earlier spectra to start from on the sparse path: `warm` lists
+    /// (pose, spectrum of this truss at that pose) pairs ([`crate::Problem::set_state`] passes
+    /// the previous step's spectrum at x_{k−1} and the barrier's last one at its predicted x⁺,
+    /// which on exact kinematics is the next pose). A sparse spectrum at exactly x_k (every
+    /// coordinate equal) that is complete for [`truss_model::SPARSE_CLUSTER_TOL`] is taken as it
+    /// is, so the pairing of poses and spectra must be right; otherwise the one whose pose is
+    /// nearest x_k (max norm) only starts the block iteration. The dense SVD ignores them all, so small
+    /// trusses are unchanged bit for bit; on the sparse path the result does not depend on the
+    /// start beyond the spectrum's residual tolerance ([`truss_model::sparse`]).
+    pub fn with_warm_start(
+        truss: &'a Truss,
+        input: &StepInput,
+        with_spectrum: bool,
+        warm: &[(&DVector<f64>, &RigiditySpectrum)],
+    ) -> Result<Self> {
         truss.check_pose(&input.x)?;
         if !(input.dt.is_finite() && input.dt > 0.0) {
             return Err(OptError::InvalidParameter {
@@ -77,14 +159,44 @@ impl<'a> StepContext<'a> {
         let rigidity = truss.rigidity_matrix(&input.x)?;
         let lengths = truss.edge_lengths(&input.x)?;
         // (Bᵀ)⁺ R block by block: one small block per tube (truss_model::RollerBlocks).
-        let inverse_kinematics = truss.roller_pinv_times(&rigidity)?;
+        // On the sparse path edge by edge over R's nonzeros (the same numbers bit for bit).
+        let inverse_kinematics = if truss.uses_sparse() {
+            truss.roller_pinv_times_rigidity(&rigidity)?
+        } else {
+            truss.roller_pinv_times(&rigidity)?
+        };
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
-            Some(RigiditySpectrum::from_matrix(
-                truss,
-                &input.x,
-                rigidity.clone(),
-            )?)
+            let n = truss.num_coords();
+            let usable: Vec<(f64, &RigiditySpectrum)> = if truss.uses_sparse() {
+                warm.iter()
+                    .filter(|(x, w)| x.len() == n && w.v.iter().all(|v| v.len() == n))
+                    .map(|(x, w)| ((*x - &input.x).amax(), *w))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let same = usable.iter().find(|(d, w)| {
+                *d == 0.0
+                    && w.method() == truss_model::SpectrumMethod::Sparse
+                    && w.is_complete_for(truss_model::SPARSE_CLUSTER_TOL)
+            });
+            let nearest = usable
+                .iter()
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, w)| *w);
+            Some(match (same, nearest) {
+                (Some((_, w)), _) => (*w).clone(),
+                (None, Some(w)) => RigiditySpectrum::with_options(
+                    truss,
+                    &input.x,
+                    &SpectrumOptions {
+                        warm_start: Some(w),
+                        ..SpectrumOptions::default()
+                    },
+                )?,
+                (None, None) => RigiditySpectrum::from_matrix(truss, &input.x, rigidity.clone())?,
+            })
         } else {
             None
         };
@@ -98,6 +210,7 @@ impl<'a> StepContext<'a> {
             lengths,
             delta_lengths,
             spectrum,
+            prediction_memo: PredictionMemo::default(),
         })
     }
 
