@@ -1,13 +1,12 @@
 //! The barrier on over-braced lattices, where [R(x⁺); A_fixed] is taller than wide and the
-//! kinematic prediction's gradient needs the minimum-norm solve of Kᵀy = g
-//! (`Truss::solve_constraint_least_squares_sparse`): sparse path against the forced-dense path
-//! (SVD least squares of ∂x⁺/∂ẋ), and the sparse rows against central differences.
+//! kinematic prediction is the least-squares realisation of the predicted lengths, its gradient
+//! through the realisation's Hessian (`Truss::solve_realisation_hessian`, docs/conventions.md
+//! §6): sparse path against the forced-dense path, and the rows against central differences.
 //!
-//! A lattice realises only the length changes its motions produce, so the kinematic prediction
-//! L(x_k) + Δt R(x_k) ẋ is realisable to second order in ẋ: the rows are evaluated at ẋ = 0
-//! and, for the differences, at ±h with h = 1e-6 m/s (second-order residual ≈ (Δt h)² ≪ the
-//! Newton tolerance). At a simple σ_crit the Jacobian row is basis independent, so the two
-//! paths must agree there; the poses are checked to be simple.
+//! At ẋ = 0 the predicted lengths are realisable and the rows are evaluated there and, for the
+//! differences, at ±h with h = 1e-6 m/s; away from rest (the last test) they are not, and x⁺
+//! is a genuine least-squares point. At a simple σ_crit the Jacobian row is basis independent,
+//! so the two paths must agree there; the poses are checked to be simple.
 
 use nalgebra::{DMatrix, DVector};
 use truss_model::{generators, RigiditySpectrum, SpectrumMethod, Truss};

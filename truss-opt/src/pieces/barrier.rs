@@ -248,7 +248,8 @@ impl Barrier {
         Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
     }
 
-    /// ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (dense; least squares when not square).
+    /// ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (dense LU; minimally rigid trusses only, an
+    /// error where the matrix is not square).
     fn prediction_jacobian(
         &self,
         ctx: &StepContext,
@@ -260,11 +261,8 @@ impl Barrier {
         let mut rhs = DMatrix::zeros(kmat.nrows(), n);
         rhs.rows_mut(0, ctx.rigidity.nrows())
             .copy_from(&(&ctx.rigidity * ctx.dt));
-        let sol = if kmat.nrows() == n {
-            kmat.lu().solve(&rhs)
-        } else {
-            kmat.svd(true, true).solve(&rhs, 1e-12).ok()
-        };
+        // Over-braced trusses (K taller than wide) take `overbraced_prediction_rows` instead.
+        let sol = (kmat.nrows() == n).then(|| kmat.lu().solve(&rhs)).flatten();
         sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
             sigma: 0.0,
         }))
@@ -322,13 +320,12 @@ impl Barrier {
     }
 }
 
-/// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j on the sparse path, without the
-/// n×n matrix ∂x⁺/∂ẋ = Δt K⁺ [R(x_k); 0], K = [R(x⁺); A_fixed]:
-/// (∂x⁺/∂ẋ)ᵀ g = Δt [R(x_k); 0]ᵀ (K⁺)ᵀ g, one transposed solve per row. (K⁺)ᵀ g is K⁻ᵀ g by the
-/// sparse LU when K is square and the minimum-norm solution of Kᵀ y = g by the sparse normal
-/// equations when K is taller (over-braced trusses); both are what the dense path's LU or SVD
-/// least-squares solve of ∂x⁺/∂ẋ gives, to rounding. `None` where neither applies (the caller
-/// then takes the dense path).
+/// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j on the sparse path of a minimally
+/// rigid truss, without the n×n matrix ∂x⁺/∂ẋ = Δt K⁻¹ [R(x_k); 0], K = [R(x⁺); A_fixed]
+/// square: (∂x⁺/∂ẋ)ᵀ g = Δt [R(x_k); 0]ᵀ K⁻ᵀ g, one transposed sparse LU solve per row, what
+/// the dense path's LU gives to rounding. `None` where it does not apply (K singular at x⁺, or
+/// not square: over-braced trusses take `overbraced_prediction_rows`); the caller then takes
+/// the dense path.
 fn sparse_prediction_rows(
     ctx: &StepContext,
     xp: &DVector<f64>,
@@ -342,8 +339,7 @@ fn sparse_prediction_rows(
             .solve_constraint_sparse(xp, &mut y, true)?
             .then_some(y)
     } else {
-        ctx.truss
-            .solve_constraint_least_squares_sparse(xp, &y, true)?
+        None
     };
     Ok(solved.map(|y| {
         (0..k)
