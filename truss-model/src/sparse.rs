@@ -360,12 +360,16 @@ impl NormalPattern {
     /// Numeric Cholesky of RᵀR + shift·I + Σ_{c ∈ fixed} e_c e_cᵀ for the unit edge vectors
     /// `units` (D per edge): `fixed` empty for the spectrum's matrix, the fixed coordinates for
     /// the normal matrix KᵀK of K = [R; A_fixed] (whose rows of A_fixed are unit rows).
+    ///
+    /// With `curvature`, its per-edge blocks S are added as well: the Hessian KᵀK + S of the
+    /// least-squares realisation ([`hessian`]).
     fn factor(
         &self,
         dim: usize,
         units: &[f64],
         shift: f64,
         fixed: &[usize],
+        curvature: Option<&hessian::Curvature>,
     ) -> Option<Llt<usize, f64>> {
         let w = 2 * dim;
         let mut values = vec![0.0; self.row_idx.len()];
@@ -385,7 +389,10 @@ impl NormalPattern {
                 for q in 0..w {
                     let s = slots[p * w + q];
                     if s != usize::MAX {
-                        values[s] += local[p] * local[q];
+                        values[s] += match curvature {
+                            None => local[p] * local[q],
+                            Some(c) => local[p] * local[q] + c.local(dim, e, p, q),
+                        };
                     }
                 }
             }
@@ -573,7 +580,7 @@ pub(crate) fn sparse_triplets(
         return Ok(None);
     };
     let shift = 1e-8 * (2.0 * m as f64 / n as f64);
-    let Some(llt) = pattern.factor(dim, &units, shift, &[]) else {
+    let Some(llt) = pattern.factor(dim, &units, shift, &[], None) else {
         return Ok(None);
     };
     let complement = n - modes;
@@ -854,7 +861,7 @@ impl<'a> NormalSolver<'a> {
             .map(|f| truss.coord(f.vertex, f.axis))
             .collect();
         Ok(pattern
-            .factor(truss.dim(), &units, 0.0, &fixed)
+            .factor(truss.dim(), &units, 0.0, &fixed, None)
             .map(|llt| Self { truss, units, llt }))
     }
 

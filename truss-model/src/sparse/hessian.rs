@@ -11,11 +11,9 @@
 //! spectrum's cached symbolic analysis, like KᵀK.
 
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::Llt;
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use nalgebra::{DMatrix, DVector};
 
-use super::{apply_r, apply_rt, unit_edge_vectors, NormalPattern, LSTSQ_REFINEMENT_TOL};
+use super::{apply_r, apply_rt, unit_edge_vectors, LSTSQ_REFINEMENT_TOL};
 use crate::{ModelError, Result, Truss};
 
 /// The per-edge data of S at one pose: unit edge vectors (D per edge) and curvature weights
@@ -76,47 +74,6 @@ impl Curvature {
     }
 }
 
-impl NormalPattern {
-    /// Numeric Cholesky of KᵀK + S = RᵀR + Σ_{c ∈ fixed} e_c e_cᵀ + S on the cached pattern;
-    /// `None` when it is not numerically positive definite.
-    fn factor_hessian(
-        &self,
-        dim: usize,
-        s: &Curvature,
-        fixed: &[usize],
-    ) -> Option<Llt<usize, f64>> {
-        let w = 2 * dim;
-        let mut values = vec![0.0; self.row_idx.len()];
-        for &c in fixed {
-            values[self.diag[c]] += 1.0;
-        }
-        let mut local = [0.0; 6];
-        for (e, slots) in self.edge_slots.chunks_exact(w * w).enumerate() {
-            for k in 0..dim {
-                local[k] = s.units[dim * e + k];
-                local[dim + k] = -s.units[dim * e + k];
-            }
-            for p in 0..w {
-                for q in 0..w {
-                    let slot = slots[p * w + q];
-                    if slot != usize::MAX {
-                        values[slot] += local[p] * local[q] + s.local(dim, e, p, q);
-                    }
-                }
-            }
-        }
-        let sym = SymbolicSparseColMatRef::new_checked(
-            self.n,
-            self.n,
-            &self.col_ptr,
-            None,
-            &self.row_idx,
-        );
-        let mat = SparseColMatRef::new(sym, &values);
-        Llt::try_new_with_symbolic(self.symbolic.clone(), mat, faer::Side::Upper).ok()
-    }
-}
-
 impl Truss {
     /// H⁻¹ b per column of `b` (D·N rows) on the sparse path, H = KᵀK + S of the least-squares
     /// realisation at `x` with length residual `residual` (module doc), with one step of
@@ -143,7 +100,7 @@ impl Truss {
             .iter()
             .map(|f| self.coord(f.vertex, f.axis))
             .collect();
-        let Some(llt) = pattern.factor_hessian(self.dim(), &s, &fixed) else {
+        let Some(llt) = pattern.factor(self.dim(), &s.units, 0.0, &fixed, Some(&s)) else {
             return Ok(None);
         };
         let k = b.ncols();
