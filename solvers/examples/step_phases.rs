@@ -6,7 +6,7 @@
 //! Arguments: truss, backend, timed steps, prediction (`kinematic` | `euler`), spectrum method
 //! (`auto` | `dense` | `sparse`), path (`fixed` | `closed-loop` | `drift`). `fixed` solves the same
 //! step at the nominal pose every time; `closed-loop` moves the pose along the solutions,
-//! x_{k+1} = realise(L(x_k) + Δt R(x_k) ẋ*) (the exact kinematics of the commanded motion, which
+//! x_{k+1} = realise(L(x_k) + Δt R(x_k) ẋ*) (least squares on over-braced trusses; the exact kinematics of the commanded motion, which
 //! is also the barrier's kinematic prediction of the step), so that the warm starts across steps
 //! are measured on moving poses, not on a repeated one; `drift` adds to those lengths a roller
 //! error Bᵀ δd, |δd_i| ≤ 1 µm changing every step (a plant that is not the model), so that the
@@ -83,14 +83,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(drift) = closed_loop {
             let ctx = problem.context()?;
             let xdot = raw.z.rows(0, truss.num_coords()).into_owned();
-            let mut lengths = &ctx.lengths + (&ctx.rigidity * xdot) * input.dt;
+            let mut lengths = &ctx.lengths + truss.rigidity_times(&ctx.x, &xdot)? * input.dt;
             if drift {
                 let error = DVector::from_fn(truss.num_rollers(), |i, _| {
                     1e-6 * ((i * 7 + k * 13) as f64).sin()
                 });
                 lengths += truss.roller_matrix() * error;
             }
-            input.x = truss.realise(&lengths, &input.x)?;
+            // Over-braced trusses (the lattices) realise in the least-squares sense, as the
+            // plant and the barrier's prediction do.
+            input.x = truss.realise_least_squares(&lengths, &input.x)?;
         }
         last = Some((raw, violations));
     }

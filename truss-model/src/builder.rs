@@ -429,6 +429,13 @@ fn finish(mut truss: Truss) -> Result<Truss> {
     truss.roller_pinv = truss.roller_blocks.to_dense();
     truss.roller_matrix = bt;
 
+    // Large trusses: the same two decisions from the structure (crate::sparse::rank), without
+    // the two dense SVDs that dominate their construction.
+    if truss.uses_sparse() {
+        if let Some(checked) = crate::sparse::rank::sparse_rank_checks(&truss) {
+            return checked.map(|()| truss);
+        }
+    }
     let r = truss.rigidity_matrix(&truss.nominal)?;
     let needed = truss.num_coords() - truss.num_rigid_modes();
     let rank = numerical_rank(&r);

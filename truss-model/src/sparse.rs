@@ -48,6 +48,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::{ModelError, Result, Truss};
 
 pub(crate) mod hessian;
+pub(crate) mod rank;
 
 /// Largest residual ‖Rᵀu_j − σ_j v_j‖ accepted for a returned singular pair (R's entries are
 /// unit-vector components, so this is relative to ‖R‖ = O(1)).
@@ -423,6 +424,52 @@ impl Truss {
     /// decision; below the threshold under `Auto` (the presets) every one of them is dense.
     pub fn uses_sparse(&self) -> bool {
         self.spectrum_method().resolve(self.num_coords()) == SpectrumMethod::Sparse
+    }
+
+    /// R(x) w without forming R: O(N_L·D), for the large-truss paths (the dense product
+    /// `truss.rigidity_matrix(x)? * w` is O(N_L·D·N) and equal to rounding).
+    ///
+    /// ```
+    /// let t = truss_model::named("strip-21")?;
+    /// let x = t.nominal_pose();
+    /// let w = truss_model::nalgebra::DVector::from_fn(t.num_coords(), |i, _| (i as f64).sin());
+    /// let dense = t.rigidity_matrix(x)? * &w;
+    /// assert!((t.rigidity_times(x, &w)? - dense).amax() < 1e-14);
+    /// # Ok::<(), truss_model::ModelError>(())
+    /// ```
+    pub fn rigidity_times(&self, x: &DVector<f64>, w: &DVector<f64>) -> Result<DVector<f64>> {
+        self.check_pose(x)?;
+        if w.len() != self.num_coords() {
+            return Err(ModelError::SizeMismatch {
+                what: "vector multiplied by R".into(),
+                expected: self.num_coords(),
+                got: w.len(),
+            });
+        }
+        let units = unit_edge_vectors(self, x)?;
+        let mut y = DVector::zeros(self.num_edges());
+        apply_r(self, &units, w.as_slice(), y.as_mut_slice());
+        Ok(y)
+    }
+
+    /// R(x)ᵀ u without forming R: O(N_L·D) ([`Truss::rigidity_times`]'s transpose).
+    pub fn rigidity_transpose_times(
+        &self,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+    ) -> Result<DVector<f64>> {
+        self.check_pose(x)?;
+        if u.len() != self.num_edges() {
+            return Err(ModelError::SizeMismatch {
+                what: "vector multiplied by Rᵀ".into(),
+                expected: self.num_edges(),
+                got: u.len(),
+            });
+        }
+        let units = unit_edge_vectors(self, x)?;
+        let mut y = DVector::zeros(self.num_coords());
+        apply_rt(self, &units, u.as_slice(), y.as_mut_slice());
+        Ok(y)
     }
 
     /// The cached sparsity pattern of RᵀR (None when its symbolic analysis failed).

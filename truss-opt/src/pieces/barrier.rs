@@ -195,7 +195,7 @@ impl Barrier {
         match self.prediction {
             Prediction::Euler => Ok(&ctx.x + xdot * ctx.dt),
             Prediction::Kinematic => {
-                let lengths = &ctx.lengths + (&ctx.rigidity * xdot) * ctx.dt;
+                let lengths = &ctx.lengths + rate_at_xk(ctx, xdot)? * ctx.dt;
                 Ok(ctx.truss.realise_least_squares(&lengths, &ctx.x)?)
             }
         }
@@ -279,9 +279,14 @@ impl Barrier {
     ///   linearisation asks to go back half-way towards ẋ = 0.
     ///
     /// A constant value (with any gradient) would stall every line search on this set.
-    fn fold_fallback(&self, ctx: &StepContext, xdot: &DVector<f64>, c: f64) -> (f64, DVector<f64>) {
+    fn fold_fallback(
+        &self,
+        ctx: &StepContext,
+        xdot: &DVector<f64>,
+        c: f64,
+    ) -> Result<(f64, DVector<f64>)> {
         let n = xdot.len();
-        let rate = &ctx.rigidity * xdot;
+        let rate = rate_at_xk(ctx, xdot)?;
         let lengths = &ctx.lengths + &rate * ctx.dt;
         let mut deficit = 0.0;
         let mut grad = DVector::zeros(n);
@@ -295,19 +300,25 @@ impl Barrier {
                 deficit += worst;
                 let rows = [3 * t + k, 3 * t + (k + 1) % 3, 3 * t + (k + 2) % 3];
                 for (row, sign) in rows.into_iter().zip([1.0, -1.0, -1.0]) {
-                    grad.axpy(sign * ctx.dt, &ctx.rigidity.row(row).transpose(), 1.0);
+                    // The row's 2D nonzeros only (the columns of the edge's two joints): adding
+                    // its zeros changed nothing, and on large trusses it has D·N entries.
+                    let edge = ctx.truss.edges()[row];
+                    let dim = ctx.truss.dim();
+                    for col in (0..dim).flat_map(|k| [dim * edge.a + k, dim * edge.b + k]) {
+                        grad[col] += sign * ctx.dt * ctx.rigidity[(row, col)];
+                    }
                 }
             }
         }
         if deficit > 0.0 {
             let scale = c / FOLD_SCALE;
-            return (-c - scale * deficit, grad * -scale);
+            return Ok((-c - scale * deficit, grad * -scale));
         }
         let rho2 = FALLBACK_SPEED * FALLBACK_SPEED;
-        (
+        Ok((
             -c * (1.0 + xdot.norm_squared() / rho2),
             xdot * (-2.0 * c / rho2),
-        )
+        ))
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
@@ -317,6 +328,25 @@ impl Barrier {
         }
         // A sparse spectrum computed for a narrower width than this barrier's: recompute.
         Ok(self.spectrum_at(ctx, &ctx.x)?.cluster(self.cluster_tol))
+    }
+}
+
+/// R(x_k) ẋ: the dense product on small trusses (bit for bit as before), the O(N_L·D) edge sum
+/// on the sparse path, where the dense one is O(N_L·D·N) ([`truss_model::Truss::rigidity_times`]).
+fn rate_at_xk(ctx: &StepContext, xdot: &DVector<f64>) -> Result<DVector<f64>> {
+    if ctx.truss.uses_sparse() {
+        Ok(ctx.truss.rigidity_times(&ctx.x, xdot)?)
+    } else {
+        Ok(&ctx.rigidity * xdot)
+    }
+}
+
+/// R(x_k)ᵀ u, dense or edge by edge as [`rate_at_xk`].
+fn rt_at_xk(ctx: &StepContext, u: &DVector<f64>) -> Result<DVector<f64>> {
+    if ctx.truss.uses_sparse() {
+        Ok(ctx.truss.rigidity_transpose_times(&ctx.x, u)?)
+    } else {
+        Ok(ctx.rigidity.tr_mul(u))
     }
 }
 
@@ -341,11 +371,13 @@ fn sparse_prediction_rows(
     } else {
         None
     };
-    Ok(solved.map(|y| {
-        (0..k)
-            .map(|j| ctx.rigidity.tr_mul(&y.column(j).rows(0, m)) * ctx.dt)
-            .collect()
-    }))
+    let Some(y) = solved else {
+        return Ok(None);
+    };
+    (0..k)
+        .map(|j| Ok(rt_at_xk(ctx, &y.column(j).rows(0, m).into_owned())? * ctx.dt))
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
 }
 
 /// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j on an over-braced truss, where x⁺ is
@@ -361,9 +393,18 @@ fn overbraced_prediction_rows(
     grads: &[DVector<f64>],
 ) -> Result<Vec<DVector<f64>>> {
     let n = ctx.truss.num_coords();
-    let target = &ctx.lengths + (&ctx.rigidity * xdot) * ctx.dt;
+    let target = &ctx.lengths + rate_at_xk(ctx, xdot)? * ctx.dt;
     let g = DMatrix::from_fn(n, grads.len(), |i, j| grads[j][i]);
     let y = ctx.truss.solve_realisation_hessian(xp, &target, &g)?;
+    if ctx.truss.uses_sparse() {
+        // Edge by edge: no dense R(x⁺) (N_L × D·N) and no dense products with it.
+        return (0..grads.len())
+            .map(|j| {
+                let ry = ctx.truss.rigidity_times(xp, &y.column(j).into_owned())?;
+                Ok(rt_at_xk(ctx, &ry)? * ctx.dt)
+            })
+            .collect();
+    }
     let r_next = ctx.truss.rigidity_matrix(xp)?;
     let ry = r_next * y;
     Ok((0..grads.len())
@@ -443,7 +484,7 @@ impl ConstraintSet for Barrier {
                 // The predicted lengths have no realisation: the row is violated by more than
                 // c, by an amount with an exact gradient that leads back to realisable
                 // lengths (fold_fallback), so that a line search sees the violation shrink.
-                let (value, grad) = self.fold_fallback(ctx, &xdot, c);
+                let (value, grad) = self.fold_fallback(ctx, &xdot, c)?;
                 for j in 0..k {
                     g[j] = value;
                     for i in 0..n {
