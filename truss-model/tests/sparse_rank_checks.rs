@@ -87,7 +87,9 @@ impl Spec {
                 r[(row, 2 * j + k)] = -u;
             }
         }
-        let mut k = r.clone().resize_vertically(edges.len() + self.fixed.len(), 0.0);
+        let mut k = r
+            .clone()
+            .resize_vertically(edges.len() + self.fixed.len(), 0.0);
         for (row, (label, axis)) in self.fixed.iter().enumerate() {
             k[(edges.len() + row, 2 * index(label) + axis)] = 1.0;
         }
@@ -114,7 +116,10 @@ fn large_rigid_strips_pass_as_the_dense_ranks_say() {
             hinge: false,
         };
         let (rank_r, rank_k, n) = spec.dense_ranks();
-        assert!(n >= SPARSE_MIN_COORDS, "the sparse checks need {n} ≥ threshold");
+        assert!(
+            n >= SPARSE_MIN_COORDS,
+            "the sparse checks need {n} ≥ threshold"
+        );
         assert_eq!((rank_r, rank_k), (n - 3, n), "the test's own ranks");
         let truss = spec.build().expect("a rigid, pinned strip builds");
         assert!(truss.uses_sparse());

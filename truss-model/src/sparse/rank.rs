@@ -61,7 +61,9 @@ pub(crate) fn sparse_rank_checks(truss: &Truss) -> Option<Result<()>> {
     }
     let mut pinned = DMatrix::zeros(truss.fixed().len(), modes);
     for (r, f) in truss.fixed().iter().enumerate() {
-        pinned.row_mut(r).copy_from(&q.row(truss.coord(f.vertex, f.axis)));
+        pinned
+            .row_mut(r)
+            .copy_from(&q.row(truss.coord(f.vertex, f.axis)));
     }
     let rank = if pinned.nrows() == 0 {
         0
