@@ -237,7 +237,7 @@ fn cli_bench_rejects_bad_input_in_one_line() -> TestResult {
 fn scaling_study_fits_and_skips_over_budget() -> TestResult {
     let options = ScalingOptions {
         solvers: vec!["nlopt-slsqp".into()],
-        sizes: vec![(Family::Strip, vec![3, 5, 7])],
+        sizes: vec![(Family::Strip, vec![3, 11, 13, 15])],
         repeats: 3,
         point_time: Duration::from_millis(200),
         // Every step is over a 1 ns budget: only the smallest size is measured.
@@ -245,7 +245,7 @@ fn scaling_study_fits_and_skips_over_budget() -> TestResult {
         controller: ControllerConfig::default(),
     };
     let report = run_scaling(&options, |_| {})?;
-    assert_eq!(report.points.len(), 3);
+    assert_eq!(report.points.len(), 4);
     assert!(report.points[0].solve.is_some() && report.points[0].skipped.is_none());
     for p in &report.points[1..] {
         assert_eq!(p.status, "skipped");
@@ -264,7 +264,10 @@ fn scaling_study_fits_and_skips_over_budget() -> TestResult {
         .iter()
         .find(|f| f.time == "solve")
         .ok_or("no fit")?;
-    assert_eq!(fit.points, 3);
+    // strip-3 is measured but below the strips' fit range (Family::fit_min_triangles).
+    assert!(report.points[0].step.is_some());
+    assert_eq!(Family::Strip.fit_min_triangles(), 11);
+    assert_eq!((fit.points, fit.triangles), (3, (11, 15)));
     assert!(fit.exponent.is_finite());
     let dir = std::env::temp_dir().join(format!("truss-bench-test-{}", std::process::id()));
     let files = write_scaling_figures(&report, &dir)?;

@@ -51,6 +51,19 @@ impl Family {
     }
     /// Every family.
     pub const ALL: [Family; 3] = [Family::Strip, Family::Lattice, Family::OctahedronChain];
+
+    /// Smallest truss (in triangles) in the fitted growth exponent: strips from 11 triangles,
+    /// lattices from 10 (side 4), octahedron chains from one octahedron (4). Smaller trusses are
+    /// measured and plotted, but their steps are dominated by fixed per-step costs, which
+    /// would flatten the fitted power law (issue 14 fits strips over 11–1001 triangles and
+    /// chains over 4–256).
+    pub fn fit_min_triangles(self) -> usize {
+        match self {
+            Family::Strip => 11,
+            Family::Lattice => 10,
+            Family::OctahedronChain => 4,
+        }
+    }
 }
 
 /// What the study measures.
@@ -58,8 +71,8 @@ impl Family {
 pub struct ScalingOptions {
     /// Backends.
     pub solvers: Vec<String>,
-    /// (family, generator parameters in increasing size). Default: strips of 3–201
-    /// triangles, lattices of side 2–20 (3–210 triangles), chains of 1–64 octahedra (4–193
+    /// (family, generator parameters in increasing size). Default: strips of 3–1001
+    /// triangles, lattices of side 2–20 (3–210 triangles), chains of 1–85 octahedra (4–256
     /// triangles).
     pub sizes: Vec<(Family, Vec<usize>)>,
     /// Timed solves per point. Default 21.
@@ -78,9 +91,9 @@ impl Default for ScalingOptions {
         Self {
             solvers: solvers::available().iter().map(|s| s.to_string()).collect(),
             sizes: vec![
-                (Family::Strip, vec![3, 5, 11, 21, 51, 101, 201]),
+                (Family::Strip, vec![3, 5, 11, 21, 51, 101, 201, 501, 1001]),
                 (Family::Lattice, vec![2, 3, 5, 7, 10, 14, 20]),
-                (Family::OctahedronChain, vec![1, 2, 4, 8, 16, 32, 64]),
+                (Family::OctahedronChain, vec![1, 2, 4, 8, 16, 32, 64, 85]),
             ],
             repeats: 21,
             point_time: Duration::from_secs(2),
@@ -130,10 +143,13 @@ pub struct GrowthFit {
     pub solver: String,
     /// Which time: "solve" or "step".
     pub time: String,
-    /// Fitted exponent (log–log least squares over the measured points).
+    /// Fitted exponent (log–log least squares over the measured points from
+    /// [`Family::fit_min_triangles`] on).
     pub exponent: f64,
     /// Points in the fit.
     pub points: usize,
+    /// Smallest and largest truss in the fit (triangles).
+    pub triangles: (usize, usize),
 }
 
 /// The study's result.
@@ -205,14 +221,20 @@ pub fn run_scaling(
     for (family, _) in &options.sizes {
         for name in &options.solvers {
             for time in ["solve", "step"] {
-                let pts = series_points(&points, *family, name, time);
+                let pts: Vec<(f64, f64)> = series_points(&points, *family, name, time)
+                    .into_iter()
+                    .filter(|&(t, _)| t >= family.fit_min_triangles() as f64)
+                    .collect();
                 if let Some((slope, _)) = crate::figures::fit_power_law(&pts) {
+                    let lo = pts.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+                    let hi = pts.iter().map(|p| p.0).fold(0.0, f64::max);
                     fits.push(GrowthFit {
                         family: *family,
                         solver: name.clone(),
                         time: time.into(),
                         exponent: slope,
                         points: pts.len(),
+                        triangles: (lo as usize, hi as usize),
                     });
                 }
             }

@@ -84,7 +84,7 @@ pub struct BenchArgs {
     /// Scaling: largest truss, in triangles
     #[arg(
         long = "max-triangles",
-        default_value_t = 250,
+        default_value_t = 1001,
         allow_negative_numbers = true
     )]
     pub max_triangles: usize,
@@ -569,8 +569,8 @@ pub fn scaling_text(j: &ScalingJson) -> String {
     s += &t.render(2);
     s += "\ngrowth exponents (time ∝ triangles^k, log–log least squares):\n";
     let mut t = Table::new(
-        &["family", "solver", "k (solve)", "k (step)", "points"],
-        &[false, false, true, true, true],
+        &["family", "solver", "k (solve)", "k (step)", "points", "triangles"],
+        &[false, false, true, true, true, false],
     );
     for f in r.fits.iter().filter(|f| f.time == "solve") {
         let step = r
@@ -583,6 +583,7 @@ pub fn scaling_text(j: &ScalingJson) -> String {
             format!("{:.2}", f.exponent),
             step.map_or_else(|| "-".into(), |g| format!("{:.2}", g.exponent)),
             f.points.to_string(),
+            format!("{}–{}", f.triangles.0, f.triangles.1),
         ]);
     }
     s += &t.render(2);
