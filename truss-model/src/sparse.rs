@@ -62,11 +62,13 @@ pub const STAGNATION_TOL: f64 = 1e-9;
 /// Iterations of the block method before giving up (and falling back to the dense SVD).
 pub const MAX_ITERATIONS: usize = 200;
 
-/// Trusses with at least this many coordinates (D·N) use the sparse spectrum under
-/// [`SpectrumMethod::Auto`]; smaller ones use the dense SVD, which is faster there. Measured
-/// with `cargo bench -p truss-model --bench spectrum` (docs/performance.md, "dense/sparse
-/// crossover").
-pub const SPARSE_MIN_COORDS: usize = 60;
+/// Trusses with at least this many coordinates (D·N) take the sparse paths under
+/// [`SpectrumMethod::Auto`]; smaller ones the dense ones, which are faster there. Measured on
+/// the whole control step (`step_phases`, docs/performance.md, "Sixth round"): the sparse step
+/// is faster from 24 coordinates on in 2D (strip-7) and from 45 in 3D (octahedron-chain-4), the
+/// dense one below (the presets, strip-5, lattice-3, octahedron-chain-2 at 27). It was 60 when
+/// only the spectrum was compared, before the later sparse rounds.
+pub const SPARSE_MIN_COORDS: usize = 30;
 
 /// Default relative cluster width the sparse spectrum is complete for: the barrier's default
 /// cluster tolerance ([`crate::CLUSTER_TOL`] is narrower).

@@ -581,7 +581,10 @@ mod tests {
             "lattice-4",
             "octahedron-chain-3",
         ] {
-            let truss = truss_model::named(name)?;
+            // The dense path (values only is the dense path's shortcut): these sizes are above
+            // the sparse threshold under Auto.
+            let mut truss = truss_model::named(name)?;
+            truss.set_spectrum_method(truss_model::SpectrumMethod::Dense);
             for k in 0..4 {
                 // Nominal (repeated σ on the presets) and perturbed, generic poses.
                 let x = truss.nominal_pose()
