@@ -24,7 +24,10 @@ pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
 pub use realise::{RealiseOptions, LSQ_FULL_STEP, LSQ_MAX_ITER, LSQ_NOISE_TOL, LSQ_STEP_TOL};
 pub use rigidity::{RigiditySpectrum, SpectrumOptions, CLUSTER_TOL};
 pub use roller_blocks::RollerBlocks;
-pub use sparse::{SpectrumMethod, SPARSE_CLUSTER_TOL, SPARSE_MIN_COORDS};
+pub use sparse::{
+    SpectrumMethod, RESIDUAL_TOL, SPARSE_CLUSTER_TOL, SPARSE_MIN_COORDS, STAGNATION_TOL,
+    STAGNATION_WINDOW, STALL_FACTOR,
+};
 pub use truss::{Edge, FixedCoord, PhysicalLimits, Roller, Triangle, Truss};
 
 /// Build a truss from a preset name or a generator spec: `testbed-2d`, `octahedron-3d`,

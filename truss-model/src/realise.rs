@@ -242,8 +242,17 @@ impl Truss {
         target: &DVector<f64>,
         f: &DVector<f64>,
     ) -> Result<DVector<f64>> {
-        let k = self.constraint_matrix(&self.rigidity_matrix(x)?);
-        let grad = k.tr_mul(f);
+        let m = self.num_edges();
+        let grad = if self.uses_sparse() {
+            // Kᵀ F edge by edge: no dense K (N_L + F) × D·N on large trusses.
+            let mut g = self.rigidity_transpose_times(x, &f.rows(0, m).into_owned())?;
+            for (k, fc) in self.fixed().iter().enumerate() {
+                g[self.coord(fc.vertex, fc.axis)] += f[m + k];
+            }
+            g
+        } else {
+            self.constraint_matrix(&self.rigidity_matrix(x)?).tr_mul(f)
+        };
         let b = DMatrix::from_column_slice(grad.len(), 1, grad.as_slice());
         if let Ok(newton) = self.solve_realisation_hessian(x, target, &b) {
             let dx = newton.column(0).into_owned();
@@ -257,7 +266,8 @@ impl Truss {
                 return Ok(step.column(0).into_owned());
             }
         }
-        k.svd(true, true)
+        self.constraint_matrix(&self.rigidity_matrix(x)?)
+            .svd(true, true)
             .solve(f, 1e-12)
             .ok()
             .filter(|dx| dx.iter().all(|v| v.is_finite()))

@@ -26,7 +26,10 @@
 //!    nominal poses) therefore always comes out whole.
 //! 4. **Convergence.** Iteration stops when every returned pair has residual
 //!    ‖Rᵀu_j − σ_j v_j‖ ≤ [`RESIDUAL_TOL`]·max(1, √(D·N/36)) (and R v_j = σ_j u_j holds by
-//!    construction), or ≤ [`STAGNATION_TOL`] after half of [`MAX_ITERATIONS`]. The first
+//!    construction); or ≤ [`STALL_FACTOR`] times that once the residual has stopped falling
+//!    (its best not halved over [`STAGNATION_WINDOW`] iterations: the rounding floor of a large
+//!    truss, 2–4e-11 at D·N = 3006, where the strict 9.1e-12 is out of reach); or ≤
+//!    [`STAGNATION_TOL`] after half of [`MAX_ITERATIONS`]. The first
 //!    value outside the cluster is always converged and returned too, so the cluster is known to
 //!    end there.
 //! 5. **Warm start.** Passing the spectrum at a nearby pose (the barrier evaluates x⁺ near
@@ -58,6 +61,15 @@ pub const RESIDUAL_TOL: f64 = 1e-12;
 /// Residual accepted after half of [`MAX_ITERATIONS`] (the iteration has stagnated at its
 /// rounding floor above the strict tolerance).
 pub const STAGNATION_TOL: f64 = 1e-9;
+
+/// Iterations over which a best residual within [`STALL_FACTOR`] × the strict tolerance that
+/// has not halved counts as stalled at its rounding floor (accepted before half of
+/// [`MAX_ITERATIONS`]).
+pub const STAGNATION_WINDOW: usize = 4;
+
+/// How far above the strict tolerance ([`RESIDUAL_TOL`] scaled by size) a stalled residual is
+/// accepted: 10 (strip-1001's floor is 2–4e-11 against a strict 9.1e-12).
+pub const STALL_FACTOR: f64 = 10.0;
 
 /// Iterations of the block method before giving up (and falling back to the dense SVD).
 pub const MAX_ITERATIONS: usize = 200;
@@ -652,6 +664,9 @@ pub(crate) fn sparse_triplets(
     // looser [`STAGNATION_TOL`].
     let strict = RESIDUAL_TOL * (n as f64 / 36.0).sqrt().max(1.0);
     deflate(&q, &mut v);
+    // The best (smallest) worst-pair residual so far, per iteration with the current block
+    // (reset when the block grows).
+    let mut history: Vec<f64> = Vec::new();
     for iteration in 0..MAX_ITERATIONS {
         let tol = if iteration < MAX_ITERATIONS / 2 {
             strict
@@ -717,20 +732,32 @@ pub(crate) fn sparse_triplets(
             deflate(&q, &mut bigger);
             v = bigger;
             b = grown;
+            history.clear();
             continue;
         }
-        let converged = (0..need).all(|j| {
+        let mut worst: f64 = 0.0;
+        for j in 0..need {
             apply_rt(truss, &units, u.column(j).as_slice(), &mut resid);
             let r2: f64 = resid
                 .iter()
                 .zip(v.column(j).iter())
                 .map(|(a, c)| (a - sigma[j] * c).powi(2))
                 .sum();
-            r2.sqrt() <= tol
-        });
-        if converged {
+            worst = worst.max(r2.sqrt());
+        }
+        // Converged; or at the rounding floor: within STALL_FACTOR of the strict tolerance,
+        // with the best residual so far not halved over the last STAGNATION_WINDOW iterations
+        // (the strict tolerance is out of reach there, and more iterations would only repeat
+        // the same residual until half the budget). A plateau further out (7e-10 for a few
+        // iterations on lattice-20, where two Ritz values converge together) goes on.
+        let best = history.last().map_or(worst, |&b: &f64| b.min(worst));
+        let stalled = worst <= STALL_FACTOR * strict
+            && history.len() >= STAGNATION_WINDOW
+            && best >= 0.5 * history[history.len() - STAGNATION_WINDOW];
+        if worst.is_finite() && (worst <= tol || stalled) {
             return Ok(Some(collect(&sigma, &u, &v, need)));
         }
+        history.push(best);
     }
     Ok(None)
 }

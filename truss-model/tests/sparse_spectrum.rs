@@ -433,3 +433,40 @@ fn sparse_constraint_solve_matches_dense() {
         );
     }
 }
+
+/// A large strip, where the block iteration stops at its rounding floor (the strict residual
+/// tolerance is out of reach there, and a residual within `STALL_FACTOR` of it that has stopped
+/// falling is accepted): the values still agree with faer's dense SVD to [`REL`], the cluster
+/// has the same size, and every returned pair's residual, measured here with the dense R, is
+/// within the accepted bound.
+#[test]
+fn large_strip_at_its_rounding_floor_agrees_with_the_dense_svd() {
+    let truss = generators::strip(501).expect("strip(501)");
+    let n = truss.num_coords();
+    let strict = truss_model::RESIDUAL_TOL * (n as f64 / 36.0).sqrt();
+    let mut rng = seeded(11);
+    for k in 0..2 {
+        let x = truss.nominal_pose()
+            + DVector::from_fn(n, |_, _| 0.01 * k as f64 * rng.gen_range(-1.0..=1.0));
+        let reference = reference(&truss, &x);
+        let sparse = spectrum(&truss, &x, SpectrumMethod::Sparse);
+        assert_eq!(sparse.method(), SpectrumMethod::Sparse);
+        let r = truss.rigidity_matrix(&x).expect("R");
+        for j in 0..sparse.sigma.len() {
+            let rel = relative(sparse.sigma[j], reference.sigma[j]);
+            assert!(
+                rel <= REL,
+                "pose {k} σ_{j}: {} vs {} ({rel:.1e})",
+                sparse.sigma[j],
+                reference.sigma[j]
+            );
+            let residual = (r.tr_mul(&sparse.u[j]) - &sparse.v[j] * sparse.sigma[j]).norm();
+            assert!(
+                residual <= truss_model::STALL_FACTOR * strict,
+                "pose {k} pair {j}: residual {residual:.1e}"
+            );
+        }
+        let tol = truss_model::SPARSE_CLUSTER_TOL;
+        assert_eq!(sparse.cluster(tol), reference.cluster(tol), "pose {k}");
+    }
+}
