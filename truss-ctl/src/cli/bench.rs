@@ -569,7 +569,14 @@ pub fn scaling_text(j: &ScalingJson) -> String {
     s += &t.render(2);
     s += "\ngrowth exponents (time ∝ triangles^k, log–log least squares):\n";
     let mut t = Table::new(
-        &["family", "solver", "k (solve)", "k (step)", "points", "triangles"],
+        &[
+            "family",
+            "solver",
+            "k (solve)",
+            "k (step)",
+            "points",
+            "triangles",
+        ],
         &[false, false, true, true, true, false],
     );
     for f in r.fits.iter().filter(|f| f.time == "solve") {
