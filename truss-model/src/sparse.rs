@@ -156,6 +156,7 @@ pub(crate) struct PatternCache(
     OnceLock<Option<Arc<ConstraintPattern>>>,
     LuCache,
     OnceLock<Arc<Vec<Vec<(usize, f64)>>>>,
+    pub(crate) hessian::HessianCache,
 );
 
 /// How many numeric LUs of [R(x); A_fixed] a truss keeps ([`LuCache`]).

@@ -11,6 +11,7 @@
 //! spectrum's cached symbolic analysis, like KᵀK.
 
 use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::Llt;
 use nalgebra::{DMatrix, DVector};
 
 use super::{apply_r, apply_rt, unit_edge_vectors, LSTSQ_REFINEMENT_TOL};
@@ -100,8 +101,24 @@ impl Truss {
             .iter()
             .map(|f| self.coord(f.vertex, f.axis))
             .collect();
-        let Some(llt) = pattern.factor(self.dim(), &s.units, 0.0, &fixed, Some(&s)) else {
-            return Ok(None);
+        // The Newton realisation's last step is computed at the point it returns, with the
+        // same target, and the barrier's gradient then asks for the same H there: one
+        // factorisation, kept under the bits of (x, residual).
+        let key: Vec<u64> = x
+            .iter()
+            .chain(residual.iter())
+            .map(|v| v.to_bits())
+            .collect();
+        let llt = match self.pattern_cache.5.get(&key) {
+            Some(llt) => llt,
+            None => {
+                let Some(llt) = pattern.factor(self.dim(), &s.units, 0.0, &fixed, Some(&s)) else {
+                    return Ok(None);
+                };
+                let llt = std::sync::Arc::new(llt);
+                self.pattern_cache.5.put(key, std::sync::Arc::clone(&llt));
+                llt
+            }
         };
         let k = b.ncols();
         let solve = |z: &mut DMatrix<f64>| {
@@ -138,5 +155,67 @@ impl Truss {
                 delta.column(j).norm() <= LSTSQ_REFINEMENT_TOL * scale
             });
         Ok(accepted.then_some(y))
+    }
+}
+
+/// The last numeric Cholesky factor of the realisation Hessian H, keyed on the bits of
+/// (x, residual). A hit is the factorisation a fresh one computes (the same matrix, the same
+/// deterministic code), so results do not depend on it; a clone of the truss starts empty.
+#[derive(Default)]
+pub(crate) struct HessianCache(
+    std::sync::Mutex<Option<(Vec<u64>, std::sync::Arc<Llt<usize, f64>>)>>,
+);
+
+impl Clone for HessianCache {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl HessianCache {
+    fn get(&self, key: &[u64]) -> Option<std::sync::Arc<Llt<usize, f64>>> {
+        // A poisoned or contended lock only costs the cache.
+        let entry = self.0.try_lock().ok()?;
+        entry
+            .as_ref()
+            .filter(|(k, _)| k.as_slice() == key)
+            .map(|(_, llt)| std::sync::Arc::clone(llt))
+    }
+
+    fn put(&self, key: Vec<u64>, llt: std::sync::Arc<Llt<usize, f64>>) {
+        if let Ok(mut entry) = self.0.try_lock() {
+            *entry = Some((key, llt));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{DMatrix, DVector};
+
+    /// The cached factor is keyed on the residual as well as the pose: solving at one pose with
+    /// two targets in turn, and then the first again, gives bit for bit what a fresh truss (a
+    /// clone, whose cache starts empty) gives for each.
+    #[test]
+    fn hessian_cache_is_keyed_on_pose_and_residual() {
+        let t = crate::named("lattice-7").expect("lattice-7");
+        assert!(t.uses_sparse() && t.is_over_braced());
+        let x = t.nominal_pose() + DVector::from_fn(t.num_coords(), |i, _| 0.01 * (i as f64).sin());
+        let l = t.edge_lengths(&x).expect("lengths");
+        let r1 = DVector::from_fn(l.len(), |e, _| 1e-3 * ((3 * e) as f64).cos());
+        let r2 = &r1 * 2.0;
+        let b = DMatrix::from_fn(t.num_coords(), 2, |i, j| ((i + 5 * j) as f64).sin());
+        let solve = |truss: &crate::Truss, r: &DVector<f64>| {
+            truss
+                .solve_realisation_hessian_sparse(&x, r, &b)
+                .expect("solve")
+                .expect("sparse path")
+        };
+        let (a1, a2, a1_again) = (solve(&t, &r1), solve(&t, &r2), solve(&t, &r1));
+        let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a1), bits(&solve(&t.clone(), &r1)));
+        assert_eq!(bits(&a2), bits(&solve(&t.clone(), &r2)));
+        assert_eq!(bits(&a1), bits(&a1_again));
+        assert_ne!(bits(&a1), bits(&a2), "the two residuals give different H");
     }
 }
