@@ -67,6 +67,8 @@ pub struct RigiditySpectrum {
     pub u: Vec<DVector<f64>>,
     /// Right singular vectors (D·N entries each), matching `sigma`.
     pub v: Vec<DVector<f64>>,
+    /// The sparse method's other block vectors (warm starts only).
+    rest: Vec<DVector<f64>>,
     x: DVector<f64>,
     method: SpectrumMethod,
     complete_tol: f64,
@@ -120,12 +122,15 @@ impl RigiditySpectrum {
         } else {
             SPARSE_CLUSTER_TOL
         };
-        let warm = options.warm_start.map(|w| w.v.as_slice());
+        let warm = options
+            .warm_start
+            .map(|w| (w.v.as_slice(), w.rest.as_slice()));
         Ok(
             crate::sparse::sparse_triplets(truss, x, tol, options.min_count, warm)?.map(|t| Self {
                 sigma: DVector::from_vec(t.sigma),
                 u: t.u,
                 v: t.v,
+                rest: t.rest,
                 x: x.clone(),
                 method: SpectrumMethod::Sparse,
                 complete_tol: tol,
@@ -156,6 +161,7 @@ impl RigiditySpectrum {
             sigma: DVector::from_iterator(kept.len(), kept.iter().map(|&k| svd.singular_values[k])),
             u: kept.iter().map(|&k| u.column(k).into_owned()).collect(),
             v: kept.iter().map(|&k| v_t.row(k).transpose()).collect(),
+            rest: Vec::new(),
             x: x.clone(),
             method: SpectrumMethod::Dense,
             complete_tol: f64::INFINITY,
