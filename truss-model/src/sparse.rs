@@ -657,7 +657,12 @@ pub(crate) fn sparse_triplets(
     let mut v = DMatrix::zeros(n, b);
     let mut filled = 0;
     if let Some((pairs, rest)) = warm {
-        for vec in pairs.iter().chain(rest).filter(|vec| vec.len() == n).take(b) {
+        for vec in pairs
+            .iter()
+            .chain(rest)
+            .filter(|vec| vec.len() == n)
+            .take(b)
+        {
             v.set_column(filled, vec);
             filled += 1;
         }
@@ -773,7 +778,9 @@ fn collect(sigma: &[f64], u: &DMatrix<f64>, v: &DMatrix<f64>, count: usize) -> S
         sigma: sigma[..count].to_vec(),
         u: (0..count).map(|j| u.column(j).into_owned()).collect(),
         v: (0..count).map(|j| v.column(j).into_owned()).collect(),
-        rest: (count..v.ncols()).map(|j| v.column(j).into_owned()).collect(),
+        rest: (count..v.ncols())
+            .map(|j| v.column(j).into_owned())
+            .collect(),
     }
 }
 
