@@ -16,14 +16,14 @@
 //!
 //! **Verification.** [`ConstraintSet::independent_violation`] measures h(x⁺) at the returned ẋ
 //! itself: it predicts x⁺ and computes σ_crit(R(x⁺)) in truss-opt, whatever the backend
-//! reported. On the large-truss (sparse) path, when the barrier rows were evaluated at that very
-//! ẋ during the step (bitwise equal, same prediction and cluster width), the x⁺ and spectrum
-//! that evaluation computed are reused instead of being computed a second time: they come from
-//! the same deterministic code on the same inputs, so the number is the one a recomputation
-//! gives, bit for bit. What is verified is independent of the *solver* (a backend supplies only
+//! reported. When the barrier rows were evaluated at that very ẋ during the step (bitwise
+//! equal, same prediction and cluster width), the x⁺ and spectrum that evaluation computed are
+//! reused instead of being computed a second time: they come from the same deterministic code
+//! on the same inputs, so the number is the one a recomputation gives, bit for bit (on small
+//! trusses the recomputation is the dense singular values alone, whose σ_crit equals the full
+//! SVD's bit for bit). What is verified is independent of the *solver* (a backend supplies only
 //! ẋ, never σ values), not of truss-model's spectrum. At any other ẋ (a backend that returns a
-//! point it never evaluated) the measure is computed afresh. Small trusses always recompute
-//! (the dense singular values).
+//! point it never evaluated) the measure is computed afresh.
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
 use truss_model::{RigiditySpectrum, SpectrumOptions};
@@ -464,18 +464,17 @@ impl ConstraintSet for Barrier {
         let k = g.len();
         let predicted = self.predict(ctx, &xdot).and_then(|xp| {
             let s = self.spectrum_at(ctx, &xp)?;
-            if ctx.truss.uses_sparse() {
-                // Remembered for the verification's independent h(x⁺) at this same ẋ
-                // (`independent_violation`), which would otherwise repeat both the prediction
-                // and the spectrum.
-                ctx.prediction_memo.put(crate::context::MemoEntry {
-                    prediction: self.prediction,
-                    cluster_tol_bits: self.cluster_tol.to_bits(),
-                    xdot: xdot.clone(),
-                    xp: xp.clone(),
-                    spectrum: s.clone(),
-                });
-            }
+            // Remembered for the verification's independent h(x⁺) at this same ẋ
+            // (`independent_violation`), which would otherwise repeat both the prediction and
+            // the spectrum (on small trusses too: there the dense SVD's σ_crit is the
+            // values-only one bit for bit, `values_only_sigma_crit_equals_the_full_svd`).
+            ctx.prediction_memo.put(crate::context::MemoEntry {
+                prediction: self.prediction,
+                cluster_tol_bits: self.cluster_tol.to_bits(),
+                xdot: xdot.clone(),
+                xp: xp.clone(),
+                spectrum: s.clone(),
+            });
             Ok((xp, s))
         });
         let (xp, spectrum) = match predicted {
@@ -548,15 +547,18 @@ impl ConstraintSet for Barrier {
     ) -> Result<Option<f64>> {
         let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
         let c = self.bound(ctx)?;
-        if ctx.truss.uses_sparse() {
-            // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
-            // (module docs, "Verification").
-            if let Some((_, s)) = ctx
-                .prediction_memo
-                .get(self.prediction, self.cluster_tol, &xdot)
-            {
+        // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
+        // (module docs, "Verification").
+        if let Some((_, s)) = ctx
+            .prediction_memo
+            .get(self.prediction, self.cluster_tol, &xdot)
+        {
+            if ctx.truss.uses_sparse() {
                 return Ok(Some((c - s.sigma_crit()).max(0.0)));
             }
+            // The dense path's arithmetic below, on the same σ_crit(x⁺) bits.
+            let h = s.sigma_crit() - self.sigma_min;
+            return Ok(Some((c - (h + self.sigma_min)).max(0.0)));
         }
         match self.h_next(ctx, &xdot) {
             Ok(h) => Ok(Some((c - (h + self.sigma_min)).max(0.0))),
