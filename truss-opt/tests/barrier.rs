@@ -264,14 +264,25 @@ fn without_a_realisable_prediction_the_row_is_violated_with_an_exact_gradient() 
     // Along several directions, grow ẋ until the predicted lengths have no pose; there the
     // row must lie below −c (as if σ = 0) and its Jacobian must match central differences,
     // so that a line search sees the violation change (a constant value would stall it).
-    let t = testbed_2d();
+    // Dense path, and the sparse path's edge-by-edge gradient (the same truss forced sparse).
+    for t in [
+        testbed_2d(),
+        testbed_2d().with_spectrum_method(truss_model::SpectrumMethod::Sparse),
+    ] {
+        no_pose_rows_on(&t);
+    }
+}
+
+fn no_pose_rows_on(t: &Truss) {
+    let t = t.clone();
+    let n = t.num_coords();
     let x = generic_pose(&t);
     let b = Barrier::default();
     let p = problem_at(&t, x.clone(), b);
     let c = b.bound(p.context().unwrap()).unwrap();
     let (mut folds, mut newtons) = (0, 0);
     for k in 0..8 {
-        let dir = DVector::from_fn(12, |i, _| ((i * 7 + k * 13) as f64 * 0.77).sin());
+        let dir = DVector::from_fn(n, |i, _| ((i * 7 + k * 13) as f64 * 0.77).sin());
         let Some((z, kind)) = (1..400).find_map(|s| {
             let z = &dir * (0.01 * s as f64);
             no_pose_kind(&t, &x, &z).map(|kind| (z, kind))
@@ -307,6 +318,7 @@ fn without_a_realisable_prediction_the_row_is_violated_with_an_exact_gradient() 
     eprintln!("no pose: {folds} folds, {newtons} Newton failures");
     assert!(
         folds > 0 && newtons > 0,
-        "both kinds must be met (folds {folds}, Newton {newtons})"
+        "both kinds must be met (folds {folds}, Newton {newtons}, sparse {})",
+        t.uses_sparse()
     );
 }

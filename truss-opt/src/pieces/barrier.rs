@@ -290,6 +290,10 @@ impl Barrier {
         let lengths = &ctx.lengths + &rate * ctx.dt;
         let mut deficit = 0.0;
         let mut grad = DVector::zeros(n);
+        // On the sparse path the gradient is Rᵀ w for the per-edge weights w (edge by edge, no
+        // dense R); on small trusses the rows are added from the context's R as before.
+        let sparse = ctx.truss.uses_sparse();
+        let mut weights = DVector::zeros(if sparse { lengths.len() } else { 0 });
         for t in 0..lengths.len() / 3 {
             let l = [lengths[3 * t], lengths[3 * t + 1], lengths[3 * t + 2]];
             // The worst of the three inequalities l_k ≤ l_i + l_j of this tube.
@@ -300,8 +304,12 @@ impl Barrier {
                 deficit += worst;
                 let rows = [3 * t + k, 3 * t + (k + 1) % 3, 3 * t + (k + 2) % 3];
                 for (row, sign) in rows.into_iter().zip([1.0, -1.0, -1.0]) {
+                    if sparse {
+                        weights[row] += sign * ctx.dt;
+                        continue;
+                    }
                     // The row's 2D nonzeros only (the columns of the edge's two joints): adding
-                    // its zeros changed nothing, and on large trusses it has D·N entries.
+                    // its zeros changed nothing.
                     let edge = ctx.truss.edges()[row];
                     let dim = ctx.truss.dim();
                     for col in (0..dim).flat_map(|k| [dim * edge.a + k, dim * edge.b + k]) {
@@ -309,6 +317,9 @@ impl Barrier {
                     }
                 }
             }
+        }
+        if sparse && deficit > 0.0 {
+            grad = rt_at_xk(ctx, &weights)?;
         }
         if deficit > 0.0 {
             let scale = c / FOLD_SCALE;
@@ -362,7 +373,7 @@ fn sparse_prediction_rows(
     grads: &[DVector<f64>],
 ) -> Result<Option<Vec<DVector<f64>>>> {
     let (n, k) = (ctx.truss.num_coords(), grads.len());
-    let m = ctx.rigidity.nrows();
+    let m = ctx.truss.num_edges();
     let mut y = DMatrix::from_fn(n, k, |i, j| grads[j][i]);
     let solved = if m + ctx.truss.fixed().len() == n {
         ctx.truss
