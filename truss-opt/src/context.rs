@@ -1,12 +1,12 @@
 //! The per-step context shared by every piece: the state, the period and the kinematic
 //! quantities at x_k computed once per step.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use nalgebra::{DMatrix, DVector};
 use truss_model::{RigiditySpectrum, SpectrumOptions, Truss};
 
-use crate::{OptError, Result};
+use crate::{CsrMatrix, OptError, Result};
 
 /// What changes from one control step to the next.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +54,10 @@ pub struct StepContext<'a> {
     /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
     /// keyed bitwise on ẋ: see [`PredictionMemo`].
     pub(crate) prediction_memo: PredictionMemo,
+    /// R(x_k) by rows, built on first use ([`StepContext::rigidity_rows`]).
+    rigidity_rows: OnceLock<CsrMatrix>,
+    /// (Bᵀ)⁺R(x_k) by rows, built on first use ([`StepContext::inverse_kinematics_rows`]).
+    inverse_kinematics_rows: OnceLock<CsrMatrix>,
 }
 
 /// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
@@ -211,6 +215,68 @@ impl<'a> StepContext<'a> {
             delta_lengths,
             spectrum,
             prediction_memo: PredictionMemo::default(),
+            rigidity_rows: OnceLock::new(),
+            inverse_kinematics_rows: OnceLock::new(),
+        })
+    }
+
+    /// R(x_k) in compressed rows (row e: the 2D entries ±n_e in the columns of its two
+    /// vertices), for the sparse assembly. Built on first use from [`StepContext::rigidity`]
+    /// in O(N_L·D), so its values are those of the dense matrix bit for bit.
+    pub fn rigidity_rows(&self) -> &CsrMatrix {
+        self.rigidity_rows.get_or_init(|| {
+            let (truss, dim) = (self.truss, self.truss.dim());
+            let patterns: Vec<Vec<usize>> = truss
+                .edges()
+                .iter()
+                .map(|edge| vertex_columns(dim, &[edge.a, edge.b]))
+                .collect();
+            CsrMatrix::gather(&self.rigidity, |e| &patterns[e])
+        })
+    }
+
+    /// (Bᵀ)⁺R(x_k) in compressed rows, for the sparse assembly. (Bᵀ)⁺ is block diagonal over
+    /// the groups of edges that rollers join (one tube each, [`truss_model::RollerBlocks`]),
+    /// so roller i's row can be nonzero only in the columns of the vertices of its group's
+    /// edges; only those entries of [`StepContext::inverse_kinematics`] are read (its values
+    /// bit for bit), O(rollers · group size) instead of a pass over the dense matrix.
+    pub fn inverse_kinematics_rows(&self) -> &CsrMatrix {
+        self.inverse_kinematics_rows.get_or_init(|| {
+            let truss = self.truss;
+            let edges = truss.edges();
+            // Union–find over the edges: a roller joins its two edges.
+            let mut parent: Vec<usize> = (0..edges.len()).collect();
+            fn root(parent: &mut [usize], mut e: usize) -> usize {
+                while parent[e] != e {
+                    parent[e] = parent[parent[e]];
+                    e = parent[e];
+                }
+                e
+            }
+            for r in truss.rollers() {
+                let (a, b) = (root(&mut parent, r.edge_out), root(&mut parent, r.edge_in));
+                if a != b {
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+            let mut group_vertices: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
+            for (e, edge) in edges.iter().enumerate() {
+                let g = root(&mut parent, e);
+                group_vertices[g].push(edge.a);
+                group_vertices[g].push(edge.b);
+            }
+            let mut group_columns: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
+            for (g, vertices) in group_vertices.iter().enumerate() {
+                if !vertices.is_empty() {
+                    group_columns[g] = vertex_columns(truss.dim(), vertices);
+                }
+            }
+            let of_roller: Vec<usize> = truss
+                .rollers()
+                .iter()
+                .map(|r| root(&mut parent, r.edge_out))
+                .collect();
+            CsrMatrix::gather(&self.inverse_kinematics, |i| &group_columns[of_roller[i]])
         })
     }
 
@@ -231,4 +297,14 @@ impl<'a> StepContext<'a> {
                 reason: "spectrum requested by a piece that did not declare needs_spectrum".into(),
             })
     }
+}
+
+/// The coordinates (columns of R) of `vertices`, ascending and distinct.
+fn vertex_columns(dim: usize, vertices: &[usize]) -> Vec<usize> {
+    let mut v = vertices.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    v.iter()
+        .flat_map(|&a| (0..dim).map(move |k| dim * a + k))
+        .collect()
 }

@@ -5,9 +5,11 @@
 //! where f (a nonlinear objective term) and h (nonlinear equalities) are absent from every
 //! truss problem and only appear in [`GenericNlp`].
 
+use std::borrow::Cow;
+
 use nalgebra::{DMatrix, DVector};
 
-use crate::{OptError, Result, Rows, Violation};
+use crate::{CscMatrix, OptError, Result, Rows, Violation};
 
 /// What a backend sees. Shapes: P n×n (symmetric PSD), q n, A_eq m_eq×n, A_in m_in×n,
 /// g and its Jacobian m_g (×n), h and its Jacobian m_h (×n).
@@ -26,6 +28,34 @@ pub trait NlpProblem {
     fn a_ineq(&self) -> &DMatrix<f64>;
     /// Inequality right-hand side.
     fn b_ineq(&self) -> &DVector<f64>;
+    /// Number of linear equality rows (the rows of A_eq; an implementor that stores its
+    /// data sparse answers without a dense matrix).
+    fn num_eq(&self) -> usize {
+        self.a_eq().nrows()
+    }
+    /// Number of linear inequality rows (the rows of A_in).
+    fn num_ineq(&self) -> usize {
+        self.a_ineq().nrows()
+    }
+    /// Whether the problem stores P, A_eq and A_in sparse, so that a backend should read
+    /// them with [`NlpProblem::p_csc`], [`NlpProblem::a_eq_csc`] and
+    /// [`NlpProblem::a_ineq_csc`] (the dense accessors still work, at the cost of a dense
+    /// copy). False by default.
+    fn is_sparse(&self) -> bool {
+        false
+    }
+    /// P in CSC, both triangles. The default converts [`NlpProblem::p`] (its nonzeros).
+    fn p_csc(&self) -> Cow<'_, CscMatrix> {
+        Cow::Owned(CscMatrix::from_dense(self.p(), 0.0))
+    }
+    /// A_eq in CSC. The default converts [`NlpProblem::a_eq`].
+    fn a_eq_csc(&self) -> Cow<'_, CscMatrix> {
+        Cow::Owned(CscMatrix::from_dense(self.a_eq(), 0.0))
+    }
+    /// A_in in CSC. The default converts [`NlpProblem::a_ineq`].
+    fn a_ineq_csc(&self) -> Cow<'_, CscMatrix> {
+        Cow::Owned(CscMatrix::from_dense(self.a_ineq(), 0.0))
+    }
     /// Number of nonlinear inequality rows g(z) ≥ 0.
     fn num_nonlinear(&self) -> usize;
     /// g(z) and its Jacobian.
@@ -77,14 +107,7 @@ pub trait NlpProblem {
     /// Violation of the linear rows at z: |A_eq z − b_eq| and (A_in z − b_in)⁺, in that
     /// order (see [`Violation`]; a NaN residual counts as +∞).
     fn linear_violation(&self, z: &DVector<f64>) -> Violation {
-        let mut v = Violation::new();
-        if self.a_eq().nrows() > 0 {
-            v = v.equalities(&(self.a_eq() * z - self.b_eq()));
-        }
-        if self.a_ineq().nrows() > 0 {
-            v = v.at_most_zero(&(self.a_ineq() * z - self.b_ineq()));
-        }
-        v
+        linear_violation_dense(self, z)
     }
     /// Violation at z of the rows selected by `rows`, measured from the problem data: the
     /// linear rows, then g (when `rows` is [`Rows::All`]) and h, each nonlinear row
@@ -94,6 +117,9 @@ pub trait NlpProblem {
         let n = self.num_vars();
         let mut v = match rows {
             Rows::All => self.linear_violation(z),
+            Rows::Equalities if self.num_eq() > 0 && self.is_sparse() => {
+                Violation::new().equalities(&(self.a_eq_csc().mul_vec(z) - self.b_eq()))
+            }
             Rows::Equalities if self.a_eq().nrows() > 0 => {
                 Violation::new().equalities(&(self.a_eq() * z - self.b_eq()))
             }
@@ -117,6 +143,21 @@ pub trait NlpProblem {
     fn max_violation(&self, z: &DVector<f64>) -> Result<f64> {
         Ok(self.violation(z, Rows::All)?.max)
     }
+}
+
+/// The default [`NlpProblem::linear_violation`], from the dense matrices.
+pub(crate) fn linear_violation_dense<P: NlpProblem + ?Sized>(
+    problem: &P,
+    z: &DVector<f64>,
+) -> Violation {
+    let mut v = Violation::new();
+    if problem.a_eq().nrows() > 0 {
+        v = v.equalities(&(problem.a_eq() * z - problem.b_eq()));
+    }
+    if problem.a_ineq().nrows() > 0 {
+        v = v.at_most_zero(&(problem.a_ineq() * z - problem.b_ineq()));
+    }
+    v
 }
 
 /// Callback type of a vector function with Jacobian: (z, values, jacobian).
@@ -367,6 +408,33 @@ impl NlpProblem for WithoutNonlinearRows<'_> {
     }
     fn b_ineq(&self) -> &DVector<f64> {
         self.0.b_ineq()
+    }
+    fn num_eq(&self) -> usize {
+        self.0.num_eq()
+    }
+    fn num_ineq(&self) -> usize {
+        self.0.num_ineq()
+    }
+    fn is_sparse(&self) -> bool {
+        self.0.is_sparse()
+    }
+    fn p_csc(&self) -> Cow<'_, CscMatrix> {
+        self.0.p_csc()
+    }
+    fn a_eq_csc(&self) -> Cow<'_, CscMatrix> {
+        self.0.a_eq_csc()
+    }
+    fn a_ineq_csc(&self) -> Cow<'_, CscMatrix> {
+        self.0.a_ineq_csc()
+    }
+    fn linear_violation(&self, z: &DVector<f64>) -> Violation {
+        self.0.linear_violation(z)
+    }
+    fn total_objective(&self, z: &DVector<f64>) -> Result<f64> {
+        self.0.total_objective(z)
+    }
+    fn total_gradient(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        self.0.total_gradient(z)
     }
     fn num_nonlinear(&self) -> usize {
         0

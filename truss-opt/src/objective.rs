@@ -2,7 +2,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::{OptError, Result, StepContext, VarLayout};
+use crate::{OptError, Result, SparseObjectiveMut, StepContext, VarLayout};
 
 /// A quadratic objective on ẋ. Implementations add their P and q blocks.
 pub trait Objective: Send + Sync + std::fmt::Debug {
@@ -16,6 +16,18 @@ pub trait Objective: Send + Sync + std::fmt::Debug {
         p: &mut DMatrix<f64>,
         q: &mut DVector<f64>,
     ) -> Result<()>;
+    /// [`Objective::quadratic`] on the sparse path ([`crate::Storage::Sparse`]): add the
+    /// entries of P (both triangles) and q. The default runs `quadratic` on a zeroed dense
+    /// scratch and adds its nonzeros ([`SparseObjectiveMut::add_dense`], one pass over n²
+    /// entries), so an objective that implements only `quadratic` works on both paths.
+    fn quadratic_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        out: &mut SparseObjectiveMut<'_>,
+    ) -> Result<()> {
+        out.add_dense(|p, q| self.quadratic(ctx, vars, p, q))
+    }
 }
 
 /// The paper's objective (Eq. 5): ‖R ẋ‖² + k_f ΔLᵀ R ẋ, the squared edge-length rate plus a
@@ -74,6 +86,45 @@ impl Objective for LengthRateObjective {
         let mut qx = q.rows_mut(vars.xdot.start, n);
         qx += r.tr_mul(&ctx.delta_lengths) * self.k_f;
         Ok(())
+    }
+    fn quadratic_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        out: &mut SparseObjectiveMut<'_>,
+    ) -> Result<()> {
+        push_sparse_normal(ctx, vars.xdot.start, 2.0, self.k_f, out);
+        Ok(())
+    }
+}
+
+/// [`add_sparse_normal`] into a sparse sink: the same products, pushed in the same order, so
+/// the assembled entries equal the dense ones bit for bit on the large-truss path.
+pub(crate) fn push_sparse_normal(
+    ctx: &StepContext,
+    offset: usize,
+    scale: f64,
+    k_f: f64,
+    out: &mut SparseObjectiveMut<'_>,
+) {
+    let (truss, r) = (ctx.truss, &ctx.rigidity);
+    let dim = truss.dim();
+    let mut cols = [0usize; 6];
+    let mut vals = [0.0; 6];
+    for (e, edge) in truss.edges().iter().enumerate() {
+        for k in 0..dim {
+            cols[k] = offset + dim * edge.a + k;
+            cols[dim + k] = offset + dim * edge.b + k;
+            vals[k] = r[(e, dim * edge.a + k)];
+            vals[dim + k] = r[(e, dim * edge.b + k)];
+        }
+        let w = 2 * dim;
+        for a in 0..w {
+            for b in 0..w {
+                out.add(cols[a], cols[b], scale * vals[a] * vals[b]);
+            }
+            out.q[cols[a]] += k_f * vals[a] * ctx.delta_lengths[e];
+        }
     }
 }
 

@@ -7,24 +7,32 @@
 //! with the rows of each piece stacked in the order the pieces were added. Buffers are
 //! allocated once and refilled by [`Problem::set_state`] while the row counts are unchanged.
 
+use std::borrow::Cow;
 use std::ops::Range;
+use std::sync::{Mutex, OnceLock};
 
 use nalgebra::{DMatrix, DVector};
 use truss_model::Truss;
 
-use crate::piece::{LinearRowsMut, RowCounts, VarLayout};
+use crate::piece::{LinearRowsMut, RowCounts, SparseObjectiveMut, SparseRowsMut, VarLayout};
+use crate::sparse::{CscMatrix, Triplets};
 use crate::{
     ConstraintSet, LengthRateObjective, Objective, OptError, Result, StepContext, StepInput,
 };
 
 /// True when every entry is finite (its exponent bits are not all ones), by a branch-free
 /// integer reduction that the compiler vectorises.
-fn all_finite(values: &[f64]) -> bool {
+pub(crate) fn all_finite(values: &[f64]) -> bool {
     const EXP: u64 = 0x7ff0_0000_0000_0000;
     values
         .iter()
         .fold(0u64, |acc, &v| acc | u64::from(v.to_bits() & EXP == EXP))
         == 0
+}
+
+/// True when every entry is exactly zero (either sign), by the same kind of reduction.
+pub(crate) fn all_zero(values: &[f64]) -> bool {
+    values.iter().fold(0u64, |acc, &v| acc | (v.to_bits() << 1)) == 0
 }
 
 /// Which rows of the stacked problem belong to one piece.
@@ -40,16 +48,103 @@ pub struct PieceRows {
     pub vars: VarLayout,
 }
 
+/// How [`Problem`] stores the assembled matrices P, A_eq and A_in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Storage {
+    /// [`Storage::Sparse`] on the large-truss path ([`truss_model::Truss::uses_sparse`]:
+    /// D·N ≥ [`truss_model::SPARSE_MIN_COORDS`] under the truss's `Auto` spectrum method),
+    /// [`Storage::Dense`] below it.
+    #[default]
+    Auto,
+    /// Dense n × n and m × n matrices, filled by [`ConstraintSet::linear`] and
+    /// [`ConstraintSet::objective`]: the storage of every earlier release, bit for bit.
+    Dense,
+    /// Compressed sparse columns, filled by [`ConstraintSet::linear_sparse`],
+    /// [`ConstraintSet::objective_sparse`] and [`Objective::quadratic_sparse`]; the dense
+    /// accessors densify on first use.
+    Sparse,
+}
+
+impl Storage {
+    /// Whether this setting stores `truss`'s problems sparse.
+    pub fn is_sparse_for(self, truss: &Truss) -> bool {
+        match self {
+            Storage::Auto => truss.uses_sparse(),
+            Storage::Dense => false,
+            Storage::Sparse => true,
+        }
+    }
+}
+
+/// A dense copy of a sparse matrix made on first use, with its buffer kept for the next step.
+#[derive(Debug, Default)]
+struct LazyDense {
+    cell: OnceLock<DMatrix<f64>>,
+    spare: Mutex<Option<DMatrix<f64>>>,
+}
+
+impl LazyDense {
+    /// Forget the copy (the data changed); its buffer is kept.
+    fn reset(&mut self) {
+        if let Some(m) = self.cell.take() {
+            match self.spare.get_mut() {
+                Ok(s) => *s = Some(m),
+                Err(poisoned) => *poisoned.into_inner() = Some(m),
+            }
+        }
+    }
+    fn get(&self, csc: &CscMatrix) -> &DMatrix<f64> {
+        self.cell.get_or_init(|| {
+            let spare = self.spare.lock().ok().and_then(|mut g| g.take());
+            let mut m = match spare {
+                Some(mut m) if m.shape() == (csc.nrows, csc.ncols) => {
+                    m.fill(0.0);
+                    m
+                }
+                _ => DMatrix::zeros(csc.nrows, csc.ncols),
+            };
+            csc.write_dense(&mut m);
+            m
+        })
+    }
+}
+
+/// The sparse storage: CSC matrices, the triplets they are built from, lazy dense copies.
+#[derive(Debug, Default)]
+struct SparseData {
+    p: CscMatrix,
+    a_eq: CscMatrix,
+    a_in: CscMatrix,
+    p_entries: Triplets,
+    eq_entries: Triplets,
+    in_entries: Triplets,
+    /// Scratch n × n of the dense objective fallback (allocated only if some piece uses it).
+    scratch: Option<DMatrix<f64>>,
+    dense_p: LazyDense,
+    dense_eq: LazyDense,
+    dense_in: LazyDense,
+}
+
+#[derive(Debug)]
+enum Matrices {
+    Dense {
+        p: DMatrix<f64>,
+        a_eq: DMatrix<f64>,
+        a_in: DMatrix<f64>,
+    },
+    Sparse(Box<SparseData>),
+}
+
 #[derive(Debug)]
 struct Assembled<'a> {
     ctx: StepContext<'a>,
     n: usize,
+    m_eq: usize,
+    m_in: usize,
     rows: Vec<PieceRows>,
-    p: DMatrix<f64>,
+    mats: Matrices,
     q: DVector<f64>,
-    a_eq: DMatrix<f64>,
     b_eq: DVector<f64>,
-    a_in: DMatrix<f64>,
     b_in: DVector<f64>,
     n_nonlinear: usize,
     /// The last evaluation of the nonlinear rows at this state, (z, g, ∂g/∂z): the rows are
@@ -57,6 +152,50 @@ struct Assembled<'a> {
     /// verification's stationarity measure at the point a backend evaluated last) is
     /// answered from here instead of a second spectrum of R(x⁺).
     last_nonlinear: std::sync::Mutex<Option<NonlinearEval>>,
+}
+
+impl Assembled<'_> {
+    fn p(&self) -> &DMatrix<f64> {
+        match &self.mats {
+            Matrices::Dense { p, .. } => p,
+            Matrices::Sparse(sp) => sp.dense_p.get(&sp.p),
+        }
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        match &self.mats {
+            Matrices::Dense { a_eq, .. } => a_eq,
+            Matrices::Sparse(sp) => sp.dense_eq.get(&sp.a_eq),
+        }
+    }
+    fn a_in(&self) -> &DMatrix<f64> {
+        match &self.mats {
+            Matrices::Dense { a_in, .. } => a_in,
+            Matrices::Sparse(sp) => sp.dense_in.get(&sp.a_in),
+        }
+    }
+    fn sparse(&self) -> Option<&SparseData> {
+        match &self.mats {
+            Matrices::Sparse(sp) => Some(sp),
+            Matrices::Dense { .. } => None,
+        }
+    }
+    /// A z − b for the equalities and inequalities, from whichever storage is held.
+    fn residuals(&self, z: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
+        match &self.mats {
+            Matrices::Dense { a_eq, a_in, .. } => (a_eq * z - &self.b_eq, a_in * z - &self.b_in),
+            Matrices::Sparse(sp) => (
+                sp.a_eq.mul_vec(z) - &self.b_eq,
+                sp.a_in.mul_vec(z) - &self.b_in,
+            ),
+        }
+    }
+    /// P z, from whichever storage is held.
+    fn p_times(&self, z: &DVector<f64>) -> DVector<f64> {
+        match &self.mats {
+            Matrices::Dense { p, .. } => p * z,
+            Matrices::Sparse(sp) => sp.p.mul_vec(z),
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -86,6 +225,7 @@ pub struct Problem<'a> {
     truss: &'a Truss,
     objective: Box<dyn Objective>,
     pieces: Vec<Box<dyn ConstraintSet>>,
+    storage: Storage,
     state: Option<Assembled<'a>>,
 }
 
@@ -96,8 +236,29 @@ impl<'a> Problem<'a> {
             truss,
             objective: Box::new(LengthRateObjective::default()),
             pieces: Vec::new(),
+            storage: Storage::Auto,
             state: None,
         }
+    }
+
+    /// Choose how the assembled matrices are stored ([`Storage`]; default
+    /// [`Storage::Auto`]). Both storages give the same problem: the same entries bit for bit
+    /// where the summation order is the same (every built-in piece on the large-truss path),
+    /// otherwise to rounding (docs/problem.md).
+    pub fn with_storage(mut self, storage: Storage) -> Self {
+        self.storage = storage;
+        self.state = None;
+        self
+    }
+
+    /// The storage setting.
+    pub fn storage(&self) -> Storage {
+        self.storage
+    }
+
+    /// Whether the matrices are (or will be) stored sparse: [`Storage::is_sparse_for`].
+    pub fn is_sparse(&self) -> bool {
+        self.storage.is_sparse_for(self.truss)
     }
 
     /// The paper's problem as it states it (Eq. 11): motion, rigid body, loop closure, broken
@@ -205,7 +366,9 @@ impl<'a> Problem<'a> {
         for r in &mut rows {
             r.vars.n = n;
         }
-        let reuse = matches!(&self.state, Some(s) if s.n == n && s.a_eq.nrows() == eq && s.a_in.nrows() == ineq);
+        let sparse = self.is_sparse();
+        let reuse = matches!(&self.state, Some(s) if s.n == n && s.m_eq == eq && s.m_in == ineq
+            && matches!(s.mats, Matrices::Sparse(_)) == sparse);
         let mut st = match self.state.take() {
             Some(s) if reuse => Assembled {
                 ctx,
@@ -217,54 +380,114 @@ impl<'a> Problem<'a> {
             _ => Assembled {
                 ctx,
                 n,
+                m_eq: eq,
+                m_in: ineq,
                 rows,
-                p: DMatrix::zeros(n, n),
+                mats: if sparse {
+                    Matrices::Sparse(Box::default())
+                } else {
+                    Matrices::Dense {
+                        p: DMatrix::zeros(n, n),
+                        a_eq: DMatrix::zeros(eq, n),
+                        a_in: DMatrix::zeros(ineq, n),
+                    }
+                },
                 q: DVector::zeros(n),
-                a_eq: DMatrix::zeros(eq, n),
                 b_eq: DVector::zeros(eq),
-                a_in: DMatrix::zeros(ineq, n),
                 b_in: DVector::zeros(ineq),
                 n_nonlinear: nl,
                 last_nonlinear: std::sync::Mutex::new(None),
             },
         };
-        st.p.fill(0.0);
         st.q.fill(0.0);
-        st.a_eq.fill(0.0);
         st.b_eq.fill(0.0);
-        st.a_in.fill(0.0);
         st.b_in.fill(0.0);
         let base = VarLayout {
             n,
             xdot: 0..nx,
             own: nx..nx,
         };
-        self.objective
-            .quadratic(&st.ctx, &base, &mut st.p, &mut st.q)?;
-        for (piece, r) in self.pieces.iter().zip(&st.rows) {
-            let eq_rows = LinearRowsMut {
-                a: st.a_eq.rows_mut(r.eq.start, r.eq.len()),
-                b: st.b_eq.rows_mut(r.eq.start, r.eq.len()),
-            };
-            let in_rows = LinearRowsMut {
-                a: st.a_in.rows_mut(r.ineq.start, r.ineq.len()),
-                b: st.b_in.rows_mut(r.ineq.start, r.ineq.len()),
-            };
-            piece.linear(&st.ctx, &r.vars, eq_rows, in_rows)?;
-            piece.objective(&st.ctx, &r.vars, &mut st.p, &mut st.q);
-        }
-        // One pass per buffer over its contiguous storage (a chained iterator does not
-        // vectorise; on large trusses P alone has (D·N)² entries).
-        let finite = [
-            st.p.as_slice(),
-            st.q.as_slice(),
-            st.a_eq.as_slice(),
-            st.b_eq.as_slice(),
-            st.a_in.as_slice(),
-            st.b_in.as_slice(),
-        ]
-        .iter()
-        .all(|buf| all_finite(buf));
+        let finite = match &mut st.mats {
+            Matrices::Dense { p, a_eq, a_in } => {
+                p.fill(0.0);
+                a_eq.fill(0.0);
+                a_in.fill(0.0);
+                self.objective.quadratic(&st.ctx, &base, p, &mut st.q)?;
+                for (piece, r) in self.pieces.iter().zip(&st.rows) {
+                    let eq_rows = LinearRowsMut {
+                        a: a_eq.rows_mut(r.eq.start, r.eq.len()),
+                        b: st.b_eq.rows_mut(r.eq.start, r.eq.len()),
+                    };
+                    let in_rows = LinearRowsMut {
+                        a: a_in.rows_mut(r.ineq.start, r.ineq.len()),
+                        b: st.b_in.rows_mut(r.ineq.start, r.ineq.len()),
+                    };
+                    piece.linear(&st.ctx, &r.vars, eq_rows, in_rows)?;
+                    piece.objective(&st.ctx, &r.vars, p, &mut st.q);
+                }
+                // One pass per buffer over its contiguous storage (a chained iterator does
+                // not vectorise; on large trusses P alone has (D·N)² entries).
+                [
+                    p.as_slice(),
+                    st.q.as_slice(),
+                    a_eq.as_slice(),
+                    st.b_eq.as_slice(),
+                    a_in.as_slice(),
+                    st.b_in.as_slice(),
+                ]
+                .iter()
+                .all(|buf| all_finite(buf))
+            }
+            Matrices::Sparse(sp) => {
+                let sp = &mut **sp;
+                sp.p_entries.reset(n, n);
+                sp.eq_entries.reset(eq, n);
+                sp.in_entries.reset(ineq, n);
+                {
+                    let mut out =
+                        SparseObjectiveMut::new(&mut sp.p_entries, &mut st.q, &mut sp.scratch);
+                    self.objective.quadratic_sparse(&st.ctx, &base, &mut out)?;
+                }
+                check_entries(self.objective.name(), &sp.p_entries, "objective")?;
+                for (piece, r) in self.pieces.iter().zip(&st.rows) {
+                    let eq_rows = SparseRowsMut::new(
+                        &mut sp.eq_entries,
+                        r.eq.start,
+                        r.eq.len(),
+                        st.b_eq.rows_mut(r.eq.start, r.eq.len()),
+                    );
+                    let in_rows = SparseRowsMut::new(
+                        &mut sp.in_entries,
+                        r.ineq.start,
+                        r.ineq.len(),
+                        st.b_in.rows_mut(r.ineq.start, r.ineq.len()),
+                    );
+                    piece.linear_sparse(&st.ctx, &r.vars, eq_rows, in_rows)?;
+                    check_entries(piece.name(), &sp.eq_entries, "equality rows")?;
+                    check_entries(piece.name(), &sp.in_entries, "inequality rows")?;
+                    let mut out =
+                        SparseObjectiveMut::new(&mut sp.p_entries, &mut st.q, &mut sp.scratch);
+                    piece.objective_sparse(&st.ctx, &r.vars, &mut out);
+                    check_entries(piece.name(), &sp.p_entries, "objective")?;
+                }
+                sp.p_entries.to_csc(&mut sp.p);
+                sp.eq_entries.to_csc(&mut sp.a_eq);
+                sp.in_entries.to_csc(&mut sp.a_in);
+                sp.dense_p.reset();
+                sp.dense_eq.reset();
+                sp.dense_in.reset();
+                [
+                    sp.p.nzval.as_slice(),
+                    st.q.as_slice(),
+                    sp.a_eq.nzval.as_slice(),
+                    st.b_eq.as_slice(),
+                    sp.a_in.nzval.as_slice(),
+                    st.b_in.as_slice(),
+                ]
+                .iter()
+                .all(|buf| all_finite(buf))
+            }
+        };
         if !finite {
             return Err(OptError::NonFinite {
                 what: "assembled problem data".into(),
@@ -309,19 +532,46 @@ impl<'a> Problem<'a> {
     }
     /// Number of linear equality rows.
     pub fn num_eq(&self) -> usize {
-        self.st_or_panic().a_eq.nrows()
+        self.st_or_panic().m_eq
     }
     /// Number of linear inequality rows.
     pub fn num_ineq(&self) -> usize {
-        self.st_or_panic().a_in.nrows()
+        self.st_or_panic().m_in
     }
     /// Number of nonlinear inequality rows.
     pub fn num_nonlinear(&self) -> usize {
         self.st_or_panic().n_nonlinear
     }
-    /// P (n × n, symmetric positive semidefinite).
+    /// P (n × n, symmetric positive semidefinite). On the sparse path a dense copy is made
+    /// on the first call after each [`Problem::set_state`] (O(n²)); backends that take CSC use
+    /// [`Problem::p_csc`] instead.
     pub fn p(&self) -> &DMatrix<f64> {
-        &self.st_or_panic().p
+        self.st_or_panic().p()
+    }
+    /// P in CSC, both triangles (borrowed on the sparse path, converted from the dense
+    /// matrix otherwise); [`CscMatrix::upper_triangle_part`] gives Clarabel's and OSQP's form.
+    pub fn p_csc(&self) -> Cow<'_, CscMatrix> {
+        let s = self.st_or_panic();
+        match s.sparse() {
+            Some(sp) => Cow::Borrowed(&sp.p),
+            None => Cow::Owned(CscMatrix::from_dense(s.p(), 0.0)),
+        }
+    }
+    /// A_eq in CSC (borrowed on the sparse path, converted otherwise).
+    pub fn a_eq_csc(&self) -> Cow<'_, CscMatrix> {
+        let s = self.st_or_panic();
+        match s.sparse() {
+            Some(sp) => Cow::Borrowed(&sp.a_eq),
+            None => Cow::Owned(CscMatrix::from_dense(s.a_eq(), 0.0)),
+        }
+    }
+    /// A_in in CSC (borrowed on the sparse path, converted otherwise).
+    pub fn a_ineq_csc(&self) -> Cow<'_, CscMatrix> {
+        let s = self.st_or_panic();
+        match s.sparse() {
+            Some(sp) => Cow::Borrowed(&sp.a_in),
+            None => Cow::Owned(CscMatrix::from_dense(s.a_in(), 0.0)),
+        }
     }
     /// q (n).
     pub fn q(&self) -> &DVector<f64> {
@@ -329,7 +579,7 @@ impl<'a> Problem<'a> {
     }
     /// A_eq (eq × n).
     pub fn a_eq(&self) -> &DMatrix<f64> {
-        &self.st_or_panic().a_eq
+        self.st_or_panic().a_eq()
     }
     /// b_eq.
     pub fn b_eq(&self) -> &DVector<f64> {
@@ -337,7 +587,7 @@ impl<'a> Problem<'a> {
     }
     /// A_in (ineq × n), rows A z ≤ b.
     pub fn a_ineq(&self) -> &DMatrix<f64> {
-        &self.st_or_panic().a_in
+        self.st_or_panic().a_in()
     }
     /// b_in.
     pub fn b_ineq(&self) -> &DVector<f64> {
@@ -351,12 +601,12 @@ impl<'a> Problem<'a> {
     /// Objective ½ zᵀPz + qᵀz.
     pub fn objective_value(&self, z: &DVector<f64>) -> f64 {
         let s = self.st_or_panic();
-        0.5 * z.dot(&(&s.p * z)) + s.q.dot(z)
+        0.5 * z.dot(&s.p_times(z)) + s.q.dot(z)
     }
     /// Objective gradient P z + q.
     pub fn objective_gradient(&self, z: &DVector<f64>) -> DVector<f64> {
         let s = self.st_or_panic();
-        &s.p * z + &s.q
+        s.p_times(z) + &s.q
     }
 
     /// Evaluate the nonlinear rows g(z) ≥ 0 into `g` (num_nonlinear) and their Jacobian into
@@ -456,8 +706,7 @@ impl<'a> Problem<'a> {
                 })
                 .collect());
         }
-        let eq_res = &s.a_eq * z - &s.b_eq;
-        let in_res = &s.a_in * z - &s.b_in;
+        let (eq_res, in_res) = s.residuals(z);
         let independent = self
             .pieces
             .iter()
@@ -523,6 +772,55 @@ impl crate::NlpProblem for Problem<'_> {
     fn num_nonlinear(&self) -> usize {
         Problem::num_nonlinear(self)
     }
+    fn num_eq(&self) -> usize {
+        Problem::num_eq(self)
+    }
+    fn num_ineq(&self) -> usize {
+        Problem::num_ineq(self)
+    }
+    fn is_sparse(&self) -> bool {
+        self.st_or_panic().sparse().is_some()
+    }
+    fn p_csc(&self) -> Cow<'_, CscMatrix> {
+        Problem::p_csc(self)
+    }
+    fn a_eq_csc(&self) -> Cow<'_, CscMatrix> {
+        Problem::a_eq_csc(self)
+    }
+    fn a_ineq_csc(&self) -> Cow<'_, CscMatrix> {
+        Problem::a_ineq_csc(self)
+    }
+    fn total_objective(&self, z: &DVector<f64>) -> Result<f64> {
+        let s = self.st_or_panic();
+        match s.sparse() {
+            Some(_) => Ok(self.objective_value(z)),
+            // The trait's default formula, as before.
+            None => Ok(0.5 * z.dot(&(s.p() * z)) + s.q.dot(z) + 0.0),
+        }
+    }
+    fn total_gradient(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        let s = self.st_or_panic();
+        match s.sparse() {
+            Some(_) => Ok(self.objective_gradient(z)),
+            None => Ok(s.p() * z + &s.q + DVector::zeros(s.n)),
+        }
+    }
+    fn linear_violation(&self, z: &DVector<f64>) -> crate::Violation {
+        let s = self.st_or_panic();
+        if s.sparse().is_none() {
+            // The trait's own measure, as before.
+            return crate::nlp::linear_violation_dense(self, z);
+        }
+        let (eq, ineq) = s.residuals(z);
+        let mut v = crate::Violation::new();
+        if s.m_eq > 0 {
+            v = v.equalities(&eq);
+        }
+        if s.m_in > 0 {
+            v = v.at_most_zero(&ineq);
+        }
+        v
+    }
     fn nonlinear(
         &self,
         z: &DVector<f64>,
@@ -530,5 +828,20 @@ impl crate::NlpProblem for Problem<'_> {
         jac: &mut DMatrix<f64>,
     ) -> Result<()> {
         Problem::nonlinear(self, z, g, jac)
+    }
+}
+
+/// The assembly's error for an entry a piece (or the objective) put outside its block.
+fn check_entries(piece: &str, entries: &Triplets, what: &str) -> Result<()> {
+    match entries.out_of_range {
+        None => Ok(()),
+        Some((i, j)) => Err(OptError::InconsistentPiece {
+            piece: piece.into(),
+            reason: if i == usize::MAX {
+                format!("an entry of its {what} in column {j} lies below its block")
+            } else {
+                format!("an entry of its {what} at ({i}, {j}) lies outside the matrix")
+            },
+        }),
     }
 }

@@ -1,6 +1,9 @@
 //! Broken rollers (paper Eq. 6): ḋ_i = [(Bᵀ)⁺ R(x_k)]_{i,:} ẋ = 0 for every failed roller i.
 
-use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// A_broken ẋ = 0 for a failure set F (0-based roller indices; any combination).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -49,6 +52,24 @@ impl ConstraintSet for BrokenRollers {
         for (row, &i) in self.failed.iter().enumerate() {
             eq.a.view_mut((row, vars.xdot.start), (1, n))
                 .copy_from(&ctx.inverse_kinematics.row(i));
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        mut eq: SparseRowsMut<'_>,
+        _: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let ik = ctx.inverse_kinematics_rows();
+        for (row, &i) in self.failed.iter().enumerate() {
+            let (cols, vals) = ik.row(i);
+            for (&c, &v) in cols.iter().zip(vals) {
+                eq.add(row, vars.xdot.start + c, v);
+            }
         }
         Ok(())
     }

@@ -48,7 +48,10 @@
 
 use nalgebra::{DVector, DVectorView};
 
-use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// Default clearance between non-adjacent tubes (m).
 pub const DEFAULT_CLEARANCE: f64 = 0.05;
@@ -243,6 +246,33 @@ impl ConstraintSet for Clearance {
                 for k in 0..dim {
                     // −Δt ∂d/∂x_v · ẋ_v
                     ineq.a[(row, x0 + v * dim + k)] -= ctx.dt * w * n[k];
+                }
+            }
+            ineq.b[row] = self.rate * (d - self.distance - self.margin);
+        }
+        Ok(())
+    }
+
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: SparseRowsMut<'_>,
+        mut ineq: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let truss = ctx.truss;
+        let dim = truss.dim();
+        let x0 = vars.xdot.start;
+        for (row, (i, j)) in non_adjacent_pairs(truss).into_iter().enumerate() {
+            let (d, s, t, n) = edge_distance(truss, &ctx.x, i, j);
+            let (e, f) = (truss.edges()[i], truss.edges()[j]);
+            // The four joints are distinct (the edges share none): one entry per coordinate,
+            // 0 − v as in the dense rows.
+            for (v, w) in [(e.a, 1.0 - s), (e.b, s), (f.a, -(1.0 - t)), (f.b, -t)] {
+                for k in 0..dim {
+                    ineq.add(row, x0 + v * dim + k, 0.0 - ctx.dt * w * n[k]);
                 }
             }
             ineq.b[row] = self.rate * (d - self.distance - self.margin);

@@ -1,6 +1,9 @@
 //! Edge-length bounds: L_min ≤ L(x_k) + Δt R ẋ ≤ L_max (rollers cannot pass each other).
 
-use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// Keeps every predicted edge length in [L_min, L_max] (m); `None` uses the truss's limits.
 /// An infinite L_max contributes no upper rows.
@@ -68,6 +71,36 @@ impl ConstraintSet for EdgeLengthBounds {
                 ineq.a
                     .view_mut((row, vars.xdot.start), (1, n))
                     .copy_from(&r);
+                ineq.b[row] = max - ctx.lengths[e];
+                row += 1;
+            }
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: SparseRowsMut<'_>,
+        mut ineq: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let (min, max) = self.bounds(ctx);
+        let dt = ctx.dt;
+        let r = ctx.rigidity_rows();
+        let mut row = 0;
+        for e in 0..ctx.truss.num_edges() {
+            let (cols, vals) = r.row(e);
+            for (&c, &v) in cols.iter().zip(vals) {
+                ineq.add(row, vars.xdot.start + c, -(v * dt));
+            }
+            ineq.b[row] = ctx.lengths[e] - min;
+            row += 1;
+            if max.is_finite() {
+                for (&c, &v) in cols.iter().zip(vals) {
+                    ineq.add(row, vars.xdot.start + c, v * dt);
+                }
                 ineq.b[row] = max - ctx.lengths[e];
                 row += 1;
             }

@@ -1,7 +1,10 @@
 //! Motion: the target vertex moves at the commanded velocity, A_move ẋ = b_move.
 
 use super::check_axes;
-use crate::{ConstraintSet, LinearRowsMut, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// Hard motion constraint on selected axes of the target vertex: ṗ_target\[a\] = b_move\[a\]
 /// (m/s) for each axis a. The velocity is read from the step input.
@@ -52,6 +55,22 @@ impl ConstraintSet for Motion {
         let t = ctx.truss;
         for (row, &a) in Self::resolved(&self.axes, t.dim()).iter().enumerate() {
             eq.a[(row, vars.xdot.start + t.coord(t.target(), a))] = 1.0;
+            eq.b[row] = ctx.target_velocity[a];
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        mut eq: SparseRowsMut<'_>,
+        _: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let t = ctx.truss;
+        for (row, &a) in Self::resolved(&self.axes, t.dim()).iter().enumerate() {
+            eq.add(row, vars.xdot.start + t.coord(t.target(), a), 1.0);
             eq.b[row] = ctx.target_velocity[a];
         }
         Ok(())

@@ -1,6 +1,9 @@
 //! Rigid-body piece: A_fixed ẋ = 0 pins the fixed coordinates (3 rows in 2D, 6 in 3D).
 
-use crate::{ConstraintSet, LinearRowsMut, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// A_fixed ẋ = 0: removes the rigid-body modes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -25,6 +28,24 @@ impl ConstraintSet for RigidBody {
     ) -> Result<()> {
         for (row, f) in ctx.truss.fixed().iter().enumerate() {
             eq.a[(row, vars.xdot.start + ctx.truss.coord(f.vertex, f.axis))] = 1.0;
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        mut eq: SparseRowsMut<'_>,
+        _: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        for (row, f) in ctx.truss.fixed().iter().enumerate() {
+            eq.add(
+                row,
+                vars.xdot.start + ctx.truss.coord(f.vertex, f.axis),
+                1.0,
+            );
         }
         Ok(())
     }

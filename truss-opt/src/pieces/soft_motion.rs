@@ -4,7 +4,10 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::{check_axes, Motion};
-use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// ṗ_target\[a\] − s_a = b_move\[a\] with objective term w·‖s‖² (w in (s/m)², default 1e4).
 /// Use it instead of [`Motion`], not with it.
@@ -86,6 +89,31 @@ impl ConstraintSet for SoftMotion {
     ) {
         for i in vars.own.clone() {
             p[(i, i)] += 2.0 * self.weight;
+        }
+    }
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        mut eq: SparseRowsMut<'_>,
+        _: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let t = ctx.truss;
+        for (row, &a) in Motion::resolved(&self.axes, t.dim()).iter().enumerate() {
+            eq.add(row, vars.xdot.start + t.coord(t.target(), a), 1.0);
+            eq.add(row, vars.own.start + row, -1.0);
+            eq.b[row] = ctx.target_velocity[a];
+        }
+        Ok(())
+    }
+    fn objective_sparse(
+        &self,
+        _: &StepContext,
+        vars: &VarLayout,
+        out: &mut SparseObjectiveMut<'_>,
+    ) {
+        for i in vars.own.clone() {
+            out.add(i, i, 2.0 * self.weight);
         }
     }
 }

@@ -1,6 +1,9 @@
 //! Roller speed limit: |[(Bᵀ)⁺ R ẋ]_i| ≤ ḋ_max for every active roller.
 
-use crate::{ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, StepContext, VarLayout};
+use crate::{
+    ConstraintSet, LinearRowsMut, OptError, Result, RowCounts, SparseObjectiveMut, SparseRowsMut,
+    StepContext, VarLayout,
+};
 
 /// |ḋ_i| ≤ ḋ_max (m/s) as 2·N_rollers linear rows; `None` uses the truss's physical limit.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -51,6 +54,28 @@ impl ConstraintSet for RollerSpeedLimit {
             ineq.a
                 .view_mut((2 * i + 1, vars.xdot.start), (1, n))
                 .copy_from(&(-row));
+            ineq.b[2 * i] = lim;
+            ineq.b[2 * i + 1] = lim;
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(&self, _: &StepContext, _: &VarLayout, _: &mut SparseObjectiveMut<'_>) {}
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: SparseRowsMut<'_>,
+        mut ineq: SparseRowsMut<'_>,
+    ) -> Result<()> {
+        let (m, lim) = (ctx.truss.num_rollers(), self.limit(ctx));
+        let ik = ctx.inverse_kinematics_rows();
+        for i in 0..m {
+            let (cols, vals) = ik.row(i);
+            for (&c, &v) in cols.iter().zip(vals) {
+                ineq.add(2 * i, vars.xdot.start + c, v);
+                ineq.add(2 * i + 1, vars.xdot.start + c, -v);
+            }
             ineq.b[2 * i] = lim;
             ineq.b[2 * i + 1] = lim;
         }
