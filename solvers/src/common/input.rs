@@ -36,21 +36,6 @@ pub(crate) fn check(
             got: start.len(),
         });
     }
-    let shapes = [
-        ("P", problem.p().nrows() == n && problem.p().ncols() == n),
-        ("q", problem.q().len() == n),
-        ("A_eq", problem.a_eq().ncols() == n),
-        ("b_eq", problem.b_eq().len() == problem.a_eq().nrows()),
-        ("A_in", problem.a_ineq().ncols() == n),
-        ("b_in", problem.b_ineq().len() == problem.a_ineq().nrows()),
-    ];
-    if let Some((what, _)) = shapes.iter().find(|(_, ok)| !ok) {
-        return Err(OptError::SizeMismatch {
-            what: format!("{what} of the problem"),
-            expected: n,
-            got: 0,
-        });
-    }
     let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
     let finite_v = |v: &DVector<f64>| v.iter().all(|x| x.is_finite());
     let b_in_ok = if accepts.infinite_b_ineq {
@@ -58,12 +43,51 @@ pub(crate) fn check(
     } else {
         finite_v(problem.b_ineq())
     };
-    let data_ok = finite(problem.p())
-        && finite_v(problem.q())
-        && finite(problem.a_eq())
-        && finite_v(problem.b_eq())
-        && finite(problem.a_ineq())
-        && b_in_ok;
+    // A problem stored sparse is checked on its CSC matrices, O(nonzeros), without the
+    // dense copies its dense accessors would make.
+    let (shapes, matrices_ok) = if problem.is_sparse() {
+        let (p, a_eq, a_in) = (problem.p_csc(), problem.a_eq_csc(), problem.a_ineq_csc());
+        (
+            [
+                ("P", p.nrows == n && p.ncols == n),
+                ("q", problem.q().len() == n),
+                ("A_eq", a_eq.ncols == n),
+                ("b_eq", problem.b_eq().len() == a_eq.nrows),
+                ("A_in", a_in.ncols == n),
+                ("b_in", problem.b_ineq().len() == a_in.nrows),
+            ],
+            p.is_finite() && a_eq.is_finite() && a_in.is_finite(),
+        )
+    } else {
+        (
+            [
+                ("P", problem.p().nrows() == n && problem.p().ncols() == n),
+                ("q", problem.q().len() == n),
+                ("A_eq", problem.a_eq().ncols() == n),
+                ("b_eq", problem.b_eq().len() == problem.a_eq().nrows()),
+                ("A_in", problem.a_ineq().ncols() == n),
+                ("b_in", problem.b_ineq().len() == problem.a_ineq().nrows()),
+            ],
+            true,
+        )
+    };
+    if let Some((what, _)) = shapes.iter().find(|(_, ok)| !ok) {
+        return Err(OptError::SizeMismatch {
+            what: format!("{what} of the problem"),
+            expected: n,
+            got: 0,
+        });
+    }
+    let data_ok = if problem.is_sparse() {
+        matrices_ok && finite_v(problem.q()) && finite_v(problem.b_eq()) && b_in_ok
+    } else {
+        finite(problem.p())
+            && finite_v(problem.q())
+            && finite(problem.a_eq())
+            && finite_v(problem.b_eq())
+            && finite(problem.a_ineq())
+            && b_in_ok
+    };
     if !data_ok {
         return Err(OptError::NonFinite {
             what: "problem data".into(),

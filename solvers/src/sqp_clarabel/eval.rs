@@ -92,8 +92,8 @@ impl Point {
         self.z.len() == problem.num_vars()
             && self.g.len() == problem.num_nonlinear()
             && self.h.len() == problem.num_nonlinear_eq()
-            && self.r_eq.len() == problem.a_eq().nrows()
-            && self.r_in.len() == problem.a_ineq().nrows()
+            && self.r_eq.len() == problem.num_eq()
+            && self.r_in.len() == problem.num_ineq()
     }
 
     /// Evaluate everything at `self.z`. False when a callback failed or returned a non-finite
@@ -110,7 +110,13 @@ impl Point {
             0.0
         };
         // ∇F = P z + q + ∇f, F = ½ zᵀ(P z) + qᵀz + f.
-        self.grad.gemv(1.0, problem.p(), z, 0.0);
+        // A problem stored sparse is multiplied through its CSC matrices, O(nonzeros).
+        let sparse = problem.is_sparse();
+        if sparse {
+            self.grad.copy_from(&problem.p_csc().mul_vec(z));
+        } else {
+            self.grad.gemv(1.0, problem.p(), z, 0.0);
+        }
         self.f = 0.5 * z.dot(&self.grad) + problem.q().dot(z) + f_nl;
         self.grad += problem.q();
         self.grad += &self.grad_f;
@@ -120,10 +126,17 @@ impl Point {
         if !self.h.is_empty() && problem.nonlinear_eq(z, &mut self.h, &mut self.jh).is_err() {
             return false;
         }
-        self.r_eq.copy_from(problem.b_eq());
-        self.r_eq.gemv(1.0, problem.a_eq(), z, -1.0);
-        self.r_in.copy_from(problem.b_ineq());
-        self.r_in.gemv(1.0, problem.a_ineq(), z, -1.0);
+        if sparse {
+            self.r_eq
+                .copy_from(&(problem.a_eq_csc().mul_vec(z) - problem.b_eq()));
+            self.r_in
+                .copy_from(&(problem.a_ineq_csc().mul_vec(z) - problem.b_ineq()));
+        } else {
+            self.r_eq.copy_from(problem.b_eq());
+            self.r_eq.gemv(1.0, problem.a_eq(), z, -1.0);
+            self.r_in.copy_from(problem.b_ineq());
+            self.r_in.gemv(1.0, problem.a_ineq(), z, -1.0);
+        }
         let finite = self.f.is_finite()
             && self.grad.iter().all(|v| v.is_finite())
             && self.g.iter().all(|v| v.is_finite())
@@ -165,8 +178,16 @@ impl Point {
     pub(super) fn linearised_violation(&self, problem: &dyn NlpProblem, d: &DVector<f64>) -> f64 {
         // The four groups summed separately, then added.
         let l1 = |v: Violation| v.sum;
-        let eq = l1(Violation::new().equalities(&(&self.r_eq + problem.a_eq() * d)));
-        let ineq = l1(Violation::new().at_most_zero(&(&self.r_in + problem.a_ineq() * d)));
+        let (a_eq_d, a_in_d) = if problem.is_sparse() {
+            (
+                problem.a_eq_csc().mul_vec(d),
+                problem.a_ineq_csc().mul_vec(d),
+            )
+        } else {
+            (problem.a_eq() * d, problem.a_ineq() * d)
+        };
+        let eq = l1(Violation::new().equalities(&(&self.r_eq + a_eq_d)));
+        let ineq = l1(Violation::new().at_most_zero(&(&self.r_in + a_in_d)));
         let g = l1(Violation::new().at_least_zero(&(&self.g + &self.jg * d)));
         let h = l1(Violation::new().equalities(&(&self.h + &self.jh * d)));
         eq + ineq + g + h
@@ -194,11 +215,20 @@ impl Point {
         work: &mut DVector<f64>,
     ) -> (f64, f64) {
         self.nonlinear_lagrangian_gradient(y, work);
-        if !y.eq.is_empty() {
-            work.gemv_tr(1.0, problem.a_eq(), &y.eq, 1.0);
-        }
-        if !y.ineq.is_empty() {
-            work.gemv_tr(1.0, problem.a_ineq(), &y.ineq, 1.0);
+        if problem.is_sparse() {
+            if !y.eq.is_empty() {
+                *work += problem.a_eq_csc().tr_mul_vec(&y.eq);
+            }
+            if !y.ineq.is_empty() {
+                *work += problem.a_ineq_csc().tr_mul_vec(&y.ineq);
+            }
+        } else {
+            if !y.eq.is_empty() {
+                work.gemv_tr(1.0, problem.a_eq(), &y.eq, 1.0);
+            }
+            if !y.ineq.is_empty() {
+                work.gemv_tr(1.0, problem.a_ineq(), &y.ineq, 1.0);
+            }
         }
         let stat = if work.is_empty() { 0.0 } else { work.amax() };
         let mut comp: f64 = 0.0;

@@ -418,3 +418,92 @@ fn an_overshooting_step_is_cut_by_the_merit_line_search() {
     // |sinh x| ≤ 1e-7 at the end: |x| ≤ 1e-7.
     assert!(raw.z[0].abs() <= 1e-7, "{}", raw.z[0]);
 }
+
+/// The controller's step on a large truss with the given storage: σ_min = `fraction`·σ_crit
+/// at the nominal pose (α = 0.2, Euler prediction), target velocity `v`.
+fn large_step<'a>(
+    t: &'a truss_model::Truss,
+    storage: truss_opt::Storage,
+    fraction: f64,
+    v: &[f64],
+    barrier: bool,
+) -> Problem<'a> {
+    let mut p = Problem::new(t)
+        .with_storage(storage)
+        .with(truss_opt::Motion::all_axes())
+        .with(truss_opt::RigidBody)
+        .with(truss_opt::LoopClosure)
+        .with(truss_opt::BrokenRollers::new(vec![1]));
+    if barrier {
+        p = p.with(
+            truss_opt::Barrier::relative(t, fraction, 0.2)
+                .expect("barrier")
+                .with_prediction(truss_opt::Prediction::Euler),
+        );
+    }
+    let input = StepInput::new(t.nominal_pose().clone(), DVector::from_column_slice(v));
+    p.set_state(&input).expect("state");
+    p
+}
+
+/// Whether the barrier binds: the barrier-free optimum (the KKT oracle's) violates it.
+fn barrier_binds(t: &truss_model::Truss, fraction: f64, v: &[f64]) -> bool {
+    let free = large_step(t, truss_opt::Storage::Dense, fraction, v, false);
+    let z = KktOracle::new().solve(&free, None).expect("oracle").z;
+    let with = large_step(t, truss_opt::Storage::Dense, fraction, v, true);
+    let worst = with.verify(&z).expect("verify");
+    worst.iter().any(|w| w.piece == "barrier" && w.worst > 1e-9)
+}
+
+/// Dense and sparse storage of the same step give the same solution: strip-101 and
+/// octahedron-chain-16, barrier binding and not. The data are identical bit for bit (both
+/// storages on the large-truss path, truss-opt/tests/sparse_storage.rs); what differs is the
+/// order of the products in the SQP's evaluations (CSC against dense), rounding of relative
+/// size ~1e-16 that the SQP's stopping rule absorbs, so the two must meet the backends'
+/// agreement contract of the conformance suite: objective to 1e-6 relative, z to 1e-6.
+#[test]
+fn dense_and_sparse_storage_give_the_same_solution() {
+    let strip = truss_model::generators::strip(101).expect("strip");
+    let chain = truss_model::generators::octahedron_chain(16).expect("chain");
+    let cases: [(&truss_model::Truss, f64, &[f64], bool); 4] = [
+        (&strip, 0.5, &[0.02, 0.01], false),
+        (&strip, 0.999, &[0.05, 0.0], true),
+        (&chain, 0.5, &[0.02, 0.01, 0.0], false),
+        (&chain, 0.999, &[0.0, 0.0, 0.05], true),
+    ];
+    let mut solved = 0;
+    for (t, fraction, v, binds) in cases {
+        assert_eq!(
+            barrier_binds(t, fraction, v),
+            binds,
+            "{} {fraction}",
+            t.name()
+        );
+        let d = large_step(t, truss_opt::Storage::Dense, fraction, v, true);
+        let s = large_step(t, truss_opt::Storage::Sparse, fraction, v, true);
+        let sd = solver().solve(&d, None).expect("dense");
+        let ss = solver().solve(&s, None).expect("sparse");
+        eprintln!(
+            "{} binds {binds}: {:?} {:?}",
+            t.name(),
+            sd.status,
+            ss.status
+        );
+        // The same verdict on both storages; the same solution where there is one.
+        assert_eq!(sd.status, ss.status, "{}", t.name());
+        if sd.status.is_solved() {
+            solved += 1;
+            let rel = (sd.objective - ss.objective).abs() / sd.objective.abs().max(1e-12);
+            assert!(
+                rel <= 1e-6,
+                "{}: {} {}",
+                t.name(),
+                sd.objective,
+                ss.objective
+            );
+            assert!((&sd.z - &ss.z).amax() <= 1e-6, "{}", t.name());
+        }
+    }
+    // The strip cases at least are solved (the chain's may stop short on either storage).
+    assert!(solved >= 2, "{solved} solved");
+}

@@ -88,12 +88,12 @@ impl Workspace {
     pub(super) fn new(problem: &dyn NlpProblem, keep: Vec<usize>) -> Self {
         let lay = Layout {
             n: problem.num_vars(),
-            m_eq: problem.a_eq().nrows(),
+            m_eq: problem.num_eq(),
             m_h: problem.num_nonlinear_eq(),
             m_g: problem.num_nonlinear(),
             k_in: keep.len(),
         };
-        Self::with_layout(lay, problem.a_ineq().nrows(), keep)
+        Self::with_layout(lay, problem.num_ineq(), keep)
     }
 
     /// Buffers of no problem (n = 0), which fit none (every problem has n > 0).
