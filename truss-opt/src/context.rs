@@ -238,8 +238,8 @@ impl<'a> StepContext<'a> {
     /// (Bᵀ)⁺R(x_k) in compressed rows, for the sparse assembly. (Bᵀ)⁺ is block diagonal over
     /// the groups of edges that rollers join (one tube each, [`truss_model::RollerBlocks`]),
     /// so roller i's row can be nonzero only in the columns of the vertices of its group's
-    /// edges; only those entries of [`StepContext::inverse_kinematics`] are read (its values
-    /// bit for bit), O(rollers · group size) instead of a pass over the dense matrix.
+    /// edges; only those entries of [`StepContext::inverse_kinematics`] are read and stored, zeros
+    /// included (its values bit for bit, a pattern that does not change with the pose), O(rollers · group size) instead of a pass over the dense matrix.
     pub fn inverse_kinematics_rows(&self) -> &CsrMatrix {
         self.inverse_kinematics_rows.get_or_init(|| {
             let truss = self.truss;

@@ -165,8 +165,10 @@ impl CsrMatrix {
     pub fn nnz(&self) -> usize {
         self.nzval.len()
     }
-    /// The nonzero entries of `m` in the columns `pattern(i)` lists for row i (ascending,
-    /// distinct, a superset of the row's nonzeros): O(Σ pattern sizes), not a pass over `m`.
+    /// The entries of `m` in the columns `pattern(i)` lists for row i (ascending, distinct, a
+    /// superset of the row's nonzeros), zeros included: the stored pattern is structural, the
+    /// same at every pose, so that a backend's symbolic analysis of it stays valid from one
+    /// step to the next. O(Σ pattern sizes), not a pass over `m`.
     pub(crate) fn gather<'p, F>(m: &DMatrix<f64>, pattern: F) -> Self
     where
         F: Fn(usize) -> &'p [usize],
@@ -181,11 +183,8 @@ impl CsrMatrix {
         out.rowptr.push(0);
         for i in 0..m.nrows() {
             for &j in pattern(i) {
-                let v = m[(i, j)];
-                if v != 0.0 {
-                    out.colval.push(j);
-                    out.nzval.push(v);
-                }
+                out.colval.push(j);
+                out.nzval.push(m[(i, j)]);
             }
             out.rowptr.push(out.colval.len());
         }

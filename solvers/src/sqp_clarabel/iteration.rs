@@ -206,7 +206,12 @@ impl SqpClarabel {
         }
         let lay = ws.lay;
         let linear_only = lay.m_g + lay.m_h == 0 && !problem.has_nonlinear_objective();
-        ws.fill_linear_rows(problem);
+        // The dense staging of the linear rows; on the sparse path only once the relaxation
+        // (staged from the CSC matrices) has not answered.
+        let sparse = problem.is_sparse();
+        if !sparse {
+            ws.fill_linear_rows(problem);
+        }
         // Phase 0a (one QP, counted as an iteration): the convex relaxation without the
         // nonlinear rows; the whole answer for linear-only problems.
         let mut done = 0;
@@ -218,6 +223,9 @@ impl SqpClarabel {
             }
         }
         let ws = &mut self.ws;
+        if sparse {
+            ws.fill_linear_rows(problem);
+        }
         ws.h.copy_from(problem.p());
         if !bfgs::reduced_positive_definite(problem.p(), problem.a_eq()) {
             // B₀ = I: the QPs would otherwise be unbounded or degenerate along the null space.

@@ -134,7 +134,9 @@ impl CachedQp {
         let QpData { h, c, a, b, m_zero } = data;
         let n = h.ncols();
         let m = a.nrows();
-        if self.shape != (n, m, m_zero) {
+        // (Masks of another length: the cache last held a CSC solve.)
+        if self.shape != (n, m, m_zero) || self.h_mask.len() != n * n || self.a_mask.len() != m * n
+        {
             self.shape = (n, m, m_zero);
             self.h_mask = vec![false; n * n];
             self.a_mask = vec![false; m * n];
@@ -159,6 +161,13 @@ impl CachedQp {
             }
             _ => false,
         };
+        self.setup_and_solve(updated, m, m_zero)
+    }
+
+    /// Solve the QP held in `h_csc`, `c_buf`, `a_csc`, `b_buf` (m rows, the first `m_zero`
+    /// equalities): in place when `updated` (the values were given to the cached solver),
+    /// otherwise with a new Clarabel setup.
+    fn setup_and_solve(&mut self, updated: bool, m: usize, m_zero: usize) -> QpStatus {
         if !updated {
             let mut cones = Vec::with_capacity(2);
             if m_zero > 0 {
@@ -204,6 +213,53 @@ impl CachedQp {
             }
             _ => QpStatus::Failed,
         }
+    }
+
+    /// Solve a QP given in CSC (the sparse path): `h` the upper triangle of H (n × n, every
+    /// diagonal entry stored), `a` (m × n), `c` (n), `b` (m), the first `m_zero` rows
+    /// equalities. While the shape and both sparsity patterns are those of the cached solver
+    /// only the values are updated (no new setup, no new symbolic factorisation).
+    pub(super) fn solve_csc(
+        &mut self,
+        h: &CscMatrix<f64>,
+        c: &[f64],
+        a: &CscMatrix<f64>,
+        b: &[f64],
+        m_zero: usize,
+    ) -> QpStatus {
+        let (n, m) = (h.n, a.m);
+        let same = self.solver.is_some()
+            && self.shape == (n, m, m_zero)
+            && self.h_csc.colptr == h.colptr
+            && self.h_csc.rowval == h.rowval
+            && self.a_csc.colptr == a.colptr
+            && self.a_csc.rowval == a.rowval;
+        // The dense path's masks no longer describe the cached structure.
+        self.h_mask.clear();
+        self.a_mask.clear();
+        self.shape = (n, m, m_zero);
+        self.c_buf.clear();
+        self.c_buf.extend_from_slice(c);
+        self.b_buf.clear();
+        self.b_buf.extend_from_slice(b);
+        let updated = if same {
+            self.h_csc.nzval.copy_from_slice(&h.nzval);
+            self.a_csc.nzval.copy_from_slice(&a.nzval);
+            match self.solver.as_mut() {
+                Some(s) => {
+                    s.update_P(&self.h_csc.nzval).is_ok()
+                        && s.update_q(&self.c_buf).is_ok()
+                        && s.update_A(&self.a_csc.nzval).is_ok()
+                        && s.update_b(&self.b_buf).is_ok()
+                }
+                None => false,
+            }
+        } else {
+            self.h_csc = h.clone();
+            self.a_csc = a.clone();
+            false
+        };
+        self.setup_and_solve(updated, m, m_zero)
     }
 
     /// Primal solution x of the last solve (empty before the first).

@@ -92,8 +92,15 @@ impl SqpClarabel {
             return Relaxation::Answer(Status::Solved);
         }
         let ws = &mut self.ws;
-        ws.stage_relaxation(problem);
-        let status = self.linear.solve(ws.linear_qp(), false, &[]);
+        // A problem stored sparse is staged from its CSC matrices, into its own solver.
+        let sparse = problem.is_sparse();
+        let status = if sparse {
+            ws.stage_relaxation_csc(problem);
+            ws.solve_relaxation_csc()
+        } else {
+            ws.stage_relaxation(problem);
+            self.linear.solve(ws.linear_qp(), false, &[])
+        };
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {}
             QpStatus::PrimalInfeasible => return Relaxation::Answer(Status::Infeasible),
@@ -105,8 +112,14 @@ impl SqpClarabel {
             }
             QpStatus::DualInfeasible | QpStatus::Failed => return Relaxation::Continue,
         }
-        ws.trial.z.copy_from_slice(self.linear.x());
-        ws.read_linear_duals(self.linear.z());
+        if sparse {
+            let (x, z) = (ws.sparse_linear.x().to_vec(), ws.sparse_linear.z().to_vec());
+            ws.trial.z.copy_from_slice(&x);
+            ws.read_linear_duals(&z);
+        } else {
+            ws.trial.z.copy_from_slice(self.linear.x());
+            ws.read_linear_duals(self.linear.z());
+        }
         if !ws.trial.evaluate(problem) {
             return if linear_only {
                 std::mem::swap(&mut ws.cur, &mut ws.trial);

@@ -11,7 +11,7 @@ use nalgebra::{DMatrix, DVector};
 use truss_opt::NlpProblem;
 
 use super::eval::{Duals, Point};
-use super::qp::{DenseBlock, QpData};
+use super::qp::{clarabel_settings, CachedQp, DenseBlock, QpData};
 
 /// Row layout of the regular QP (Clarabel rows: zero cone first, then the orthant).
 #[derive(Debug, Clone, Copy)]
@@ -80,6 +80,15 @@ pub(super) struct Workspace {
     pub(super) gl_cur: DVector<f64>,
     pub(super) gl_new: DVector<f64>,
     pub(super) hs: DVector<f64>,
+    /// The relaxation on the sparse path ([`Workspace::stage_relaxation_csc`]): its own
+    /// Clarabel solver, H's upper triangle and A = [A_eq; kept A_in] in CSC, c and b.
+    pub(super) sparse_linear: CachedQp,
+    pub(super) sh: clarabel::algebra::CscMatrix<f64>,
+    pub(super) sa: clarabel::algebra::CscMatrix<f64>,
+    pub(super) sc: Vec<f64>,
+    pub(super) sb: Vec<f64>,
+    /// Position of each A_in row among the kept ones (usize::MAX: dropped).
+    keep_pos: Vec<usize>,
 }
 
 impl Workspace {
@@ -139,6 +148,18 @@ impl Workspace {
             gl_cur: DVector::zeros(n),
             gl_new: DVector::zeros(n),
             hs: DVector::zeros(n),
+            sparse_linear: CachedQp::new(clarabel_settings()),
+            sh: clarabel::algebra::CscMatrix::zeros((0, 0)),
+            sa: clarabel::algebra::CscMatrix::zeros((0, 0)),
+            sc: Vec::new(),
+            sb: Vec::new(),
+            keep_pos: {
+                let mut pos = vec![usize::MAX; m_in];
+                for (k, &i) in keep.iter().enumerate() {
+                    pos[i] = k;
+                }
+                pos
+            },
             keep,
         }
     }
@@ -275,6 +296,71 @@ impl Workspace {
     pub(super) fn stage_relaxation(&mut self, problem: &dyn NlpProblem) {
         self.lh.copy_from(problem.p());
         self.lc.copy_from(problem.q());
+    }
+
+    /// Stage the relaxation from the problem's CSC matrices (a problem stored sparse): H = P
+    /// (upper triangle, every diagonal entry stored, zero where P has none), c = q,
+    /// A = [A_eq; the kept rows of A_in], b likewise, in O(nonzeros) and without a dense
+    /// intermediate. The rows are those of [`Workspace::linear_qp`], so its duals are read
+    /// with [`Workspace::read_linear_duals`].
+    pub(super) fn stage_relaxation_csc(&mut self, problem: &dyn NlpProblem) {
+        let lay = self.lay;
+        let n = lay.n;
+        let p = problem.p_csc();
+        let (sh, sa) = (&mut self.sh, &mut self.sa);
+        sh.m = n;
+        sh.n = n;
+        sh.colptr.clear();
+        sh.rowval.clear();
+        sh.nzval.clear();
+        sh.colptr.push(0);
+        for j in 0..n {
+            let (rows, vals) = p.column(j);
+            for (&i, &v) in rows.iter().zip(vals) {
+                if i <= j {
+                    sh.rowval.push(i);
+                    sh.nzval.push(v);
+                }
+            }
+            if sh.rowval.last() != Some(&j) || sh.colptr[j] == sh.rowval.len() {
+                sh.rowval.push(j);
+                sh.nzval.push(0.0);
+            }
+            sh.colptr.push(sh.rowval.len());
+        }
+        let (a_eq, a_in) = (problem.a_eq_csc(), problem.a_ineq_csc());
+        sa.m = lay.m_eq + lay.k_in;
+        sa.n = n;
+        sa.colptr.clear();
+        sa.rowval.clear();
+        sa.nzval.clear();
+        sa.colptr.push(0);
+        for j in 0..n {
+            let (rows, vals) = a_eq.column(j);
+            sa.rowval.extend_from_slice(rows);
+            sa.nzval.extend_from_slice(vals);
+            let (rows, vals) = a_in.column(j);
+            for (&i, &v) in rows.iter().zip(vals) {
+                let k = self.keep_pos[i];
+                if k != usize::MAX {
+                    sa.rowval.push(lay.m_eq + k);
+                    sa.nzval.push(v);
+                }
+            }
+            sa.colptr.push(sa.rowval.len());
+        }
+        self.sc.clear();
+        self.sc.extend_from_slice(problem.q().as_slice());
+        self.sb.clear();
+        self.sb.extend_from_slice(problem.b_eq().as_slice());
+        let b_in = problem.b_ineq();
+        self.sb.extend(self.keep.iter().map(|&i| b_in[i]));
+    }
+
+    /// Solve the relaxation staged by [`Workspace::stage_relaxation_csc`].
+    pub(super) fn solve_relaxation_csc(&mut self) -> super::qp::QpStatus {
+        self.sparse_linear
+            .solve_csc(&self.sh, &self.sc, &self.sa, &self.sb, self.lay.m_eq)
     }
 
     /// Stage the projection of `cur.z` (or of `trial.z`): min ½‖z⁺ − z‖² s.t. the linear
