@@ -58,6 +58,9 @@ pub struct StepContext<'a> {
     rigidity_rows: OnceLock<CsrMatrix>,
     /// (Bᵀ)⁺R(x_k) by rows, built on first use ([`StepContext::inverse_kinematics_rows`]).
     inverse_kinematics_rows: OnceLock<CsrMatrix>,
+    /// The columns each roller's row of (Bᵀ)⁺R can occupy ([`inverse_kinematics_pattern`]),
+    /// when the caller cached them for the truss.
+    pub(crate) ik_pattern: Option<Arc<Vec<Vec<usize>>>>,
 }
 
 /// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
@@ -217,6 +220,7 @@ impl<'a> StepContext<'a> {
             prediction_memo: PredictionMemo::default(),
             rigidity_rows: OnceLock::new(),
             inverse_kinematics_rows: OnceLock::new(),
+            ik_pattern: None,
         })
     }
 
@@ -225,13 +229,26 @@ impl<'a> StepContext<'a> {
     /// in O(N_L·D), so its values are those of the dense matrix bit for bit.
     pub fn rigidity_rows(&self) -> &CsrMatrix {
         self.rigidity_rows.get_or_init(|| {
-            let (truss, dim) = (self.truss, self.truss.dim());
-            let patterns: Vec<Vec<usize>> = truss
-                .edges()
-                .iter()
-                .map(|edge| vertex_columns(dim, &[edge.a, edge.b]))
-                .collect();
-            CsrMatrix::gather(&self.rigidity, |e| &patterns[e])
+            let (truss, dim, r) = (self.truss, self.truss.dim(), &self.rigidity);
+            let mut out = CsrMatrix {
+                nrows: r.nrows(),
+                ncols: r.ncols(),
+                rowptr: Vec::with_capacity(r.nrows() + 1),
+                colval: Vec::with_capacity(2 * dim * r.nrows()),
+                nzval: Vec::with_capacity(2 * dim * r.nrows()),
+            };
+            out.rowptr.push(0);
+            for (e, edge) in truss.edges().iter().enumerate() {
+                let (lo, hi) = (edge.a.min(edge.b), edge.a.max(edge.b));
+                for v in [lo, hi] {
+                    for k in 0..dim {
+                        out.colval.push(dim * v + k);
+                        out.nzval.push(r[(e, dim * v + k)]);
+                    }
+                }
+                out.rowptr.push(out.colval.len());
+            }
+            out
         })
     }
 
@@ -242,41 +259,15 @@ impl<'a> StepContext<'a> {
     /// included (its values bit for bit, a pattern that does not change with the pose), O(rollers · group size) instead of a pass over the dense matrix.
     pub fn inverse_kinematics_rows(&self) -> &CsrMatrix {
         self.inverse_kinematics_rows.get_or_init(|| {
-            let truss = self.truss;
-            let edges = truss.edges();
-            // Union–find over the edges: a roller joins its two edges.
-            let mut parent: Vec<usize> = (0..edges.len()).collect();
-            fn root(parent: &mut [usize], mut e: usize) -> usize {
-                while parent[e] != e {
-                    parent[e] = parent[parent[e]];
-                    e = parent[e];
+            let computed;
+            let pattern = match &self.ik_pattern {
+                Some(p) => p.as_slice(),
+                None => {
+                    computed = inverse_kinematics_pattern(self.truss);
+                    computed.as_slice()
                 }
-                e
-            }
-            for r in truss.rollers() {
-                let (a, b) = (root(&mut parent, r.edge_out), root(&mut parent, r.edge_in));
-                if a != b {
-                    parent[a.max(b)] = a.min(b);
-                }
-            }
-            let mut group_vertices: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
-            for (e, edge) in edges.iter().enumerate() {
-                let g = root(&mut parent, e);
-                group_vertices[g].push(edge.a);
-                group_vertices[g].push(edge.b);
-            }
-            let mut group_columns: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
-            for (g, vertices) in group_vertices.iter().enumerate() {
-                if !vertices.is_empty() {
-                    group_columns[g] = vertex_columns(truss.dim(), vertices);
-                }
-            }
-            let of_roller: Vec<usize> = truss
-                .rollers()
-                .iter()
-                .map(|r| root(&mut parent, r.edge_out))
-                .collect();
-            CsrMatrix::gather(&self.inverse_kinematics, |i| &group_columns[of_roller[i]])
+            };
+            CsrMatrix::gather(&self.inverse_kinematics, |i| &pattern[i])
         })
     }
 
@@ -306,5 +297,41 @@ fn vertex_columns(dim: usize, vertices: &[usize]) -> Vec<usize> {
     v.dedup();
     v.iter()
         .flat_map(|&a| (0..dim).map(move |k| dim * a + k))
+        .collect()
+}
+
+/// For each roller, the columns its row of (Bᵀ)⁺R(x) can occupy at any pose: the coordinates of
+/// the vertices of the edges its group of roller-joined edges holds ((Bᵀ)⁺ is block diagonal
+/// over those groups, [`truss_model::RollerBlocks`]), ascending. Depends on the truss only.
+pub(crate) fn inverse_kinematics_pattern(truss: &Truss) -> Vec<Vec<usize>> {
+    let edges = truss.edges();
+    // Union–find over the edges: a roller joins its two edges.
+    let mut parent: Vec<usize> = (0..edges.len()).collect();
+    fn root(parent: &mut [usize], mut e: usize) -> usize {
+        while parent[e] != e {
+            parent[e] = parent[parent[e]];
+            e = parent[e];
+        }
+        e
+    }
+    for r in truss.rollers() {
+        let (a, b) = (root(&mut parent, r.edge_out), root(&mut parent, r.edge_in));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    let mut group_vertices: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
+    for (e, edge) in edges.iter().enumerate() {
+        let g = root(&mut parent, e);
+        group_vertices[g].push(edge.a);
+        group_vertices[g].push(edge.b);
+    }
+    truss
+        .rollers()
+        .iter()
+        .map(|r| {
+            let g = root(&mut parent, r.edge_out);
+            vertex_columns(truss.dim(), &group_vertices[g])
+        })
         .collect()
 }

@@ -30,7 +30,7 @@ pub use pieces::{
     BrokenRollers, Clearance, EdgeLengthBounds, LoopClosure, Motion, Prediction, RigidBody,
     RollerSpeedLimit, SoftMotion, UnknownPrediction, DEFAULT_CLEARANCE,
 };
-pub use problem::{PieceRows, Problem, Storage};
+pub use problem::{PieceRows, Problem, Storage, SPARSE_STORAGE_MIN_COORDS};
 pub use solution::{Multipliers, PieceViolation, RawSolution, Solution, Status};
 pub use solver::{NlpSolver, SolverSettings, StartPolicy};
 pub use sparse::{CscMatrix, CsrMatrix};

@@ -48,12 +48,22 @@ pub struct PieceRows {
     pub vars: VarLayout,
 }
 
+/// From this many coordinates (D·N) on, [`Storage::Auto`] stores the problem sparse (on the
+/// large-truss path only). Measured with sqp-clarabel, whole step, medians (docs/performance.md,
+/// "Sparse problem data"): sparse is slower below about 100 coordinates, where the triplet
+/// assembly costs more than filling small dense matrices (strip-21, 66 coordinates: 428 µs
+/// sparse against 420 µs dense; octahedron-chain-8, 81: 852 against 808; strip-31, 96: 730
+/// against 714), and faster from about 120 on (strip-41, 126: 433 against 489;
+/// octahedron-chain-16, 153: 1 197 against 1 232; octahedron-chain-24, 225: 1 496 against
+/// 1 679).
+pub const SPARSE_STORAGE_MIN_COORDS: usize = 120;
+
 /// How [`Problem`] stores the assembled matrices P, A_eq and A_in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Storage {
     /// [`Storage::Sparse`] on the large-truss path ([`truss_model::Truss::uses_sparse`]:
-    /// D·N ≥ [`truss_model::SPARSE_MIN_COORDS`] under the truss's `Auto` spectrum method),
-    /// [`Storage::Dense`] below it.
+    /// D·N ≥ [`truss_model::SPARSE_MIN_COORDS`] under the truss's `Auto` spectrum method) from
+    /// [`SPARSE_STORAGE_MIN_COORDS`] coordinates on, [`Storage::Dense`] otherwise.
     #[default]
     Auto,
     /// Dense n × n and m × n matrices, filled by [`ConstraintSet::linear`] and
@@ -69,7 +79,7 @@ impl Storage {
     /// Whether this setting stores `truss`'s problems sparse.
     pub fn is_sparse_for(self, truss: &Truss) -> bool {
         match self {
-            Storage::Auto => truss.uses_sparse(),
+            Storage::Auto => truss.uses_sparse() && truss.num_coords() >= SPARSE_STORAGE_MIN_COORDS,
             Storage::Dense => false,
             Storage::Sparse => true,
         }
@@ -226,6 +236,8 @@ pub struct Problem<'a> {
     objective: Box<dyn Objective>,
     pieces: Vec<Box<dyn ConstraintSet>>,
     storage: Storage,
+    /// The truss's (Bᵀ)⁺R row pattern for the sparse rows, computed once.
+    ik_pattern: OnceLock<std::sync::Arc<Vec<Vec<usize>>>>,
     state: Option<Assembled<'a>>,
 }
 
@@ -237,6 +249,7 @@ impl<'a> Problem<'a> {
             objective: Box::new(LengthRateObjective::default()),
             pieces: Vec::new(),
             storage: Storage::Auto,
+            ik_pattern: OnceLock::new(),
             state: None,
         }
     }
@@ -337,7 +350,14 @@ impl<'a> Problem<'a> {
                 warm.push((&s.ctx.x, spectrum));
             }
         }
-        let ctx = StepContext::with_warm_start(self.truss, input, needs_spectrum, &warm)?;
+        let mut ctx = StepContext::with_warm_start(self.truss, input, needs_spectrum, &warm)?;
+        if self.is_sparse() {
+            let truss = self.truss;
+            let pattern = self.ik_pattern.get_or_init(|| {
+                std::sync::Arc::new(crate::context::inverse_kinematics_pattern(truss))
+            });
+            ctx.ik_pattern = Some(pattern.clone());
+        }
         let nx = self.truss.num_coords();
         let mut rows = Vec::with_capacity(self.pieces.len());
         let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);

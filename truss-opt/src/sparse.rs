@@ -244,38 +244,52 @@ impl Triplets {
     }
     /// Into `out` (buffers reused), duplicates summed in the order they were pushed (so an
     /// entry equals the dense sum of the same terms in the same order, bit for bit), rows
-    /// ascending in each column; O(nnz) plus a sort of each column's few entries.
+    /// ascending in each column. Two stable counting sorts (by row, then by column) give the
+    /// (column, row) order with ties in push order: O(nnz + rows + columns), no comparisons.
     pub(crate) fn to_csc(&mut self, out: &mut CscMatrix) {
-        let (m, n) = (self.nrows, self.ncols);
+        let (m, n, nnz) = (self.nrows, self.ncols, self.vals.len());
         out.nrows = m;
         out.ncols = n;
-        // Counting sort by column, stable in push order.
+        // By row, stable: `next` ← the entries in (row, push) order.
+        self.order.clear();
+        self.order.resize(m + 1, 0);
+        for &i in &self.rows {
+            self.order[i + 1] += 1;
+        }
+        for i in 0..m {
+            self.order[i + 1] += self.order[i];
+        }
         self.next.clear();
-        self.next.resize(n + 1, 0);
+        self.next.resize(nnz, 0);
+        for (k, &i) in self.rows.iter().enumerate() {
+            self.next[self.order[i]] = k;
+            self.order[i] += 1;
+        }
+        // By column, stable over that order: column pointers in `out.colptr`.
+        out.colptr.clear();
+        out.colptr.resize(n + 1, 0);
         for &j in &self.cols {
-            self.next[j + 1] += 1;
+            out.colptr[j + 1] += 1;
         }
         for j in 0..n {
-            self.next[j + 1] += self.next[j];
+            out.colptr[j + 1] += out.colptr[j];
         }
         self.order.clear();
-        self.order.resize(self.vals.len(), 0);
-        for (k, &j) in self.cols.iter().enumerate() {
-            self.order[self.next[j]] = k;
-            self.next[j] += 1;
+        self.order.resize(nnz, 0);
+        let mut fill: Vec<usize> = out.colptr[..n].to_vec();
+        for &k in &self.next {
+            let j = self.cols[k];
+            self.order[fill[j]] = k;
+            fill[j] += 1;
         }
-        out.colptr.clear();
+        // Merge repeated (row, column) pairs, column by column.
         out.rowval.clear();
         out.nzval.clear();
-        out.colptr.push(0);
         let mut start = 0;
         for j in 0..n {
-            let end = self.next[j];
-            let seg = &mut self.order[start..end];
-            let rows = &self.rows;
-            seg.sort_by_key(|&k| rows[k]);
+            let end = out.colptr[j + 1];
             let first = out.rowval.len();
-            for &k in seg.iter() {
+            for &k in &self.order[start..end] {
                 let (i, v) = (self.rows[k], self.vals[k]);
                 if out.rowval.len() > first && out.rowval.last() == Some(&i) {
                     if let Some(last) = out.nzval.last_mut() {
@@ -286,7 +300,7 @@ impl Triplets {
                     out.nzval.push(v);
                 }
             }
-            out.colptr.push(out.rowval.len());
+            out.colptr[j + 1] = out.rowval.len();
             start = end;
         }
     }

@@ -285,8 +285,14 @@ fn every_truss_once() {
 #[test]
 fn auto_storage_follows_the_truss_size() {
     let small = truss_model::testbed_2d();
-    let large = generators::strip(21).expect("strip");
+    // strip-21 (66 coordinates) takes the large-truss path but stays dense; strip-41 (126)
+    // is stored sparse.
+    let middle = generators::strip(21).expect("strip");
+    let large = generators::strip(41).expect("strip");
+    assert!(middle.uses_sparse() && middle.num_coords() < truss_opt::SPARSE_STORAGE_MIN_COORDS);
+    assert!(large.num_coords() >= truss_opt::SPARSE_STORAGE_MIN_COORDS);
     assert!(!Problem::new(&small).is_sparse());
+    assert!(!Problem::new(&middle).is_sparse());
     assert!(Problem::new(&large).is_sparse());
     assert!(!Problem::new(&large)
         .with_storage(Storage::Dense)
@@ -359,15 +365,20 @@ fn bad_sparse_entries_are_typed_errors() {
     let t = generators::strip(21).expect("strip");
     let input = StepInput::new(t.nominal_pose().clone(), DVector::from_vec(vec![0.01, 0.0]));
     for below in [true, false] {
-        let mut p = Problem::new(&t).with(RigidBody).with(OutOfRange(below));
+        let mut p = Problem::new(&t)
+            .with_storage(Storage::Sparse)
+            .with(RigidBody)
+            .with(OutOfRange(below));
         match p.set_state(&input) {
             Err(OptError::InconsistentPiece { piece, .. }) => assert_eq!(piece, "out-of-range"),
             other => panic!("expected an inconsistent piece, got {other:?}"),
         }
     }
-    let mut p = Problem::new(&t).with(NanPiece);
-    assert!(matches!(
-        p.set_state(&input),
-        Err(OptError::NonFinite { .. })
-    ));
+    for storage in [Storage::Dense, Storage::Sparse] {
+        let mut p = Problem::new(&t).with_storage(storage).with(NanPiece);
+        assert!(matches!(
+            p.set_state(&input),
+            Err(OptError::NonFinite { .. })
+        ));
+    }
 }
