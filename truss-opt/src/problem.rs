@@ -490,9 +490,9 @@ impl<'a> Problem<'a> {
                     piece.objective_sparse(&st.ctx, &r.vars, &mut out);
                     check_entries(piece.name(), &sp.p_entries, "objective")?;
                 }
-                sp.p_entries.to_csc(&mut sp.p);
-                sp.eq_entries.to_csc(&mut sp.a_eq);
-                sp.in_entries.to_csc(&mut sp.a_in);
+                sp.p_entries.build_csc(&mut sp.p);
+                sp.eq_entries.build_csc(&mut sp.a_eq);
+                sp.in_entries.build_csc(&mut sp.a_in);
                 sp.dense_p.reset();
                 sp.dense_eq.reset();
                 sp.dense_in.reset();

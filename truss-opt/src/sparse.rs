@@ -246,7 +246,7 @@ impl Triplets {
     /// entry equals the dense sum of the same terms in the same order, bit for bit), rows
     /// ascending in each column. Two stable counting sorts (by row, then by column) give the
     /// (column, row) order with ties in push order: O(nnz + rows + columns), no comparisons.
-    pub(crate) fn to_csc(&mut self, out: &mut CscMatrix) {
+    pub(crate) fn build_csc(&mut self, out: &mut CscMatrix) {
         let (m, n, nnz) = (self.nrows, self.ncols, self.vals.len());
         out.nrows = m;
         out.ncols = n;
@@ -320,7 +320,7 @@ mod tests {
         t.push(1, 0, -3.0);
         t.push(3, 0, 9.0); // outside: recorded, not stored
         let mut c = CscMatrix::default();
-        t.to_csc(&mut c);
+        t.build_csc(&mut c);
         assert_eq!(t.out_of_range, Some((3, 0)));
         assert_eq!(c.colptr, vec![0, 1, 3]);
         assert_eq!(c.rowval, vec![1, 0, 2]);
