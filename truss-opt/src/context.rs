@@ -1,12 +1,12 @@
 //! The per-step context shared by every piece: the state, the period and the kinematic
 //! quantities at x_k computed once per step.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use nalgebra::{DMatrix, DVector};
 use truss_model::{RigiditySpectrum, SpectrumOptions, Truss};
 
-use crate::{OptError, Result};
+use crate::{CsrMatrix, OptError, Result};
 
 /// What changes from one control step to the next.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +54,13 @@ pub struct StepContext<'a> {
     /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
     /// keyed bitwise on ẋ: see [`PredictionMemo`].
     pub(crate) prediction_memo: PredictionMemo,
+    /// R(x_k) by rows, built on first use ([`StepContext::rigidity_rows`]).
+    rigidity_rows: OnceLock<CsrMatrix>,
+    /// (Bᵀ)⁺R(x_k) by rows, built on first use ([`StepContext::inverse_kinematics_rows`]).
+    inverse_kinematics_rows: OnceLock<CsrMatrix>,
+    /// The columns each roller's row of (Bᵀ)⁺R can occupy ([`inverse_kinematics_pattern`]),
+    /// when the caller cached them for the truss.
+    pub(crate) ik_pattern: Option<Arc<Vec<Vec<usize>>>>,
 }
 
 /// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
@@ -211,6 +218,56 @@ impl<'a> StepContext<'a> {
             delta_lengths,
             spectrum,
             prediction_memo: PredictionMemo::default(),
+            rigidity_rows: OnceLock::new(),
+            inverse_kinematics_rows: OnceLock::new(),
+            ik_pattern: None,
+        })
+    }
+
+    /// R(x_k) in compressed rows (row e: the 2D entries ±n_e in the columns of its two
+    /// vertices), for the sparse assembly. Built on first use from [`StepContext::rigidity`]
+    /// in O(N_L·D), so its values are those of the dense matrix bit for bit.
+    pub fn rigidity_rows(&self) -> &CsrMatrix {
+        self.rigidity_rows.get_or_init(|| {
+            let (truss, dim, r) = (self.truss, self.truss.dim(), &self.rigidity);
+            let mut out = CsrMatrix {
+                nrows: r.nrows(),
+                ncols: r.ncols(),
+                rowptr: Vec::with_capacity(r.nrows() + 1),
+                colval: Vec::with_capacity(2 * dim * r.nrows()),
+                nzval: Vec::with_capacity(2 * dim * r.nrows()),
+            };
+            out.rowptr.push(0);
+            for (e, edge) in truss.edges().iter().enumerate() {
+                let (lo, hi) = (edge.a.min(edge.b), edge.a.max(edge.b));
+                for v in [lo, hi] {
+                    for k in 0..dim {
+                        out.colval.push(dim * v + k);
+                        out.nzval.push(r[(e, dim * v + k)]);
+                    }
+                }
+                out.rowptr.push(out.colval.len());
+            }
+            out
+        })
+    }
+
+    /// (Bᵀ)⁺R(x_k) in compressed rows, for the sparse assembly. (Bᵀ)⁺ is block diagonal over
+    /// the groups of edges that rollers join (one tube each, [`truss_model::RollerBlocks`]),
+    /// so roller i's row can be nonzero only in the columns of the vertices of its group's
+    /// edges; only those entries of [`StepContext::inverse_kinematics`] are read and stored, zeros
+    /// included (its values bit for bit, a pattern that does not change with the pose), O(rollers · group size) instead of a pass over the dense matrix.
+    pub fn inverse_kinematics_rows(&self) -> &CsrMatrix {
+        self.inverse_kinematics_rows.get_or_init(|| {
+            let computed;
+            let pattern = match &self.ik_pattern {
+                Some(p) => p.as_slice(),
+                None => {
+                    computed = inverse_kinematics_pattern(self.truss);
+                    computed.as_slice()
+                }
+            };
+            CsrMatrix::gather(&self.inverse_kinematics, |i| &pattern[i])
         })
     }
 
@@ -231,4 +288,50 @@ impl<'a> StepContext<'a> {
                 reason: "spectrum requested by a piece that did not declare needs_spectrum".into(),
             })
     }
+}
+
+/// The coordinates (columns of R) of `vertices`, ascending and distinct.
+fn vertex_columns(dim: usize, vertices: &[usize]) -> Vec<usize> {
+    let mut v = vertices.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    v.iter()
+        .flat_map(|&a| (0..dim).map(move |k| dim * a + k))
+        .collect()
+}
+
+/// For each roller, the columns its row of (Bᵀ)⁺R(x) can occupy at any pose: the coordinates of
+/// the vertices of the edges its group of roller-joined edges holds ((Bᵀ)⁺ is block diagonal
+/// over those groups, [`truss_model::RollerBlocks`]), ascending. Depends on the truss only.
+pub(crate) fn inverse_kinematics_pattern(truss: &Truss) -> Vec<Vec<usize>> {
+    let edges = truss.edges();
+    // Union–find over the edges: a roller joins its two edges.
+    let mut parent: Vec<usize> = (0..edges.len()).collect();
+    fn root(parent: &mut [usize], mut e: usize) -> usize {
+        while parent[e] != e {
+            parent[e] = parent[parent[e]];
+            e = parent[e];
+        }
+        e
+    }
+    for r in truss.rollers() {
+        let (a, b) = (root(&mut parent, r.edge_out), root(&mut parent, r.edge_in));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    let mut group_vertices: Vec<Vec<usize>> = vec![Vec::new(); edges.len()];
+    for (e, edge) in edges.iter().enumerate() {
+        let g = root(&mut parent, e);
+        group_vertices[g].push(edge.a);
+        group_vertices[g].push(edge.b);
+    }
+    truss
+        .rollers()
+        .iter()
+        .map(|r| {
+            let g = root(&mut parent, r.edge_out);
+            vertex_columns(truss.dim(), &group_vertices[g])
+        })
+        .collect()
 }
