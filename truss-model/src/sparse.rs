@@ -869,6 +869,32 @@ impl Truss {
 }
 
 impl Truss {
+    /// Per edge e, the rollers i whose row of (Bᵀ)⁺ is nonzero in column e, with the weight
+    /// (Bᵀ)⁺[i, e], rollers ascending; computed once per truss and cached. (Bᵀ)⁺R's row i is
+    /// Σ_e (Bᵀ)⁺[i, e] R_e, so these and the unit edge vectors give it edge by edge.
+    pub fn roller_pinv_edge_weights(&self) -> &[Vec<(usize, f64)>] {
+        self.pattern_cache.4.get_or_init(|| {
+            let pinv = self.roller_matrix_pinv();
+            Arc::new(
+                (0..self.num_edges())
+                    .map(|e| {
+                        (0..pinv.nrows())
+                            .filter(|&i| pinv[(i, e)] != 0.0)
+                            .map(|i| (i, pinv[(i, e)]))
+                            .collect()
+                    })
+                    .collect(),
+            )
+        })
+    }
+
+    /// The unit edge vectors n_e = (p_a − p_b)/L_e at x, D per edge, flattened: the entries of
+    /// R(x) (row e is +n_e in the columns of vertex a and −n_e in those of vertex b), computed
+    /// as [`Truss::rigidity_matrix`] computes them, bit for bit. Errors on a zero-length edge.
+    pub fn unit_edge_vectors(&self, x: &DVector<f64>) -> Result<Vec<f64>> {
+        unit_edge_vectors(self, x)
+    }
+
     /// (Bᵀ)⁺ R for a rigidity matrix `r` = R(x) of this truss (N_L × D·N), edge by edge: row
     /// e of R(x) is nonzero only in the 2D columns of its two vertices, so only those are
     /// read (any other entry of `r` is ignored). Each output entry sums the same nonzero
@@ -883,20 +909,7 @@ impl Truss {
                 got: r.nrows() * r.ncols(),
             });
         }
-        // Per edge, the rollers whose row of (Bᵀ)⁺ is nonzero there, with the weight.
-        let weights = self.pattern_cache.4.get_or_init(|| {
-            let pinv = self.roller_matrix_pinv();
-            Arc::new(
-                (0..m)
-                    .map(|e| {
-                        (0..pinv.nrows())
-                            .filter(|&i| pinv[(i, e)] != 0.0)
-                            .map(|i| (i, pinv[(i, e)]))
-                            .collect()
-                    })
-                    .collect(),
-            )
-        });
+        let weights = self.roller_pinv_edge_weights();
         let mut out = DMatrix::zeros(self.num_rollers(), n);
         for (e, edge) in self.edges().iter().enumerate() {
             for vertex in [edge.a, edge.b] {

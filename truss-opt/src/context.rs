@@ -41,10 +41,14 @@ pub struct StepContext<'a> {
     pub dt: f64,
     /// Commanded target velocity b_move (D, m/s).
     pub target_velocity: DVector<f64>,
-    /// R(x_k) (N_L × D·N).
-    pub rigidity: DMatrix<f64>,
-    /// (Bᵀ)⁺ R(x_k) (active rollers × D·N): ḋ = this · ẋ.
-    pub inverse_kinematics: DMatrix<f64>,
+    /// R(x_k) (N_L × D·N), dense: computed with the context on small trusses, on first use
+    /// ([`StepContext::rigidity`]) on the large-truss path, where the pieces read
+    /// [`StepContext::rigidity_rows`] instead.
+    rigidity: OnceLock<DMatrix<f64>>,
+    /// (Bᵀ)⁺ R(x_k) (active rollers × D·N), dense, as `rigidity` ([`StepContext::inverse_kinematics`]).
+    inverse_kinematics: OnceLock<DMatrix<f64>>,
+    /// The unit edge vectors n_e at x_k (D per edge): the entries of R(x_k), bit for bit.
+    units: Vec<f64>,
     /// L(x_k) (N_L, m).
     pub lengths: DVector<f64>,
     /// ΔL = L(x_k) − L_0 (N_L, m).
@@ -163,15 +167,17 @@ impl<'a> StepContext<'a> {
                 what: "target velocity".into(),
             });
         }
-        let rigidity = truss.rigidity_matrix(&input.x)?;
+        let units = truss.unit_edge_vectors(&input.x)?;
         let lengths = truss.edge_lengths(&input.x)?;
-        // (Bᵀ)⁺ R block by block: one small block per tube (truss_model::RollerBlocks).
-        // On the sparse path edge by edge over R's nonzeros (the same numbers bit for bit).
-        let inverse_kinematics = if truss.uses_sparse() {
-            truss.roller_pinv_times_rigidity(&rigidity)?
-        } else {
-            truss.roller_pinv_times(&rigidity)?
-        };
+        // Small trusses: the dense R(x_k) and (Bᵀ)⁺R (block by block, one small block per tube,
+        // truss_model::RollerBlocks) now, as before. The large-truss path builds them only if a
+        // piece asks (an O((D·N)²) matrix each; the built-in pieces read the sparse rows).
+        let (rigidity, inverse_kinematics) = (OnceLock::new(), OnceLock::new());
+        if !truss.uses_sparse() {
+            let r = truss.rigidity_matrix(&input.x)?;
+            let _ = inverse_kinematics.set(truss.roller_pinv_times(&r)?);
+            let _ = rigidity.set(r);
+        }
         let delta_lengths = &lengths - truss.nominal_lengths();
         let spectrum = if with_spectrum {
             let n = truss.num_coords();
@@ -202,7 +208,10 @@ impl<'a> StepContext<'a> {
                         ..SpectrumOptions::default()
                     },
                 )?,
-                (None, None) => RigiditySpectrum::from_matrix(truss, &input.x, rigidity.clone())?,
+                (None, None) => match rigidity.get() {
+                    Some(r) => RigiditySpectrum::from_matrix(truss, &input.x, r.clone())?,
+                    None => RigiditySpectrum::new(truss, &input.x)?,
+                },
             })
         } else {
             None
@@ -214,6 +223,7 @@ impl<'a> StepContext<'a> {
             target_velocity: input.target_velocity.clone(),
             rigidity,
             inverse_kinematics,
+            units,
             lengths,
             delta_lengths,
             spectrum,
@@ -224,18 +234,61 @@ impl<'a> StepContext<'a> {
         })
     }
 
+    /// R(x_k), dense (N_L × D·N). On the large-truss path it is built on first use (an
+    /// O((D·N)²) matrix; the built-in pieces read [`StepContext::rigidity_rows`] there).
+    pub fn rigidity(&self) -> &DMatrix<f64> {
+        self.rigidity.get_or_init(|| self.dense_rigidity())
+    }
+
+    /// (Bᵀ)⁺ R(x_k), dense (active rollers × D·N): ḋ = this · ẋ. On the large-truss path built
+    /// on first use, as [`StepContext::rigidity`].
+    pub fn inverse_kinematics(&self) -> &DMatrix<f64> {
+        self.inverse_kinematics.get_or_init(|| {
+            // Edge by edge over R's nonzeros (the same numbers bit for bit as block by block).
+            self.truss
+                .roller_pinv_times_rigidity(self.rigidity())
+                .unwrap_or_else(|_| DMatrix::zeros(self.truss.num_rollers(), self.x.len()))
+        })
+    }
+
+    /// R(x_k) from the unit edge vectors (the pose was checked, and every edge has a positive
+    /// length, when the context was built; the zero fallback is unreachable).
+    fn dense_rigidity(&self) -> DMatrix<f64> {
+        let (truss, dim) = (self.truss, self.truss.dim());
+        let mut r = DMatrix::zeros(truss.num_edges(), truss.num_coords());
+        for (e, edge) in truss.edges().iter().enumerate() {
+            for k in 0..dim {
+                let n = self.units[dim * e + k];
+                r[(e, dim * edge.a + k)] = n;
+                r[(e, dim * edge.b + k)] = -n;
+            }
+        }
+        r
+    }
+
+    /// The entry of R(x_k) at (edge e, column `col`) for a column of one of e's two vertices.
+    pub(crate) fn rigidity_entry(&self, e: usize, vertex_is_a: bool, k: usize) -> f64 {
+        let n = self.units[self.truss.dim() * e + k];
+        if vertex_is_a {
+            n
+        } else {
+            -n
+        }
+    }
+
     /// R(x_k) in compressed rows (row e: the 2D entries ±n_e in the columns of its two
-    /// vertices), for the sparse assembly. Built on first use from [`StepContext::rigidity`]
-    /// in O(N_L·D), so its values are those of the dense matrix bit for bit.
+    /// vertices), for the sparse assembly. Built on first use from the unit edge vectors in
+    /// O(N_L·D); its values are those of the dense matrix bit for bit.
     pub fn rigidity_rows(&self) -> &CsrMatrix {
         self.rigidity_rows.get_or_init(|| {
-            let (truss, dim, r) = (self.truss, self.truss.dim(), &self.rigidity);
+            let (truss, dim) = (self.truss, self.truss.dim());
+            let m = truss.num_edges();
             let mut out = CsrMatrix {
-                nrows: r.nrows(),
-                ncols: r.ncols(),
-                rowptr: Vec::with_capacity(r.nrows() + 1),
-                colval: Vec::with_capacity(2 * dim * r.nrows()),
-                nzval: Vec::with_capacity(2 * dim * r.nrows()),
+                nrows: m,
+                ncols: truss.num_coords(),
+                rowptr: Vec::with_capacity(m + 1),
+                colval: Vec::with_capacity(2 * dim * m),
+                nzval: Vec::with_capacity(2 * dim * m),
             };
             out.rowptr.push(0);
             for (e, edge) in truss.edges().iter().enumerate() {
@@ -243,7 +296,7 @@ impl<'a> StepContext<'a> {
                 for v in [lo, hi] {
                     for k in 0..dim {
                         out.colval.push(dim * v + k);
-                        out.nzval.push(r[(e, dim * v + k)]);
+                        out.nzval.push(self.rigidity_entry(e, v == edge.a, k));
                     }
                 }
                 out.rowptr.push(out.colval.len());
@@ -267,8 +320,51 @@ impl<'a> StepContext<'a> {
                     computed.as_slice()
                 }
             };
-            CsrMatrix::gather(&self.inverse_kinematics, |i| &pattern[i])
+            if let Some(dense) = self.inverse_kinematics.get() {
+                return CsrMatrix::gather(dense, |i| &pattern[i]);
+            }
+            self.inverse_kinematics_rows_from_units(pattern)
         })
+    }
+
+    /// (Bᵀ)⁺R(x_k) on `pattern` (per roller, its ascending columns) without the dense matrix:
+    /// each entry sums w·v over the edges ascending, as [`truss_model::Truss::roller_pinv_times_rigidity`]
+    /// does into the dense matrix, so the values are the same bit for bit.
+    fn inverse_kinematics_rows_from_units(&self, pattern: &[Vec<usize>]) -> CsrMatrix {
+        let (truss, dim) = (self.truss, self.truss.dim());
+        let rollers = truss.num_rollers();
+        let mut rowptr = Vec::with_capacity(rollers + 1);
+        rowptr.push(0);
+        for cols in pattern.iter().take(rollers) {
+            rowptr.push(rowptr[rowptr.len() - 1] + cols.len());
+        }
+        let colval: Vec<usize> = pattern.iter().take(rollers).flatten().copied().collect();
+        let mut nzval = vec![0.0; colval.len()];
+        let weights = truss.roller_pinv_edge_weights();
+        for (e, edge) in truss.edges().iter().enumerate() {
+            for (vertex, is_a) in [(edge.a, true), (edge.b, false)] {
+                for k in 0..dim {
+                    let c = dim * vertex + k;
+                    let v = self.rigidity_entry(e, is_a, k);
+                    if v == 0.0 {
+                        continue;
+                    }
+                    for &(i, w) in &weights[e] {
+                        let row = &colval[rowptr[i]..rowptr[i + 1]];
+                        if let Ok(at) = row.binary_search(&c) {
+                            nzval[rowptr[i] + at] += w * v;
+                        }
+                    }
+                }
+            }
+        }
+        CsrMatrix {
+            nrows: rollers,
+            ncols: truss.num_coords(),
+            rowptr,
+            colval,
+            nzval,
+        }
     }
 
     /// Whether this step takes the large-truss (sparse) path: the truss's

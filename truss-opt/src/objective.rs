@@ -74,12 +74,12 @@ impl Objective for LengthRateObjective {
         p: &mut DMatrix<f64>,
         q: &mut DVector<f64>,
     ) -> Result<()> {
-        let r = &ctx.rigidity;
         let n = vars.xdot.len();
         if ctx.is_sparse() {
             add_sparse_normal(ctx, vars.xdot.start, 2.0, self.k_f, p, q);
             return Ok(());
         }
+        let r = ctx.rigidity();
         let rtr = r.tr_mul(r);
         let mut block = p.view_mut((vars.xdot.start, vars.xdot.start), (n, n));
         block += rtr * 2.0;
@@ -107,7 +107,7 @@ pub(crate) fn push_sparse_normal(
     k_f: f64,
     out: &mut SparseObjectiveMut<'_>,
 ) {
-    let (truss, r) = (ctx.truss, &ctx.rigidity);
+    let truss = ctx.truss;
     let dim = truss.dim();
     let mut cols = [0usize; 6];
     let mut vals = [0.0; 6];
@@ -115,8 +115,9 @@ pub(crate) fn push_sparse_normal(
         for k in 0..dim {
             cols[k] = offset + dim * edge.a + k;
             cols[dim + k] = offset + dim * edge.b + k;
-            vals[k] = r[(e, dim * edge.a + k)];
-            vals[dim + k] = r[(e, dim * edge.b + k)];
+            // R(x_k)'s entries, without the dense matrix (StepContext::rigidity_entry).
+            vals[k] = ctx.rigidity_entry(e, true, k);
+            vals[dim + k] = ctx.rigidity_entry(e, false, k);
         }
         let w = 2 * dim;
         for a in 0..w {
@@ -141,7 +142,7 @@ fn add_sparse_normal(
     p: &mut DMatrix<f64>,
     q: &mut DVector<f64>,
 ) {
-    let (truss, r) = (ctx.truss, &ctx.rigidity);
+    let truss = ctx.truss;
     let dim = truss.dim();
     let mut cols = [0usize; 6];
     let mut vals = [0.0; 6];
@@ -149,8 +150,9 @@ fn add_sparse_normal(
         for k in 0..dim {
             cols[k] = offset + dim * edge.a + k;
             cols[dim + k] = offset + dim * edge.b + k;
-            vals[k] = r[(e, dim * edge.a + k)];
-            vals[dim + k] = r[(e, dim * edge.b + k)];
+            // R(x_k)'s entries, without the dense matrix (StepContext::rigidity_entry).
+            vals[k] = ctx.rigidity_entry(e, true, k);
+            vals[dim + k] = ctx.rigidity_entry(e, false, k);
         }
         let w = 2 * dim;
         for a in 0..w {

@@ -701,7 +701,16 @@ impl<'a> Problem<'a> {
     /// Roller velocities ḋ = (Bᵀ)⁺ R(x_k) ẋ of a candidate z (m/s).
     pub fn roller_velocities(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
         let s = self.st()?;
-        Ok(&s.ctx.inverse_kinematics * z.rows(0, self.num_xdot()))
+        let xdot = z.rows(0, self.num_xdot());
+        if !s.ctx.is_sparse() {
+            return Ok(s.ctx.inverse_kinematics() * xdot);
+        }
+        // Large trusses: by the sparse rows of (Bᵀ)⁺R, without the dense matrix.
+        let rows = s.ctx.inverse_kinematics_rows();
+        Ok(DVector::from_fn(rows.nrows, |i, _| {
+            let (cols, vals) = rows.row(i);
+            cols.iter().zip(vals).map(|(&c, &v)| v * xdot[c]).sum()
+        }))
     }
 
     /// Worst violation of every piece at z, measured here and not taken from any backend:

@@ -222,12 +222,12 @@ fn compare(t: &Truss, seed: u64, soft: bool) {
     same(
         &format!("{name} R rows"),
         &ctx.rigidity_rows().to_dense(),
-        &ctx.rigidity,
+        ctx.rigidity(),
     );
     same(
         &format!("{name} IK rows"),
         &ctx.inverse_kinematics_rows().to_dense(),
-        &ctx.inverse_kinematics,
+        ctx.inverse_kinematics(),
     );
     // Objective, gradient, violations at a candidate.
     let z = DVector::from_fn(ps.num_vars(), |i, _| {

@@ -119,7 +119,7 @@ fn warm_started_steps_match_cold_and_dense() {
                 // The next pose: the barrier's own prediction at z, exactly (the memo's x⁺ is
                 // then the new pose) or with a roller error.
                 let ctx = reused.context().expect("ctx");
-                let mut lengths = &ctx.lengths + (&ctx.rigidity * &z) * ctx.dt;
+                let mut lengths = &ctx.lengths + (ctx.rigidity() * &z) * ctx.dt;
                 if drift {
                     let e = DVector::from_fn(t.num_rollers(), |i, _| {
                         1e-6 * ((i * 7 + k * 13) as f64).sin()

@@ -105,13 +105,42 @@ impl ConstraintSet for CommandSpeedLimit {
     ) -> Result<(), OptError> {
         let (n, max) = (vars.xdot.len(), ctx.truss.limits().roller_speed_max);
         for (i, f) in self.factors.iter().enumerate() {
-            let row = ctx.inverse_kinematics.row(i);
+            let row = ctx.inverse_kinematics().row(i);
             ineq.a
                 .view_mut((2 * i, vars.xdot.start), (1, n))
                 .copy_from(&row);
             ineq.a
                 .view_mut((2 * i + 1, vars.xdot.start), (1, n))
                 .copy_from(&(-row));
+            ineq.b[2 * i] = f * max;
+            ineq.b[2 * i + 1] = f * max;
+        }
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(
+        &self,
+        _: &StepContext,
+        _: &VarLayout,
+        _: &mut solvers::truss_opt::SparseObjectiveMut<'_>,
+    ) {
+    }
+    /// The same rows from the sparse rows of (Bᵀ)⁺R (large trusses: no dense matrix).
+    fn linear_sparse(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        _: solvers::truss_opt::SparseRowsMut<'_>,
+        mut ineq: solvers::truss_opt::SparseRowsMut<'_>,
+    ) -> Result<(), OptError> {
+        let max = ctx.truss.limits().roller_speed_max;
+        let ik = ctx.inverse_kinematics_rows();
+        for (i, f) in self.factors.iter().enumerate() {
+            let (cols, vals) = ik.row(i);
+            for (&c, &v) in cols.iter().zip(vals) {
+                ineq.add(2 * i, vars.xdot.start + c, v);
+                ineq.add(2 * i + 1, vars.xdot.start + c, -v);
+            }
             ineq.b[2 * i] = f * max;
             ineq.b[2 * i + 1] = f * max;
         }

@@ -259,8 +259,8 @@ impl Barrier {
         let r_next = ctx.truss.rigidity_matrix(xp)?;
         let kmat = ctx.truss.constraint_matrix(&r_next);
         let mut rhs = DMatrix::zeros(kmat.nrows(), n);
-        rhs.rows_mut(0, ctx.rigidity.nrows())
-            .copy_from(&(&ctx.rigidity * ctx.dt));
+        rhs.rows_mut(0, ctx.rigidity().nrows())
+            .copy_from(&(ctx.rigidity() * ctx.dt));
         // Over-braced trusses (K taller than wide) take `overbraced_prediction_rows` instead.
         let sol = (kmat.nrows() == n).then(|| kmat.lu().solve(&rhs)).flatten();
         sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
@@ -313,7 +313,7 @@ impl Barrier {
                     let edge = ctx.truss.edges()[row];
                     let dim = ctx.truss.dim();
                     for col in (0..dim).flat_map(|k| [dim * edge.a + k, dim * edge.b + k]) {
-                        grad[col] += sign * ctx.dt * ctx.rigidity[(row, col)];
+                        grad[col] += sign * ctx.dt * ctx.rigidity()[(row, col)];
                     }
                 }
             }
@@ -348,7 +348,7 @@ fn rate_at_xk(ctx: &StepContext, xdot: &DVector<f64>) -> Result<DVector<f64>> {
     if ctx.truss.uses_sparse() {
         Ok(ctx.truss.rigidity_times(&ctx.x, xdot)?)
     } else {
-        Ok(&ctx.rigidity * xdot)
+        Ok(ctx.rigidity() * xdot)
     }
 }
 
@@ -357,7 +357,7 @@ fn rt_at_xk(ctx: &StepContext, u: &DVector<f64>) -> Result<DVector<f64>> {
     if ctx.truss.uses_sparse() {
         Ok(ctx.truss.rigidity_transpose_times(&ctx.x, u)?)
     } else {
-        Ok(ctx.rigidity.tr_mul(u))
+        Ok(ctx.rigidity().tr_mul(u))
     }
 }
 
@@ -419,7 +419,7 @@ fn overbraced_prediction_rows(
     let r_next = ctx.truss.rigidity_matrix(xp)?;
     let ry = r_next * y;
     Ok((0..grads.len())
-        .map(|j| ctx.rigidity.tr_mul(&ry.column(j)) * ctx.dt)
+        .map(|j| ctx.rigidity().tr_mul(&ry.column(j)) * ctx.dt)
         .collect())
 }
 
@@ -454,6 +454,24 @@ impl ConstraintSet for Barrier {
     }
     fn needs_spectrum(&self) -> bool {
         true
+    }
+    /// No linear rows (overrides the dense fallback's per-step blocks).
+    fn linear_sparse(
+        &self,
+        _: &StepContext,
+        _: &VarLayout,
+        _: crate::SparseRowsMut<'_>,
+        _: crate::SparseRowsMut<'_>,
+    ) -> Result<()> {
+        Ok(())
+    }
+    /// No objective terms (overrides the dense fallback, which would scan n² entries).
+    fn objective_sparse(
+        &self,
+        _: &StepContext,
+        _: &VarLayout,
+        _: &mut crate::SparseObjectiveMut<'_>,
+    ) {
     }
     fn counts(&self, ctx: &StepContext) -> Result<RowCounts> {
         Ok(RowCounts {

@@ -51,7 +51,7 @@ impl ConstraintSet for BrokenRollers {
         let n = vars.xdot.len();
         for (row, &i) in self.failed.iter().enumerate() {
             eq.a.view_mut((row, vars.xdot.start), (1, n))
-                .copy_from(&ctx.inverse_kinematics.row(i));
+                .copy_from(&ctx.inverse_kinematics().row(i));
         }
         Ok(())
     }

@@ -60,7 +60,7 @@ impl ConstraintSet for EdgeLengthBounds {
         let (n, dt) = (vars.xdot.len(), ctx.dt);
         let mut row = 0;
         for e in 0..ctx.truss.num_edges() {
-            let r = ctx.rigidity.row(e) * dt;
+            let r = ctx.rigidity().row(e) * dt;
             // −Δt R_e ẋ ≤ L_e − L_min
             ineq.a
                 .view_mut((row, vars.xdot.start), (1, n))

@@ -29,7 +29,7 @@ impl ConstraintSet for LoopClosure {
         let n = vars.xdot.len();
         for (e, edge) in ctx.truss.edges().iter().enumerate() {
             let mut row = eq.a.view_mut((edge.triangle, vars.xdot.start), (1, n));
-            row += ctx.rigidity.row(e);
+            row += ctx.rigidity().row(e);
         }
         Ok(())
     }

@@ -47,7 +47,7 @@ impl ConstraintSet for RollerSpeedLimit {
     ) -> Result<()> {
         let (m, n, lim) = (ctx.truss.num_rollers(), vars.xdot.len(), self.limit(ctx));
         for i in 0..m {
-            let row = ctx.inverse_kinematics.row(i);
+            let row = ctx.inverse_kinematics().row(i);
             ineq.a
                 .view_mut((2 * i, vars.xdot.start), (1, n))
                 .copy_from(&row);
