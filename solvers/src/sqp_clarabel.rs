@@ -68,6 +68,7 @@
 mod bfgs;
 mod eval;
 mod fast;
+pub use fast::SPARSE_FAST_MIN_VARS;
 mod input;
 mod iteration;
 mod qp;
@@ -95,6 +96,8 @@ pub struct SqpClarabel {
     fast_path_taken: usize,
     /// Whether the fast path is tried (default true).
     fast_path: bool,
+    /// The sparse fast path's symbolic factorisations, reused while the pattern holds.
+    fast_symbolic: Option<fast::FastSymbolic>,
 }
 
 impl std::fmt::Debug for SqpClarabel {
@@ -119,6 +122,7 @@ impl SqpClarabel {
             ws: Workspace::empty(),
             fast_path_taken: 0,
             fast_path: true,
+            fast_symbolic: None,
         }
     }
 

@@ -37,15 +37,32 @@
 //! z* = M⁻¹(r − A_eqᵀ y): two dense Cholesky factorisations, of M (n × n) and of the Schur
 //! complement (m_eq × m_eq; it fails, and the full method runs, when A_eq is rank deficient).
 //!
-//! **Size.** The path is tried below [`FAST_MAX_VARS`] variables only. Dense, its cost grows
+//! **Sparse problems** (`NlpProblem::is_sparse`, the large-truss storage): the same test from
+//! the problem's CSC data, at any size. M = P + ρA_eqᵀA_eq is assembled sparse (one outer
+//! product per row of A_eq) and condition 1 is a sparse Cholesky of M − ε·s·I (faer); z* and y
+//! come from one sparse LU of the KKT matrix [M A_eqᵀ; A_eq 0] (n + m_eq square; singular
+//! when A_eq is rank deficient, and then the full method runs), which avoids the dense
+//! m_eq × m_eq Schur complement. Conditions 2–4 are checked as on the dense path. The
+//! symbolic analyses are kept while the two patterns hold. It is tried from
+//! [`SPARSE_FAST_MIN_VARS`] = 2000 variables on: measured with `step_phases … closed-loop`
+//! (sqp-clarabel, one core, whole step), it is slower than the full method below that (strip-101
+//! 3.0 against 1.6 ms, strip-201 4.0 against 2.5 ms, octahedron-chain-85 10.1 against 3.8 ms:
+//! the sparse LU of the indefinite KKT matrix fills in), about even at strip-501 (n = 1506:
+//! 9.3 against 9.9 ms) and faster at strip-1001 (n = 3006: 34 against 53 ms), where Clarabel's
+//! interior-point iterations over the 4000 roller-limit rows dominate the full method.
+//!
+//! **Size.** On dense problems the path is tried below [`FAST_MAX_VARS`] variables only. Dense, its cost grows
 //! as n²·m_eq (forming A_eqᵀA_eq, the solves with A_eqᵀ), while Clarabel factorises the
 //! relaxation sparse. Measured with the limit lifted (medians of 21 interleaved solves, one
 //! thread, nominal pose): strip-101 (n = 306, m_eq = 106) 31.7 ms against 18.5 ms for the
 //! full method, forming A_eqᵀA_eq alone 3–6 ms; the testbed 0.135 ms against 0.139 ms. So
 //! large problems run the full method; a sparse assembly of M would be needed to gain there. A sparse assembly of M would lift the limit.
 
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, Lu, SymbolicLlt, SymbolicLu};
+use faer::sparse::{SparseColMat, SymbolicSparseColMatRef, Triplet};
 use nalgebra::{Cholesky, DMatrix, DVector};
-use truss_opt::{NlpProblem, Status};
+use truss_opt::{CscMatrix, NlpProblem, Status};
 
 use super::SqpClarabel;
 
@@ -55,6 +72,9 @@ const PD_MARGIN: f64 = 1e-10;
 const MARGIN_FEAS_TOLS: f64 = 10.0;
 /// Largest problem (variables) the fast path is tried on (module documentation, **Size**).
 pub(super) const FAST_MAX_VARS: usize = 100;
+/// Smallest sparse problem (variables) the sparse fast path is tried on (module
+/// documentation, **Sparse problems**).
+pub const SPARSE_FAST_MIN_VARS: usize = 2000;
 
 impl SqpClarabel {
     /// Try the fast path (module documentation). On success the answer is in `ws.cur` with
@@ -66,12 +86,22 @@ impl SqpClarabel {
             || problem.has_nonlinear_objective()
             || lay.m_h > 0
             || lay.n == 0
-            || lay.n >= FAST_MAX_VARS
+            || (lay.n >= FAST_MAX_VARS && !(problem.is_sparse() && lay.n >= SPARSE_FAST_MIN_VARS))
         {
             return false;
         }
-        let Some((z, y)) = equality_qp(problem.p(), problem.q(), problem.a_eq(), problem.b_eq())
-        else {
+        let solved = if problem.is_sparse() {
+            equality_qp_sparse(
+                &problem.p_csc(),
+                problem.q(),
+                &problem.a_eq_csc(),
+                problem.b_eq(),
+                &mut self.fast_symbolic,
+            )
+        } else {
+            equality_qp(problem.p(), problem.q(), problem.a_eq(), problem.b_eq())
+        };
+        let Some((z, y)) = solved else {
             return false;
         };
         let margin = MARGIN_FEAS_TOLS * self.settings.feas_tol;
@@ -152,4 +182,147 @@ pub(super) fn equality_qp(
     let y = Cholesky::new(schur)?.solve(&rhs);
     let z = minv_r - minv_at * &y;
     (z.iter().all(|v| v.is_finite()) && y.iter().all(|v| v.is_finite())).then_some((z, y))
+}
+
+/// [`equality_qp`] from CSC data (module documentation, **Sparse problems**): the KKT point
+/// (z*, y) when P + ρAᵀA is positive definite with margin and the KKT matrix is nonsingular.
+pub(super) fn equality_qp_sparse(
+    p: &CscMatrix,
+    q: &DVector<f64>,
+    a: &CscMatrix,
+    b: &DVector<f64>,
+    cache: &mut Option<FastSymbolic>,
+) -> Option<(DVector<f64>, DVector<f64>)> {
+    let (n, m) = (p.ncols, a.nrows);
+    if p.nrows != n || a.ncols != n || q.len() != n || b.len() != m {
+        return None;
+    }
+    let amax = |v: &[f64]| v.iter().fold(0.0_f64, |x, y| x.max(y.abs()));
+    let s = amax(&p.nzval).max(1.0);
+    let rho = if m == 0 {
+        0.0
+    } else {
+        s / amax(&a.nzval).powi(2).max(1.0)
+    };
+    // The rows of A (from its columns), for ρAᵀA = ρ Σ_rows a_rowᵀ a_row.
+    let mut rows: Vec<Vec<(usize, f64)>> = vec![Vec::new(); m];
+    for j in 0..n {
+        for k in a.colptr[j]..a.colptr[j + 1] {
+            rows[a.rowval[k]].push((j, a.nzval[k]));
+        }
+    }
+    // M's lower triangle, and the KKT matrix [M Aᵀ; A 0] in full.
+    let mut m_lower: Vec<Triplet<usize, usize, f64>> = Vec::new();
+    let mut kkt: Vec<Triplet<usize, usize, f64>> = Vec::new();
+    let mut push_m = |i: usize, j: usize, v: f64| {
+        kkt.push(Triplet::new(i, j, v));
+        if i >= j {
+            m_lower.push(Triplet::new(i, j, v));
+        }
+    };
+    for j in 0..n {
+        for k in p.colptr[j]..p.colptr[j + 1] {
+            // Symmetrised: ½(P + Pᵀ), both triangles stored.
+            let (i, v) = (p.rowval[k], 0.5 * p.nzval[k]);
+            push_m(i, j, v);
+            push_m(j, i, v);
+        }
+    }
+    for row in &rows {
+        for &(i, vi) in row {
+            for &(j, vj) in row {
+                push_m(i, j, rho * vi * vj);
+            }
+        }
+    }
+    let mut shifted = m_lower.clone();
+    for i in 0..n {
+        shifted.push(Triplet::new(i, i, -PD_MARGIN * s));
+    }
+    let shifted = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &shifted).ok()?;
+    for (i, row) in rows.iter().enumerate() {
+        for &(j, v) in row {
+            kkt.push(Triplet::new(n + i, j, v));
+            kkt.push(Triplet::new(j, n + i, v));
+        }
+    }
+    let kkt = SparseColMat::<usize, f64>::try_new_from_triplets(n + m, n + m, &kkt).ok()?;
+    // The symbolic analyses depend on the two patterns only (the same at every step of a
+    // truss): kept and reused while both patterns are unchanged.
+    let same = cache
+        .as_ref()
+        .is_some_and(|c| c.matches(shifted.symbolic(), kkt.symbolic()));
+    if !same {
+        *cache = Some(FastSymbolic::new(shifted.symbolic(), kkt.symbolic())?);
+    }
+    let sym = cache.as_ref()?;
+    // Condition 1: M − ε·s·I positive definite.
+    Llt::try_new_with_symbolic(sym.llt.clone(), shifted.as_ref(), faer::Side::Lower).ok()?;
+    // r = −q + ρAᵀb, then [M Aᵀ; A 0] [z; y] = [r; b].
+    let mut rhs = vec![0.0; n + m];
+    for i in 0..n {
+        rhs[i] = -q[i];
+    }
+    for (r, row) in rows.iter().enumerate() {
+        for &(j, v) in row {
+            rhs[j] += rho * v * b[r];
+        }
+        rhs[n + r] = b[r];
+    }
+    let lu = Lu::try_new_with_symbolic(sym.lu.clone(), kkt.as_ref()).ok()?;
+    lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(
+        &mut rhs,
+        n + m,
+        1,
+    ));
+    let z = DVector::from_column_slice(&rhs[..n]);
+    let y = DVector::from_column_slice(&rhs[n..]);
+    (z.iter().all(|v| v.is_finite()) && y.iter().all(|v| v.is_finite())).then_some((z, y))
+}
+
+/// The sparse fast path's symbolic Cholesky of M and symbolic LU of the KKT matrix, with the
+/// patterns they were computed for.
+pub(super) struct FastSymbolic {
+    m_pattern: (Vec<usize>, Vec<usize>),
+    k_pattern: (Vec<usize>, Vec<usize>),
+    llt: SymbolicLlt<usize>,
+    lu: SymbolicLu<usize>,
+}
+
+impl std::fmt::Debug for FastSymbolic {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FastSymbolic")
+            .field("m_nnz", &self.m_pattern.1.len())
+            .field("kkt_nnz", &self.k_pattern.1.len())
+            .finish_non_exhaustive()
+    }
+}
+
+fn pattern(s: SymbolicSparseColMatRef<'_, usize>) -> (Vec<usize>, Vec<usize>) {
+    (s.col_ptr().to_vec(), s.row_idx().to_vec())
+}
+
+impl FastSymbolic {
+    fn new(
+        m: SymbolicSparseColMatRef<'_, usize>,
+        k: SymbolicSparseColMatRef<'_, usize>,
+    ) -> Option<Self> {
+        Some(Self {
+            m_pattern: pattern(m),
+            k_pattern: pattern(k),
+            llt: SymbolicLlt::try_new(m, faer::Side::Lower).ok()?,
+            lu: SymbolicLu::try_new(k).ok()?,
+        })
+    }
+
+    fn matches(
+        &self,
+        m: SymbolicSparseColMatRef<'_, usize>,
+        k: SymbolicSparseColMatRef<'_, usize>,
+    ) -> bool {
+        let same = |p: &(Vec<usize>, Vec<usize>), s: SymbolicSparseColMatRef<'_, usize>| {
+            p.0.as_slice() == s.col_ptr() && p.1.as_slice() == s.row_idx()
+        };
+        same(&self.m_pattern, m) && same(&self.k_pattern, k)
+    }
 }

@@ -507,3 +507,71 @@ fn dense_and_sparse_storage_give_the_same_solution() {
     // The strip cases at least are solved (the chain's may stop short on either storage).
     assert!(solved >= 2, "{solved} solved");
 }
+
+/// The sparse fast path (large sparse problems, fast.rs "Sparse problems") on strip-1001:
+/// where the barrier does not bind it is taken, its answer is feasible and no worse than the
+/// full method's (it is the global minimiser; the interior-point answer may stop short of it by
+/// the solver's tolerances on this flat, ill-conditioned objective); where the barrier binds
+/// (σ_min = 0.999 σ_crit(nominal) and a motion that lowers σ_crit) it is not taken, and the
+/// full method's answer has the barrier row active.
+#[test]
+fn sparse_fast_path_on_a_large_strip() {
+    let strip = truss_model::generators::strip(1001).expect("strip");
+    let free = large_step(&strip, truss_opt::Storage::Sparse, 0.5, &[0.02, 0.01], true);
+    assert!(free.is_sparse() && free.num_vars() >= SPARSE_FAST_MIN_VARS);
+    let mut fast = SqpClarabel::new(SolverSettings::default());
+    let mut full = SqpClarabel::new(SolverSettings::default()).with_fast_path(false);
+    let a = fast.solve(&free, None).expect("fast");
+    assert_eq!(fast.fast_path_solves(), 1, "the fast path is taken");
+    let b = full.solve(&free, None).expect("full");
+    assert_eq!(full.fast_path_solves(), 0);
+    assert!(
+        a.status.is_solved() && b.status.is_solved(),
+        "{:?} {:?}",
+        a.status,
+        b.status
+    );
+    // The fast path's z* is the unique global minimiser over the equality set and feasible
+    // for the whole problem (fast.rs), so no feasible point is better: the full method's
+    // interior-point answer may stop short of it (measured: 6.6e-5 relative in the objective
+    // at strip-1001, whose objective is ≈ 7e-7 and flat), never below it.
+    let (va, vb) = (
+        free.verify(&a.z).expect("va"),
+        free.verify(&b.z).expect("vb"),
+    );
+    let worst = |v: &[truss_opt::PieceViolation]| v.iter().map(|p| p.worst).fold(0.0, f64::max);
+    assert!(worst(&va) <= 1e-9 && worst(&vb) <= 1e-9, "{va:?} {vb:?}");
+    assert!(
+        a.objective <= b.objective * (1.0 + 1e-9),
+        "fast {:.12e} above full {:.12e}",
+        a.objective,
+        b.objective
+    );
+    let df = (a.objective - b.objective).abs() / b.objective.abs().max(1e-12);
+    assert!(df <= 1e-3, "objective {df:.1e}");
+
+    let binding = large_step(
+        &strip,
+        truss_opt::Storage::Sparse,
+        0.999,
+        &[0.05, 0.0],
+        true,
+    );
+    let before = fast.fast_path_solves();
+    let c = fast.solve(&binding, None).expect("binding");
+    assert_eq!(
+        fast.fast_path_solves(),
+        before,
+        "not taken where the barrier binds"
+    );
+    let (mut g, mut jac) = (
+        DVector::zeros(binding.num_nonlinear()),
+        DMatrix::zeros(binding.num_nonlinear(), binding.num_vars()),
+    );
+    binding.nonlinear(&c.z, &mut g, &mut jac).expect("g");
+    assert!(
+        g.iter().any(|&v| v.abs() <= 1e-6),
+        "{:?}: the barrier row is active at the answer, g = {g:?}",
+        c.status
+    );
+}
