@@ -42,8 +42,8 @@ impl Stationarity {
             residual: f64::INFINITY,
             active: 0,
             multipliers: Multipliers {
-                eq: DVector::zeros(problem.a_eq().nrows()),
-                ineq: DVector::zeros(problem.a_ineq().nrows()),
+                eq: DVector::zeros(problem.num_eq()),
+                ineq: DVector::zeros(problem.num_ineq()),
                 nonlinear: DVector::zeros(problem.num_nonlinear()),
             },
             nonlinear_eq: DVector::zeros(problem.num_nonlinear_eq()),
@@ -78,8 +78,8 @@ impl Point {
             return Ok(None);
         }
         let (m_eq, m_in, m_g, m_h) = (
-            problem.a_eq().nrows(),
-            problem.a_ineq().nrows(),
+            problem.num_eq(),
+            problem.num_ineq(),
             problem.num_nonlinear(),
             problem.num_nonlinear_eq(),
         );
@@ -262,6 +262,19 @@ pub fn stationarity_with(
     certificate: Option<&Multipliers>,
     accept: f64,
 ) -> Result<Stationarity> {
+    if problem.is_sparse() {
+        // Large sparse problems: the certificate checked from the CSC data (no dense
+        // n × m normals); the least-squares measure below only when it does not prove it.
+        if let Some(s) = certificate
+            .map(|m| sparse_certificate(problem, z, active_tol, m))
+            .transpose()?
+            .flatten()
+        {
+            if s.residual <= accept {
+                return Ok(s);
+            }
+        }
+    }
     let Some(point) = Point::at(problem, z, active_tol)? else {
         return Ok(Stationarity::not_finite(problem));
     };
@@ -271,6 +284,88 @@ pub fn stationarity_with(
         }
     }
     Ok(point.least_squares())
+}
+
+/// [`Point::certificate`] from the problem's CSC data: r = ∇F + A_eqᵀy + Σ_active μ_i a_i −
+/// Σ_active μ_j ∇g_j with the same activity rule, clamping and dropping of inactive
+/// multipliers, so the residual is the dense measure's up to the order of the sums. `None` where
+/// the certificate does not apply (sizes, non-finite values, nonlinear equalities).
+fn sparse_certificate(
+    problem: &dyn NlpProblem,
+    z: &DVector<f64>,
+    active_tol: f64,
+    m: &Multipliers,
+) -> Result<Option<Stationarity>> {
+    let n = problem.num_vars();
+    let (m_eq, m_in, m_g) = (
+        problem.num_eq(),
+        problem.num_ineq(),
+        problem.num_nonlinear(),
+    );
+    if z.len() != n
+        || problem.num_nonlinear_eq() > 0
+        || m.eq.len() != m_eq
+        || m.ineq.len() != m_in
+        || m.nonlinear.len() != m_g
+        || z.iter()
+            .chain(m.eq.iter())
+            .chain(m.ineq.iter())
+            .chain(m.nonlinear.iter())
+            .any(|v| !v.is_finite())
+    {
+        return Ok(None);
+    }
+    let grad = problem.total_gradient(z)?;
+    let mut g = DVector::zeros(m_g);
+    let mut jg = DMatrix::zeros(m_g, n);
+    if m_g > 0 {
+        problem.nonlinear(z, &mut g, &mut jg)?;
+    }
+    if grad
+        .iter()
+        .chain(g.iter())
+        .chain(jg.iter())
+        .any(|v| !v.is_finite())
+    {
+        return Ok(None);
+    }
+    let mut r = grad.clone();
+    r += problem.a_eq_csc().tr_mul_vec(&m.eq);
+    let a_in = problem.a_ineq_csc();
+    let b_in = problem.b_ineq();
+    let slack = b_in - a_in.mul_vec(z);
+    let mut ineq = DVector::zeros(m_in);
+    let mut active = 0;
+    for i in 0..m_in {
+        if b_in[i].is_finite() && slack[i] <= active_tol * (1.0 + b_in[i].abs()) {
+            ineq[i] = m.ineq[i].max(0.0);
+            active += 1;
+        }
+    }
+    r += a_in.tr_mul_vec(&ineq);
+    let mut nonlinear = DVector::zeros(m_g);
+    for j in 0..m_g {
+        if g[j] <= active_tol {
+            nonlinear[j] = m.nonlinear[j].max(0.0);
+            r.axpy(-nonlinear[j], &jg.row(j).transpose(), 1.0);
+            active += 1;
+        }
+    }
+    let residual = r.amax() / (1.0 + grad.amax());
+    Ok(Some(Stationarity {
+        residual: if residual.is_nan() {
+            f64::INFINITY
+        } else {
+            residual
+        },
+        active,
+        multipliers: Multipliers {
+            eq: m.eq.clone(),
+            ineq,
+            nonlinear,
+        },
+        nonlinear_eq: DVector::zeros(0),
+    }))
 }
 
 /// An orthonormal basis of the column space of `e` (None when it is empty or zero).
