@@ -78,14 +78,14 @@ pub(crate) struct MemoEntry {
     /// The candidate ẋ (D·N), compared bitwise.
     pub(crate) xdot: DVector<f64>,
     /// The predicted pose x⁺(ẋ).
-    pub(crate) xp: DVector<f64>,
-    /// The spectrum of R(x⁺) the barrier rows were computed from.
-    pub(crate) spectrum: RigiditySpectrum,
+    pub(crate) xp: Arc<DVector<f64>>,
+    /// The spectrum of R(x⁺) the barrier rows were computed from (shared, not copied: the
+    /// barrier, the verification and the next step's warm start read the same one).
+    pub(crate) spectrum: Arc<RigiditySpectrum>,
 }
 
 /// The barrier's memo of its last (ẋ → x⁺, spectrum of R(x⁺)) at one step, shared by the
-/// clones of a context. Only the large-truss (sparse) path uses it; its entries are what the
-/// barrier itself computed (never a backend's numbers), and a lookup hits only on a bit-identical
+/// clones of a context. Its entries are what the barrier itself computed (never a backend's numbers), and a lookup hits only on a bit-identical
 /// ẋ with the same prediction and cluster width, so a hit returns exactly what a recomputation
 /// would (both are the same deterministic computation).
 #[derive(Debug, Clone, Default)]
@@ -98,7 +98,7 @@ impl PredictionMemo {
         prediction: crate::Prediction,
         cluster_tol: f64,
         xdot: &DVector<f64>,
-    ) -> Option<(DVector<f64>, RigiditySpectrum)> {
+    ) -> Option<Arc<RigiditySpectrum>> {
         let guard = self.0.lock().ok()?;
         let e = guard.as_ref()?;
         let same = e.prediction == prediction
@@ -108,13 +108,15 @@ impl PredictionMemo {
                 .iter()
                 .zip(xdot.iter())
                 .all(|(a, b)| a.to_bits() == b.to_bits());
-        same.then(|| (e.xp.clone(), e.spectrum.clone()))
+        same.then(|| Arc::clone(&e.spectrum))
     }
 
     /// The remembered pose x⁺ and its spectrum, whatever ẋ produced them.
-    pub(crate) fn last(&self) -> Option<(DVector<f64>, RigiditySpectrum)> {
+    pub(crate) fn last(&self) -> Option<(Arc<DVector<f64>>, Arc<RigiditySpectrum>)> {
         let guard = self.0.lock().ok()?;
-        guard.as_ref().map(|e| (e.xp.clone(), e.spectrum.clone()))
+        guard
+            .as_ref()
+            .map(|e| (Arc::clone(&e.xp), Arc::clone(&e.spectrum)))
     }
 
     /// Remember one evaluation (replacing the previous one).

@@ -343,7 +343,7 @@ impl<'a> Problem<'a> {
             .and_then(|s| s.ctx.prediction_memo.last());
         let mut warm = Vec::with_capacity(2);
         if let Some((xp, spectrum)) = &memo {
-            warm.push((xp, spectrum));
+            warm.push((&**xp, &**spectrum));
         }
         if let Some(s) = self.state.as_ref() {
             if let Some(spectrum) = s.ctx.spectrum.as_ref() {

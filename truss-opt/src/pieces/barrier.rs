@@ -492,7 +492,7 @@ impl ConstraintSet for Barrier {
         let xdot = z.rows(vars.xdot.start, n).into_owned();
         let k = g.len();
         let predicted = self.predict(ctx, &xdot).and_then(|xp| {
-            let s = self.spectrum_at(ctx, &xp)?;
+            let s = std::sync::Arc::new(self.spectrum_at(ctx, &xp)?);
             // Remembered for the verification's independent h(x⁺) at this same ẋ
             // (`independent_violation`), which would otherwise repeat both the prediction and
             // the spectrum (on small trusses too: there the dense SVD's σ_crit is the
@@ -501,8 +501,8 @@ impl ConstraintSet for Barrier {
                 prediction: self.prediction,
                 cluster_tol_bits: self.cluster_tol.to_bits(),
                 xdot: xdot.clone(),
-                xp: xp.clone(),
-                spectrum: s.clone(),
+                xp: std::sync::Arc::new(xp.clone()),
+                spectrum: std::sync::Arc::clone(&s),
             });
             Ok((xp, s))
         });
@@ -578,7 +578,7 @@ impl ConstraintSet for Barrier {
         let c = self.bound(ctx)?;
         // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
         // (module docs, "Verification").
-        if let Some((_, s)) = ctx
+        if let Some(s) = ctx
             .prediction_memo
             .get(self.prediction, self.cluster_tol, &xdot)
         {
