@@ -98,14 +98,18 @@ impl Objective for LengthRateObjective {
     }
 }
 
-/// [`add_sparse_normal`] into a sparse sink: the same products, pushed in the same order, so
-/// the assembled entries equal the dense ones bit for bit on the large-truss path.
-pub(crate) fn push_sparse_normal(
+/// The terms of `scale`·RᵀR (`term(i, Some(j), v)`) and `k_f`·RᵀΔL (`term(i, None, v)`) on the ẋ
+/// block starting at `offset`, edge by edge: row e of R has 2D nonzeros (±n_e in the columns of
+/// its two vertices), so RᵀR is the sum of one (2D)×(2D) outer product per edge, O(N_L·D²)
+/// instead of the dense O(N_L·(D·N)²) product. R's entries come from the unit edge vectors
+/// ([`StepContext::rigidity_entry`]), without the dense matrix. Both sinks below receive the
+/// same products in the same order, so the dense and sparse storages agree bit for bit.
+fn for_each_normal_term(
     ctx: &StepContext,
     offset: usize,
     scale: f64,
     k_f: f64,
-    out: &mut SparseObjectiveMut<'_>,
+    mut term: impl FnMut(usize, Option<usize>, f64),
 ) {
     let truss = ctx.truss;
     let dim = truss.dim();
@@ -115,25 +119,36 @@ pub(crate) fn push_sparse_normal(
         for k in 0..dim {
             cols[k] = offset + dim * edge.a + k;
             cols[dim + k] = offset + dim * edge.b + k;
-            // R(x_k)'s entries, without the dense matrix (StepContext::rigidity_entry).
             vals[k] = ctx.rigidity_entry(e, true, k);
             vals[dim + k] = ctx.rigidity_entry(e, false, k);
         }
         let w = 2 * dim;
         for a in 0..w {
             for b in 0..w {
-                out.add(cols[a], cols[b], scale * vals[a] * vals[b]);
+                term(cols[a], Some(cols[b]), scale * vals[a] * vals[b]);
             }
-            out.q[cols[a]] += k_f * vals[a] * ctx.delta_lengths[e];
+            term(cols[a], None, k_f * vals[a] * ctx.delta_lengths[e]);
         }
     }
 }
 
-/// P += `scale`·RᵀR and q += `k_f`·RᵀΔL on the ẋ block starting at `offset`, edge by edge:
-/// row e of R has 2D nonzeros (±n_e in the columns of its two vertices), so RᵀR is the sum of
-/// one (2D)×(2D) outer product per edge, O(N_L·D²) instead of the dense O(N_L·(D·N)²)
-/// product. The large-truss path ([`StepContext::is_sparse`]); it equals the dense product up
-/// to the order of the rounding in each sum.
+/// [`for_each_normal_term`] into a sparse sink.
+pub(crate) fn push_sparse_normal(
+    ctx: &StepContext,
+    offset: usize,
+    scale: f64,
+    k_f: f64,
+    out: &mut SparseObjectiveMut<'_>,
+) {
+    for_each_normal_term(ctx, offset, scale, k_f, |i, j, v| match j {
+        Some(j) => out.add(i, j, v),
+        None => out.q[i] += v,
+    });
+}
+
+/// [`for_each_normal_term`] into dense P and q: the large-truss path on dense storage
+/// ([`StepContext::is_sparse`]); it equals the dense product up to the order of the rounding
+/// in each sum.
 fn add_sparse_normal(
     ctx: &StepContext,
     offset: usize,
@@ -142,24 +157,8 @@ fn add_sparse_normal(
     p: &mut DMatrix<f64>,
     q: &mut DVector<f64>,
 ) {
-    let truss = ctx.truss;
-    let dim = truss.dim();
-    let mut cols = [0usize; 6];
-    let mut vals = [0.0; 6];
-    for (e, edge) in truss.edges().iter().enumerate() {
-        for k in 0..dim {
-            cols[k] = offset + dim * edge.a + k;
-            cols[dim + k] = offset + dim * edge.b + k;
-            // R(x_k)'s entries, without the dense matrix (StepContext::rigidity_entry).
-            vals[k] = ctx.rigidity_entry(e, true, k);
-            vals[dim + k] = ctx.rigidity_entry(e, false, k);
-        }
-        let w = 2 * dim;
-        for a in 0..w {
-            for b in 0..w {
-                p[(cols[a], cols[b])] += scale * vals[a] * vals[b];
-            }
-            q[cols[a]] += k_f * vals[a] * ctx.delta_lengths[e];
-        }
-    }
+    for_each_normal_term(ctx, offset, scale, k_f, |i, j, v| match j {
+        Some(j) => p[(i, j)] += v,
+        None => q[i] += v,
+    });
 }
