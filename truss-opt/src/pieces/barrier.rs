@@ -230,6 +230,14 @@ impl Barrier {
                     .iter()
                     .zip(ctx.x.iter())
                     .all(|(a, b)| a.to_bits() == b.to_bits());
+            // On small trusses the dense SVD of the same R(x_k) gives the context's spectrum
+            // bit for bit (the dense method ignores the options).
+            if same_pose
+                && !ctx.truss.uses_sparse()
+                && now.method() == truss_model::SpectrumMethod::Dense
+            {
+                return Ok(now.clone());
+            }
             if ctx.truss.uses_sparse()
                 && same_pose
                 && now.method() == truss_model::SpectrumMethod::Sparse
@@ -248,24 +256,38 @@ impl Barrier {
         Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
     }
 
-    /// ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (dense LU; minimally rigid trusses only, an
-    /// error where the matrix is not square).
-    fn prediction_jacobian(
+    /// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j, ∂x⁺/∂ẋ = Δt K⁻¹ [R(x_k); 0] with
+    /// K = [R(x⁺); A_fixed] (dense LU; minimally rigid trusses only, an error where K is not
+    /// square or is singular): (∂x⁺/∂ẋ)ᵀ g = Δt R(x_k)ᵀ (K⁻ᵀ g)[..N_L], one LU of Kᵀ and one
+    /// solve per row, without forming the n × n map (the same rows to rounding).
+    fn prediction_rows(
         &self,
         ctx: &StepContext,
         xp: &DVector<f64>,
-        n: usize,
-    ) -> Result<DMatrix<f64>> {
+        grads: &[DVector<f64>],
+    ) -> Result<Vec<DVector<f64>>> {
+        let singular = || {
+            OptError::Model(truss_model::ModelError::SingularPose {
+                sigma: 0.0,
+            })
+        };
         let r_next = ctx.truss.rigidity_matrix(xp)?;
         let kmat = ctx.truss.constraint_matrix(&r_next);
-        let mut rhs = DMatrix::zeros(kmat.nrows(), n);
-        rhs.rows_mut(0, ctx.rigidity().nrows())
-            .copy_from(&(ctx.rigidity() * ctx.dt));
         // Over-braced trusses (K taller than wide) take `overbraced_prediction_rows` instead.
-        let sol = (kmat.nrows() == n).then(|| kmat.lu().solve(&rhs)).flatten();
-        sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
-            sigma: 0.0,
-        }))
+        if kmat.nrows() != kmat.ncols() {
+            return Err(singular());
+        }
+        let lu = kmat.transpose().lu();
+        let m = r_next.nrows();
+        grads
+            .iter()
+            .map(|g| {
+                let w = lu.solve(g).ok_or_else(singular)?;
+                let mut row = rt_at_xk(ctx, &w.rows(0, m).into_owned())?;
+                row *= ctx.dt;
+                Ok(row)
+            })
+            .collect()
     }
 
     /// The barrier row's value and gradient (w.r.t. ẋ) where the kinematic prediction's
@@ -545,15 +567,9 @@ impl ConstraintSet for Barrier {
             }
             Prediction::Kinematic if sparse => match sparse_prediction_rows(ctx, &xp, &grads)? {
                 Some(rows) => rows,
-                None => {
-                    let map = self.prediction_jacobian(ctx, &xp, n)?;
-                    grads.iter().map(|g| map.tr_mul(g)).collect()
-                }
+                None => self.prediction_rows(ctx, &xp, &grads)?,
             },
-            Prediction::Kinematic => {
-                let map = self.prediction_jacobian(ctx, &xp, n)?;
-                grads.iter().map(|g| map.tr_mul(g)).collect()
-            }
+            Prediction::Kinematic => self.prediction_rows(ctx, &xp, &grads)?,
         };
         for (j, row) in rows.iter().enumerate() {
             let sigma = spectrum
