@@ -6,8 +6,9 @@ use std::time::Duration;
 
 use truss_ctl::bench::{
     fill_ratios, near_boundary_case, nominal_case, percentile_sorted, run_bench, run_scaling,
-    time_case, write_scaling_figures, BackendBench, BenchOptions, Family, IterationSummary,
-    PathTiming, PoseKind, ScalingOptions, TimeSummary, ACTIVE_SLACK,
+    time_case, time_case_within, time_square_path_within, write_scaling_figures, BackendBench,
+    BenchOptions, Family, IterationSummary, PathTiming, PoseKind, ScalingOptions, TimeSummary,
+    ACTIVE_SLACK, MIN_TIMED_SOLVES, MIN_TIMED_STEPS,
 };
 use truss_ctl::cli::{execute, parse_from};
 use truss_ctl::control::controller::ControllerConfig;
@@ -71,6 +72,7 @@ fn fake_backend(name: &str, median: Option<f64>) -> BackendBench {
             steps: 3,
             steps_cap: None,
             completed_runs: 1,
+            budget_reached: false,
             solved: 3,
             halted: 0,
             barrier_active_steps: 0,
@@ -122,6 +124,61 @@ fn near_boundary_case_has_the_barrier_active_and_nominal_does_not() -> TestResul
         assert_eq!(t.count, 2);
         assert_eq!(t.solve.map(|s| s.count), Some(2));
     }
+    Ok(())
+}
+
+/// A budget that every measurement exceeds at once (1 ns) stops it after the minimum number of
+/// timed samples and says so; without a budget, and with one that is never reached, the
+/// requested counts are taken.
+#[test]
+fn time_budget_bounds_the_samples_and_is_reported() -> TestResult {
+    let truss = truss_model::named("testbed-2d")?;
+    let config = ControllerConfig::default();
+    let mut solver = solvers::backend("sqp-clarabel")?;
+    let nominal = nominal_case(&truss, &[])?;
+    let tiny = Some(Duration::from_nanos(1));
+    let cut = time_case_within(&truss, &nominal, &config, solver.as_mut(), 5, 40, tiny)?;
+    assert_eq!(cut.count, MIN_TIMED_SOLVES);
+    assert_eq!(cut.solve.map(|s| s.count), Some(MIN_TIMED_SOLVES));
+    assert!(cut.budget_reached);
+    assert_eq!(cut.solved, MIN_TIMED_SOLVES);
+    let long = Some(Duration::from_secs(3600));
+    for budget in [None, long] {
+        let full = time_case_within(&truss, &nominal, &config, solver.as_mut(), 0, 7, budget)?;
+        assert_eq!((full.count, full.budget_reached), (7, false));
+    }
+    let track = truss_ctl::bench::default_track(&truss);
+    let path = time_square_path_within(&truss, &track, "sqp-clarabel", 3, Some(10), tiny)?;
+    assert_eq!((path.runs, path.steps), (1, MIN_TIMED_STEPS));
+    assert!(path.budget_reached);
+    let path = time_square_path_within(&truss, &track, "sqp-clarabel", 2, Some(4), long)?;
+    assert_eq!((path.runs, path.steps, path.budget_reached), (2, 8, false));
+    // The report and the CLI carry the budget.
+    let mut options = small_options(&truss);
+    options.solvers = vec!["sqp-clarabel".into()];
+    options.repeats = 10;
+    options.time_budget = tiny;
+    let report = run_bench(&truss, &options)?;
+    assert_eq!(report.time_budget_s, Some(1e-9));
+    let b = &report.backends[0];
+    assert!(b.fixed.iter().all(|c| c.budget_reached && c.count == MIN_TIMED_SOLVES));
+    let mut out = Vec::new();
+    let text_args = [
+        "truss", "bench", "--solver", "sqp-clarabel", "--steps", "4", "--runs", "1",
+        "--repeats", "5", "--warmup", "0", "--no-failures", "--time-budget", "1e-9",
+    ];
+    execute(&parse_from(text_args)?, &mut out)?;
+    let text = String::from_utf8(out)?;
+    assert!(text.contains("time budget") && text.contains("3/3*"), "{text}");
+    let mut out = Vec::new();
+    let args = [
+        "truss", "bench", "--solver", "sqp-clarabel", "--steps", "2", "--runs", "1",
+        "--repeats", "2", "--warmup", "0", "--no-failures", "--time-budget", "0", "--json",
+    ];
+    execute(&parse_from(args)?, &mut out)?;
+    let v: serde_json::Value = serde_json::from_slice(&out)?;
+    assert!(v["time_budget_s"].is_null());
+    assert_eq!(v["backends"][0]["fixed"][0]["budget_reached"], false);
     Ok(())
 }
 
@@ -223,6 +280,8 @@ fn cli_bench_rejects_bad_input_in_one_line() -> TestResult {
         vec!["truss", "bench", "--solver", "ipopt"],
         vec!["truss", "bench", "--steps", "0"],
         vec!["truss", "bench", "--broken", "9"],
+        vec!["truss", "bench", "--time-budget", "-1"],
+        vec!["truss", "bench", "--time-budget", "nan"],
     ] {
         let mut out = Vec::new();
         let e = execute(&parse_from(args.clone())?, &mut out)

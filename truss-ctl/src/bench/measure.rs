@@ -9,9 +9,17 @@
 //!   truss-opt's verification of the answer (a fresh SVD at x⁺). For the square path it is
 //!   the wall time of `Controller::step`.
 //!
+//! **Time budget.** [`time_case_within`] and [`time_square_path_within`] stop taking samples
+//! once a measurement (warm-up included) has used its budget, after at least
+//! [`MIN_TIMED_SOLVES`] timed solves or [`MIN_TIMED_STEPS`] timed steps; the warm-up ends at a
+//! quarter of the budget (after at least one untimed solve or step). The count actually timed
+//! is reported, with `budget_reached`. This keeps `truss bench` usable at its defaults on large
+//! trusses, where one barrier-active solve of a dense backend takes a second, without changing
+//! anything on small ones, whose measurements end long before the budget.
+//!
 //! Everything runs on the calling thread.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use solvers::truss_opt::{NlpSolver, Solution};
@@ -25,6 +33,38 @@ use crate::control::estimator::{Estimator, ForwardKinematicsEstimator, OpenLoopE
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant};
 use crate::control::tracking::{plant_failures, LoopMode, TrackConfig};
+
+/// Timed solves a budgeted fixed-problem measurement takes at least (module docs).
+pub const MIN_TIMED_SOLVES: usize = 3;
+/// Timed square-path steps a budgeted measurement takes at least (module docs).
+pub const MIN_TIMED_STEPS: usize = 3;
+
+/// When a budgeted measurement started and when it must stop (module docs).
+#[derive(Debug, Clone, Copy)]
+struct Deadline {
+    warmup_end: Instant,
+    end: Instant,
+}
+
+impl Deadline {
+    fn new(budget: Option<Duration>) -> Option<Self> {
+        let start = Instant::now();
+        budget.map(|b| Self {
+            warmup_end: start + b / 4,
+            end: start + b,
+        })
+    }
+}
+
+/// Whether the warm-up may take another untimed sample after `done` of them.
+fn warmup_goes_on(deadline: Option<Deadline>, done: usize) -> bool {
+    done == 0 || deadline.is_none_or(|d| Instant::now() < d.warmup_end)
+}
+
+/// Whether the timed part may take another sample after `done` of them (at least `min`).
+fn timing_goes_on(deadline: Option<Deadline>, done: usize, min: usize) -> bool {
+    done < min || deadline.is_none_or(|d| Instant::now() < d.end)
+}
 
 /// Timings of one fixed step problem, solved `count` times from zero.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -41,6 +81,9 @@ pub struct CaseTiming {
     pub solved: usize,
     /// Timed solves.
     pub count: usize,
+    /// Whether the time budget ended the measurement before the requested solves (module
+    /// docs; `count` is then fewer than requested).
+    pub budget_reached: bool,
     /// Backend call time (µs).
     pub solve: Option<TimeSummary>,
     /// Assembly + backend call + verification (µs).
@@ -58,7 +101,8 @@ pub struct CaseTiming {
 
 /// Solve `case` `warmup` times untimed, then `count` times timed, each time re-assembling the
 /// problem at the case's state (the same [`solvers::truss_opt::Problem`], so its buffers are
-/// reused as in the controller) and solving from zero.
+/// reused as in the controller) and solving from zero. No time budget: see
+/// [`time_case_within`].
 pub fn time_case(
     truss: &Truss,
     case: &StepCase,
@@ -67,20 +111,37 @@ pub fn time_case(
     warmup: usize,
     count: usize,
 ) -> Result<CaseTiming, BenchError> {
+    time_case_within(truss, case, config, solver, warmup, count, None)
+}
+
+/// [`time_case`] within a time budget for the whole measurement, warm-up included (module
+/// docs): at most `warmup` untimed and `count` timed solves, fewer when the budget runs out.
+pub fn time_case_within(
+    truss: &Truss,
+    case: &StepCase,
+    config: &ControllerConfig,
+    solver: &mut dyn NlpSolver,
+    warmup: usize,
+    count: usize,
+    budget: Option<Duration>,
+) -> Result<CaseTiming, BenchError> {
+    let deadline = Deadline::new(budget);
     // The case's own σ_min, if it has one (a relative-margin near-boundary case).
     let config = &case.controller(config);
     let mut problem = case.problem(truss, config)?;
     let input = case.input(config.dt);
-    for _ in 0..warmup {
+    let mut warmed = 0;
+    while warmed < warmup && warmup_goes_on(deadline, warmed) {
         problem.set_state(&input)?;
         solver.solve(&problem, None)?;
+        warmed += 1;
     }
     let mut solve_us = Vec::with_capacity(count);
     let mut step_us = Vec::with_capacity(count);
     let mut iterations = Vec::with_capacity(count);
     let mut first: Option<Solution> = None;
     let mut solved = 0;
-    for _ in 0..count {
+    while step_us.len() < count && timing_goes_on(deadline, step_us.len(), MIN_TIMED_SOLVES) {
         let t0 = Instant::now();
         problem.set_state(&input)?;
         let sol = solver.solve(&problem, None)?;
@@ -92,6 +153,7 @@ pub fn time_case(
             first = Some(sol);
         }
     }
+    let timed = step_us.len();
     let slack = match (&first, config.barrier) {
         (Some(sol), true) => Some(barrier_slack(&problem, &barrier_of(config)?, &sol.xdot)?),
         _ => None,
@@ -108,7 +170,8 @@ pub fn time_case(
             .as_ref()
             .map_or_else(|| "not run".to_string(), |s| s.status.to_string()),
         solved,
-        count,
+        count: timed,
+        budget_reached: timed < count,
         solve: TimeSummary::of(&solve_us),
         step: TimeSummary::of(&step_us),
         iterations: IterationSummary::of(&iterations),
@@ -121,7 +184,8 @@ pub fn time_case(
 /// Timings of every control step of one or more square-path runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PathTiming {
-    /// Runs made (after one untimed warm-up run of at most 20 steps).
+    /// Runs made (after one untimed warm-up run of at most 20 steps); a run cut short by the
+    /// time budget counts.
     pub runs: usize,
     /// Control steps timed, over all runs.
     pub steps: usize,
@@ -129,6 +193,9 @@ pub struct PathTiming {
     pub steps_cap: Option<usize>,
     /// Runs that completed the square.
     pub completed_runs: usize,
+    /// Whether the time budget ended the measurement before the requested runs and steps
+    /// (module docs).
+    pub budget_reached: bool,
     /// Steps whose solve was verified solved.
     pub solved: usize,
     /// Steps in which the controller halted.
@@ -153,12 +220,14 @@ struct PathSamples {
     halted: usize,
     active: usize,
     completed: bool,
+    /// The deadline stopped the run.
+    cut: bool,
 }
 
 /// Run the square path of `config` with backend `solver`, `runs` times (plus one untimed
 /// warm-up run of at most 20 steps), each for at most `steps_cap` steps (None: until the
 /// square is completed or `config.max_steps`). The loop is `tracking::run_track`'s, with
-/// the control step timed.
+/// the control step timed. No time budget: see [`time_square_path_within`].
 pub fn time_square_path(
     truss: &Truss,
     config: &TrackConfig,
@@ -166,24 +235,60 @@ pub fn time_square_path(
     runs: usize,
     steps_cap: Option<usize>,
 ) -> Result<PathTiming, BenchError> {
-    path_run(truss, config, solver, Some(steps_cap.unwrap_or(20).min(20)))?;
+    time_square_path_within(truss, config, solver, runs, steps_cap, None)
+}
+
+/// [`time_square_path`] within a time budget for the whole measurement, warm-up run included
+/// (module docs): the runs stop, and no further run starts, once it is used (after at least
+/// [`MIN_TIMED_STEPS`] timed steps).
+pub fn time_square_path_within(
+    truss: &Truss,
+    config: &TrackConfig,
+    solver: &str,
+    runs: usize,
+    steps_cap: Option<usize>,
+    budget: Option<Duration>,
+) -> Result<PathTiming, BenchError> {
+    let deadline = Deadline::new(budget);
+    let warmup_stop = deadline.map(|d| Stop {
+        at: d.warmup_end,
+        min_steps: 1,
+    });
+    path_run(
+        truss,
+        config,
+        solver,
+        Some(steps_cap.unwrap_or(20).min(20)),
+        warmup_stop,
+    )?;
     let mut all = PathSamples::default();
-    let mut completed_runs = 0;
+    let (mut completed_runs, mut made) = (0, 0);
     for _ in 0..runs {
-        let s = path_run(truss, config, solver, steps_cap)?;
+        if made > 0 && !timing_goes_on(deadline, all.step_us.len(), MIN_TIMED_STEPS) {
+            all.cut = true;
+            break;
+        }
+        let stop = deadline.map(|d| Stop {
+            at: d.end,
+            min_steps: MIN_TIMED_STEPS.saturating_sub(all.step_us.len()),
+        });
+        let s = path_run(truss, config, solver, steps_cap, stop)?;
+        made += 1;
         all.solve_us.extend(s.solve_us);
         all.step_us.extend(s.step_us);
         all.iterations.extend(s.iterations);
         all.solved += s.solved;
         all.halted += s.halted;
         all.active += s.active;
+        all.cut |= s.cut;
         completed_runs += usize::from(s.completed);
     }
     Ok(PathTiming {
-        runs,
+        runs: made,
         steps: all.step_us.len(),
         steps_cap,
         completed_runs,
+        budget_reached: all.cut,
         solved: all.solved,
         halted: all.halted,
         barrier_active_steps: all.active,
@@ -193,11 +298,19 @@ pub fn time_square_path(
     })
 }
 
+/// Where a budgeted square-path run stops: at `at`, once it has timed `min_steps` steps.
+#[derive(Debug, Clone, Copy)]
+struct Stop {
+    at: Instant,
+    min_steps: usize,
+}
+
 fn path_run(
     truss: &Truss,
     config: &TrackConfig,
     solver: &str,
     steps_cap: Option<usize>,
+    stop: Option<Stop>,
 ) -> Result<PathSamples, BenchError> {
     let backend = solvers::backend(solver)?;
     let known = if config.failure_aware {
@@ -225,6 +338,10 @@ fn path_run(
     let (mut corner, mut consecutive_halts) = (0, 0);
     let mut check = build_check(truss, config)?;
     while out.step_us.len() < limit {
+        if stop.is_some_and(|s| out.step_us.len() >= s.min_steps && Instant::now() >= s.at) {
+            out.cut = true;
+            break;
+        }
         let estimate = estimator.estimate().clone();
         while corner < square.corners.len()
             && (truss.target_position(&estimate) - &square.corners[corner]).norm()

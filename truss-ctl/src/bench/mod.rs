@@ -27,10 +27,13 @@ pub use cases::{
     barrier_slack, case_label, find_near_boundary_case, near_boundary_case, nominal_case,
     relative_margin_case, NearBoundary, PoseKind, StepCase, ACTIVE_SLACK, NEAR_BOUNDARY_MARGIN,
 };
-pub use measure::{time_case, time_square_path, CaseTiming, PathTiming};
+pub use measure::{
+    time_case, time_case_within, time_square_path, time_square_path_within, CaseTiming, PathTiming,
+    MIN_TIMED_SOLVES, MIN_TIMED_STEPS,
+};
 pub use report::{
     bench_cases, bench_cases_noted, default_track, fill_ratios, reference_backend, run_bench,
-    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, CaseNote, PaperSpeedup,
+    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, CaseNote, DEFAULT_TIME_BUDGET, PaperSpeedup,
     PaperTiming, PAPER,
 };
 pub use scaling::{

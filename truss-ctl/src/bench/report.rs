@@ -1,6 +1,8 @@
 //! The `truss bench` report: per backend, the square-path timing and the fixed-problem
 //! timings, ratios to the fastest backend and to the paper's SciPy timing.
 
+use std::time::Duration;
+
 use serde::Serialize;
 use solvers::truss_opt::NlpSolver;
 use truss_model::Truss;
@@ -8,7 +10,7 @@ use truss_model::Truss;
 use super::cases::{
     case_label, find_near_boundary_case, nominal_case, NearBoundary, PoseKind, StepCase,
 };
-use super::measure::{time_case, time_square_path, CaseTiming, PathTiming};
+use super::measure::{time_case_within, time_square_path_within, CaseTiming, PathTiming};
 use super::BenchError;
 use crate::analysis::table_one::{scenario_plant, Condition, Disturbance};
 use crate::control::tracking::TrackConfig;
@@ -82,6 +84,8 @@ pub struct BenchReport {
     pub cpus: usize,
     /// Timed solves per fixed problem.
     pub repeats: usize,
+    /// Time budget of each measurement (s; None: none), [`BenchOptions::time_budget`].
+    pub time_budget_s: Option<f64>,
     /// The paper's timing.
     pub paper: PaperTiming,
     /// Backend with the smallest square-path median solve time.
@@ -125,7 +129,16 @@ pub struct BenchOptions {
     /// The closed-loop run (default: closed loop, failure-aware, all rollers on, the paper's
     /// disturbance profile, seed 1).
     pub track: TrackConfig,
+    /// Time budget of each measurement (one backend's square-path runs, or one backend's
+    /// solves of one fixed problem), warm-up included; None: no budget. Default
+    /// [`DEFAULT_TIME_BUDGET`] (`bench::measure` module docs).
+    pub time_budget: Option<Duration>,
 }
+
+/// Default [`BenchOptions::time_budget`]: 2 s per measurement. Small trusses never reach it
+/// (testbed-2d's longest measurement, argmin's 220 near-boundary solves, takes about 0.2 s);
+/// on strip-101 it bounds the dense backends' measurements, whose steps take 0.3–0.7 s.
+pub const DEFAULT_TIME_BUDGET: Duration = Duration::from_secs(2);
 
 impl BenchOptions {
     /// Defaults for `truss` (the track configuration depends on the truss's rollers).
@@ -138,6 +151,7 @@ impl BenchOptions {
             warmup: 20,
             failures: vec![0],
             track: default_track(truss),
+            time_budget: Some(DEFAULT_TIME_BUDGET),
         }
     }
 }
@@ -238,17 +252,24 @@ pub fn run_bench(truss: &Truss, options: &BenchOptions) -> Result<BenchReport, B
         let mut solver = solvers::backend(name)?;
         let mut fixed = Vec::with_capacity(cases.len());
         for case in &cases {
-            fixed.push(time_case(
+            fixed.push(time_case_within(
                 truss,
                 case,
                 &options.track.controller,
                 solver.as_mut(),
                 options.warmup,
                 options.repeats,
+                options.time_budget,
             )?);
         }
-        let square_path =
-            time_square_path(truss, &options.track, name, options.runs, options.steps)?;
+        let square_path = time_square_path_within(
+            truss,
+            &options.track,
+            name,
+            options.runs,
+            options.steps,
+            options.time_budget,
+        )?;
         backends.push(BackendBench {
             solver: name.clone(),
             sparse_factorisation: uses_sparse_factorisation(name),
@@ -271,6 +292,7 @@ pub fn run_bench(truss: &Truss, options: &BenchOptions) -> Result<BenchReport, B
         rollers: truss.num_rollers(),
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
         repeats: options.repeats,
+        time_budget_s: options.time_budget.map(|b| b.as_secs_f64()),
         paper: PAPER,
         fastest,
         backends,

@@ -55,6 +55,16 @@ pub struct BenchArgs {
     /// Untimed solves before them
     #[arg(long, default_value_t = 20, allow_negative_numbers = true)]
     pub warmup: usize,
+    /// Seconds each measurement (one backend's square-path runs, or its solves of one fixed
+    /// problem) may take, warm-up included; fewer samples are taken past it (at least 3,
+    /// reported). 0: no budget
+    #[arg(
+        long = "time-budget",
+        value_name = "S",
+        default_value_t = crate::bench::DEFAULT_TIME_BUDGET.as_secs_f64(),
+        allow_negative_numbers = true
+    )]
+    pub time_budget: f64,
     /// Failure set of the fixed problems "with failures", 1-based labels.
     #[arg(
         long,
@@ -210,6 +220,11 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
             message: "--budget-ms must be positive".into(),
         });
     }
+    if !(args.time_budget.is_finite() && args.time_budget >= 0.0) {
+        return Err(CliError::Input {
+            message: "--time-budget must be a number of seconds ≥ 0 (0: no budget)".into(),
+        });
+    }
     if args.suite {
         return run_suite_cli(args, solvers, out);
     }
@@ -223,6 +238,8 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
     options.runs = args.runs;
     options.repeats = args.repeats;
     options.warmup = args.warmup;
+    options.time_budget =
+        (args.time_budget > 0.0).then(|| Duration::from_secs_f64(args.time_budget));
     options.track.controller.barrier = !args.no_barrier;
     options.track.controller.prediction = args.prediction;
     options.track.controller.sigma_min = bench_sigma_min(&truss, args.sigma_min)?;
@@ -286,6 +303,23 @@ fn ratio(r: Option<f64>) -> String {
     r.map_or_else(|| "-".into(), |r| format!("{r:.2}"))
 }
 
+/// "27× faster", "1.4× faster", "0.08×, slower": the paper's time over ours.
+fn speedup(x: f64) -> String {
+    if x >= 10.0 {
+        format!("{x:.0}× faster")
+    } else if x >= 1.0 {
+        format!("{x:.1}× faster")
+    } else {
+        format!("{x:.2}×, slower")
+    }
+}
+
+/// "; within S s each, …" when the report had a time budget.
+fn budget_phrase(r: &BenchReport) -> String {
+    r.time_budget_s
+        .map_or_else(String::new, |b| format!("; within {b} s each, * where reached"))
+}
+
 /// The human-readable report.
 pub fn bench_text(r: &BenchReport) -> String {
     let mut s = format!(
@@ -296,11 +330,12 @@ pub fn bench_text(r: &BenchReport) -> String {
     if let Some(first) = r.backends.first() {
         let p = &first.square_path;
         s += &format!(
-            "square path, closed loop ({} run(s), {} steps{}):\n",
+            "square path, closed loop ({} run(s), {} steps{}{}):\n",
             p.runs,
             p.steps,
             p.steps_cap
-                .map_or_else(String::new, |c| format!(", at most {c} per run"))
+                .map_or_else(String::new, |c| format!(", at most {c} per run")),
+            budget_phrase(r)
         );
     }
     let mut t = Table::new(
@@ -338,7 +373,12 @@ pub fn bench_text(r: &BenchReport) -> String {
             p.iterations
                 .map_or_else(|| "-".into(), |i| i.max.to_string()),
         );
-        row.push(format!("{}/{}", p.solved, p.steps));
+        row.push(format!(
+            "{}/{}{}",
+            p.solved,
+            p.steps,
+            if p.budget_reached { "*" } else { "" }
+        ));
         row.push(p.halted.to_string());
         row.push(p.barrier_active_steps.to_string());
         row.push(ratio(b.ratio_to_fastest));
@@ -347,8 +387,9 @@ pub fn bench_text(r: &BenchReport) -> String {
     }
     s += &t.render(2);
     s += &format!(
-        "\nfixed step problems ({} solves each, from zero):\n",
-        r.repeats
+        "\nfixed step problems ({} solves each, from zero{}):\n",
+        r.repeats,
+        budget_phrase(r)
     );
     let mut t = Table::new(
         &[
@@ -384,7 +425,13 @@ pub fn bench_text(r: &BenchReport) -> String {
                 c.iterations
                     .map_or_else(|| "-".into(), |i| i.max.to_string()),
             );
-            row.push(format!("{} {}/{}", c.status, c.solved, c.count));
+            row.push(format!(
+                "{} {}/{}{}",
+                c.status,
+                c.solved,
+                c.count,
+                if c.budget_reached { "*" } else { "" }
+            ));
             row.push(
                 c.barrier_slack
                     .map_or_else(|| "-".into(), |v| format!("{v:.1e}")),
@@ -397,6 +444,14 @@ pub fn bench_text(r: &BenchReport) -> String {
     for n in &r.notes {
         s += &format!("  {}: {}\n", n.case, n.note);
     }
+    let cut = r.backends.iter().any(|b| {
+        b.square_path.budget_reached || b.fixed.iter().any(|c| c.budget_reached)
+    });
+    if let (true, Some(b)) = (cut, r.time_budget_s) {
+        s += &format!(
+            "  * fewer samples: the measurement reached its {b} s time budget (--time-budget)\n"
+        );
+    }
     s += &format!(
         "\npaper (SciPy SLSQP): median {:.0} ms, mean {:.0} ms, p99 {:.0} ms per solve\n",
         PAPER.median_us / 1e3,
@@ -406,8 +461,11 @@ pub fn bench_text(r: &BenchReport) -> String {
     for b in &r.backends {
         if let Some(x) = b.paper_speedup {
             s += &format!(
-                "  {}: {:.0}× faster (median), {:.0}× (mean), {:.0}× (p99)\n",
-                b.solver, x.median, x.mean, x.p99
+                "  {}: {} (median), {} (mean), {} (p99)\n",
+                b.solver,
+                speedup(x.median),
+                speedup(x.mean),
+                speedup(x.p99)
             );
         }
     }
