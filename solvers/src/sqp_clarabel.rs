@@ -11,6 +11,19 @@
 //! otherwise at I. No other regularisation is used (Clarabel accepts a semidefinite H), except
 //! max(1, ‖H‖)·I, added once, if a QP comes out unbounded.
 //!
+//! **Sparse problems** ([`truss_opt::NlpProblem::is_sparse`], the large-truss storage). BFGS
+//! fills H, and a dense H makes Clarabel's KKT factor dense: on strip-101 (306 variables) one
+//! barrier-binding solve took 0.3 s, nearly all in factorising that dense block. So for the
+//! first [`SPARSE_CURVATURE_FREE_ITERS`] iterations of a run on a sparse problem without a
+//! nonlinear objective term, B stays at its initial value (H = P, or P + I): the QP then uses
+//! the objective's exact Hessian and the linearised constraints, and its KKT matrix keeps P's
+//! sparsity. The constraints' curvature is left out, so the local rate is linear instead of
+//! superlinear, with a contraction set by the barrier's multiplier times its curvature over P
+//! (small on truss steps: the measured iteration counts did not change). If a run has not
+//! ended by then, the damped BFGS update starts (from H₀) and H is dense from there on, as
+//! on dense problems. On strip-101's near-boundary step: 0.30 s → 0.05 s, 4 iterations
+//! both ways (docs/performance.md, "Seventh round").
+//!
 //! **Phase 0.** (a) Without a nonlinear objective term, the first QP is the convex relaxation
 //! min ½zᵀPz + qᵀz s.t. the linear rows. For a linear-only problem it is the problem (one
 //! iteration). Otherwise, if its minimiser also satisfies the nonlinear rows and the KKT
@@ -98,7 +111,13 @@ pub struct SqpClarabel {
     fast_path: bool,
     /// The sparse fast path's symbolic factorisations, reused while the pattern holds.
     fast_symbolic: Option<fast::FastSymbolic>,
+    /// Whether the current iteration keeps H at H₀ (module docs, **Sparse problems**).
+    curvature_free: bool,
 }
+
+/// Iterations of a run on a sparse problem during which H stays at H₀, so that the QPs stay
+/// sparse (module docs, **Sparse problems**).
+pub const SPARSE_CURVATURE_FREE_ITERS: usize = 10;
 
 impl std::fmt::Debug for SqpClarabel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -123,6 +142,7 @@ impl SqpClarabel {
             fast_path_taken: 0,
             fast_path: true,
             fast_symbolic: None,
+            curvature_free: false,
         }
     }
 

@@ -161,19 +161,52 @@ fn time_budget_bounds_the_samples_and_is_reported() -> TestResult {
     let report = run_bench(&truss, &options)?;
     assert_eq!(report.time_budget_s, Some(1e-9));
     let b = &report.backends[0];
-    assert!(b.fixed.iter().all(|c| c.budget_reached && c.count == MIN_TIMED_SOLVES));
+    assert!(b
+        .fixed
+        .iter()
+        .all(|c| c.budget_reached && c.count == MIN_TIMED_SOLVES));
     let mut out = Vec::new();
     let text_args = [
-        "truss", "bench", "--solver", "sqp-clarabel", "--steps", "4", "--runs", "1",
-        "--repeats", "5", "--warmup", "0", "--no-failures", "--time-budget", "1e-9",
+        "truss",
+        "bench",
+        "--solver",
+        "sqp-clarabel",
+        "--steps",
+        "4",
+        "--runs",
+        "1",
+        "--repeats",
+        "5",
+        "--warmup",
+        "0",
+        "--no-failures",
+        "--time-budget",
+        "1e-9",
     ];
     execute(&parse_from(text_args)?, &mut out)?;
     let text = String::from_utf8(out)?;
-    assert!(text.contains("time budget") && text.contains("3/3*"), "{text}");
+    assert!(
+        text.contains("time budget") && text.contains("3/3*"),
+        "{text}"
+    );
     let mut out = Vec::new();
     let args = [
-        "truss", "bench", "--solver", "sqp-clarabel", "--steps", "2", "--runs", "1",
-        "--repeats", "2", "--warmup", "0", "--no-failures", "--time-budget", "0", "--json",
+        "truss",
+        "bench",
+        "--solver",
+        "sqp-clarabel",
+        "--steps",
+        "2",
+        "--runs",
+        "1",
+        "--repeats",
+        "2",
+        "--warmup",
+        "0",
+        "--no-failures",
+        "--time-budget",
+        "0",
+        "--json",
     ];
     execute(&parse_from(args)?, &mut out)?;
     let v: serde_json::Value = serde_json::from_slice(&out)?;

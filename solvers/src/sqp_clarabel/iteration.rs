@@ -254,7 +254,10 @@ impl SqpClarabel {
     fn iterate(&mut self, problem: &dyn NlpProblem, done: usize) -> RawSolution {
         let max_iter = self.settings.max_iter;
         let mut progress = Progress::new();
+        let keep_h0 = problem.is_sparse() && !problem.has_nonlinear_objective();
         for it in done + 1..=max_iter {
+            // On sparse problems H stays at H₀ for the run's first iterations (module docs).
+            self.curvature_free = keep_h0 && it - done <= super::SPARSE_CURVATURE_FREE_ITERS;
             let event = 'iteration: {
                 // Subproblem.
                 progress.rho_e = progress
@@ -353,7 +356,9 @@ impl SqpClarabel {
         ws.d.copy_from(&ws.trial.z);
         ws.d -= &ws.cur.z;
         let s_norm = ws.d.amax();
-        bfgs::damped_bfgs_update(&mut ws.h, &ws.d, &ws.gl_new, &mut ws.hs);
+        if !self.curvature_free {
+            bfgs::damped_bfgs_update(&mut ws.h, &ws.d, &ws.gl_new, &mut ws.hs);
+        }
         std::mem::swap(&mut ws.cur, &mut ws.trial);
         s_norm
     }

@@ -39,7 +39,8 @@ impl SqpClarabel {
         let lay = ws.lay;
         let nonlinear_rows = lay.m_g + lay.m_h > 0;
         ws.fill_nonlinear_rows(false);
-        let dense_h = nonlinear_rows || problem.has_nonlinear_objective();
+        // H is dense once BFGS has run; at H₀ (sparse problems, module docs) it has P's pattern.
+        let dense_h = (nonlinear_rows || problem.has_nonlinear_objective()) && !self.curvature_free;
         let status = self.qp.solve(ws.regular_qp(), dense_h, &ws.blocks);
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {
@@ -222,7 +223,7 @@ impl SqpClarabel {
             if k == 0 && ok && !elastic && lay.m_g + lay.m_h > 0 {
                 // Second-order correction: re-solve with the nonlinear rows' values at z + d.
                 ws.fill_nonlinear_rows(true);
-                let dense = true;
+                let dense = !self.curvature_free;
                 let st = self.qp.solve(ws.regular_qp(), dense, &ws.blocks);
                 if st == QpStatus::Solved {
                     ws.trial.z.copy_from_slice(self.qp.x());

@@ -33,8 +33,8 @@ pub use measure::{
 };
 pub use report::{
     bench_cases, bench_cases_noted, default_track, fill_ratios, reference_backend, run_bench,
-    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, CaseNote, DEFAULT_TIME_BUDGET, PaperSpeedup,
-    PaperTiming, PAPER,
+    uses_sparse_factorisation, BackendBench, BenchOptions, BenchReport, CaseNote, PaperSpeedup,
+    PaperTiming, DEFAULT_TIME_BUDGET, PAPER,
 };
 pub use scaling::{
     run_scaling, write_scaling_figures, Family, GrowthFit, ScalingOptions, ScalingPoint,

@@ -316,8 +316,9 @@ fn speedup(x: f64) -> String {
 
 /// "; within S s each, …" when the report had a time budget.
 fn budget_phrase(r: &BenchReport) -> String {
-    r.time_budget_s
-        .map_or_else(String::new, |b| format!("; within {b} s each, * where reached"))
+    r.time_budget_s.map_or_else(String::new, |b| {
+        format!("; within {b} s each, * where reached")
+    })
 }
 
 /// The human-readable report.
@@ -444,9 +445,10 @@ pub fn bench_text(r: &BenchReport) -> String {
     for n in &r.notes {
         s += &format!("  {}: {}\n", n.case, n.note);
     }
-    let cut = r.backends.iter().any(|b| {
-        b.square_path.budget_reached || b.fixed.iter().any(|c| c.budget_reached)
-    });
+    let cut = r
+        .backends
+        .iter()
+        .any(|b| b.square_path.budget_reached || b.fixed.iter().any(|c| c.budget_reached));
     if let (true, Some(b)) = (cut, r.time_budget_s) {
         s += &format!(
             "  * fewer samples: the measurement reached its {b} s time budget (--time-budget)\n"

@@ -266,11 +266,7 @@ impl Barrier {
         xp: &DVector<f64>,
         grads: &[DVector<f64>],
     ) -> Result<Vec<DVector<f64>>> {
-        let singular = || {
-            OptError::Model(truss_model::ModelError::SingularPose {
-                sigma: 0.0,
-            })
-        };
+        let singular = || OptError::Model(truss_model::ModelError::SingularPose { sigma: 0.0 });
         let r_next = ctx.truss.rigidity_matrix(xp)?;
         let kmat = ctx.truss.constraint_matrix(&r_next);
         // Over-braced trusses (K taller than wide) take `overbraced_prediction_rows` instead.
