@@ -256,34 +256,24 @@ impl Barrier {
         Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
     }
 
-    /// The kinematic prediction's gradient rows (∂x⁺/∂ẋ)ᵀ g_j, ∂x⁺/∂ẋ = Δt K⁻¹ [R(x_k); 0] with
-    /// K = [R(x⁺); A_fixed] (dense LU; minimally rigid trusses only, an error where K is not
-    /// square or is singular): (∂x⁺/∂ẋ)ᵀ g = Δt R(x_k)ᵀ (K⁻ᵀ g)[..N_L], one LU of Kᵀ and one
-    /// solve per row, without forming the n × n map (the same rows to rounding).
-    fn prediction_rows(
+    /// ∂x⁺/∂ẋ = Δt [R(x⁺); A_fixed]⁻¹ [R(x_k); 0] (dense LU; minimally rigid trusses only, an
+    /// error where the matrix is not square).
+    fn prediction_jacobian(
         &self,
         ctx: &StepContext,
         xp: &DVector<f64>,
-        grads: &[DVector<f64>],
-    ) -> Result<Vec<DVector<f64>>> {
-        let singular = || OptError::Model(truss_model::ModelError::SingularPose { sigma: 0.0 });
+        n: usize,
+    ) -> Result<DMatrix<f64>> {
         let r_next = ctx.truss.rigidity_matrix(xp)?;
         let kmat = ctx.truss.constraint_matrix(&r_next);
+        let mut rhs = DMatrix::zeros(kmat.nrows(), n);
+        rhs.rows_mut(0, ctx.rigidity().nrows())
+            .copy_from(&(ctx.rigidity() * ctx.dt));
         // Over-braced trusses (K taller than wide) take `overbraced_prediction_rows` instead.
-        if kmat.nrows() != kmat.ncols() {
-            return Err(singular());
-        }
-        let lu = kmat.transpose().lu();
-        let m = r_next.nrows();
-        grads
-            .iter()
-            .map(|g| {
-                let w = lu.solve(g).ok_or_else(singular)?;
-                let mut row = rt_at_xk(ctx, &w.rows(0, m).into_owned())?;
-                row *= ctx.dt;
-                Ok(row)
-            })
-            .collect()
+        let sol = (kmat.nrows() == n).then(|| kmat.lu().solve(&rhs)).flatten();
+        sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
+            sigma: 0.0,
+        }))
     }
 
     /// The barrier row's value and gradient (w.r.t. ẋ) where the kinematic prediction's
@@ -563,9 +553,15 @@ impl ConstraintSet for Barrier {
             }
             Prediction::Kinematic if sparse => match sparse_prediction_rows(ctx, &xp, &grads)? {
                 Some(rows) => rows,
-                None => self.prediction_rows(ctx, &xp, &grads)?,
+                None => {
+                    let map = self.prediction_jacobian(ctx, &xp, n)?;
+                    grads.iter().map(|g| map.tr_mul(g)).collect()
+                }
             },
-            Prediction::Kinematic => self.prediction_rows(ctx, &xp, &grads)?,
+            Prediction::Kinematic => {
+                let map = self.prediction_jacobian(ctx, &xp, n)?;
+                grads.iter().map(|g| map.tr_mul(g)).collect()
+            }
         };
         for (j, row) in rows.iter().enumerate() {
             let sigma = spectrum
