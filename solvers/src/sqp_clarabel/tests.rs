@@ -455,12 +455,53 @@ fn barrier_binds(t: &truss_model::Truss, fraction: f64, v: &[f64]) -> bool {
     worst.iter().any(|w| w.piece == "barrier" && w.worst > 1e-9)
 }
 
+/// The smallest eigenvalue λ of P on the null space of A_eq (dense): the projector onto that
+/// null space, I − V_rV_rᵀ (V_r: A_eq's right singular vectors of nonzero value), has
+/// eigenvalue 1 exactly there, and its eigenvectors there are a basis Z of it; λ = λ_min(ZᵀPZ).
+fn reduced_min_eigenvalue(p: &Problem<'_>) -> f64 {
+    let (pm, a) = (p.p(), p.a_eq());
+    let n = pm.ncols();
+    let svd = a.clone().svd(false, true);
+    let Some(v_t) = svd.v_t else {
+        return f64::NAN;
+    };
+    let smax = svd.singular_values.amax();
+    let mut projector = DMatrix::<f64>::identity(n, n);
+    for (i, sv) in svd.singular_values.iter().enumerate() {
+        if *sv > 1e-10 * smax {
+            let v = v_t.row(i).transpose();
+            projector -= &v * v.transpose();
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(projector);
+    let basis: Vec<_> = (0..n)
+        .filter(|&c| eig.eigenvalues[c] > 0.5)
+        .map(|c| eig.eigenvectors.column(c).into_owned())
+        .collect();
+    let z = DMatrix::from_columns(&basis);
+    let reduced = z.transpose() * pm * &z;
+    nalgebra::SymmetricEigen::new((&reduced + reduced.transpose()) * 0.5)
+        .eigenvalues
+        .min()
+}
+
 /// Dense and sparse storage of the same step give the same solution: strip-101 and
 /// octahedron-chain-16, barrier binding and not. The data are identical bit for bit (both
-/// storages on the large-truss path, truss-opt/tests/sparse_storage.rs); what differs is the
-/// order of the products in the SQP's evaluations (CSC against dense), rounding of relative
-/// size ~1e-16 that the SQP's stopping rule absorbs, so the two must meet the backends'
-/// agreement contract of the conformance suite: objective to 1e-6 relative, z to 1e-6.
+/// storages on the large-truss path, truss-opt/tests/sparse_storage.rs).
+///
+/// - Barrier not binding: both answer from the relaxation, and what differs is the order of
+///   the products (CSC against dense), rounding of relative size ~1e-16, so the two must meet
+///   the backends' agreement contract of the conformance suite: objective to 1e-6 relative,
+///   z to 1e-6.
+/// - Barrier binding: the sparse storage keeps H = H₀ for its first iterations (module docs,
+///   "Sparse problems") where the dense one runs BFGS, so they stop at different approximate
+///   KKT points. The step minimises a quadratic that is strictly convex on the null space of
+///   A_eq with smallest eigenvalue λ there; two feasible points with stationarity residuals
+///   r₁, r₂ are then within (r₁ + r₂)/λ (strong convexity over the convex linearised set; a
+///   factor 10 for the norms and the barrier's curvature). λ is small on these flat
+///   objectives (1.4e-5 on strip-101), so that bound, not 1e-6, is the test for z; the
+///   objective still agrees to 1e-6 relative. The sparse run must also end within the
+///   curvature-free iterations on the strip.
 #[test]
 fn dense_and_sparse_storage_give_the_same_solution() {
     let strip = truss_model::generators::strip(101).expect("strip");
@@ -501,7 +542,28 @@ fn dense_and_sparse_storage_give_the_same_solution() {
                 sd.objective,
                 ss.objective
             );
-            assert!((&sd.z - &ss.z).amax() <= 1e-6, "{}", t.name());
+            if binds {
+                let lambda = reduced_min_eigenvalue(&d);
+                assert!(lambda > 0.0, "{}: λ = {lambda:e}", t.name());
+                let bound = 10.0 * (sd.kkt_residual + ss.kkt_residual) / lambda + 1e-9;
+                let dz = (&sd.z - &ss.z).norm();
+                assert!(
+                    dz <= bound,
+                    "{}: |Δz| {dz:e} > {bound:e} (KKT residuals {:e}, {:e}; λ = {lambda:e})",
+                    t.name(),
+                    sd.kkt_residual,
+                    ss.kkt_residual
+                );
+                if t.name() == strip.name() {
+                    assert!(
+                        ss.iterations <= SPARSE_CURVATURE_FREE_ITERS + 1,
+                        "{}",
+                        ss.iterations
+                    );
+                }
+            } else {
+                assert!((&sd.z - &ss.z).amax() <= 1e-6, "{}", t.name());
+            }
         }
     }
     // The strip cases at least are solved (the chain's may stop short on either storage).
