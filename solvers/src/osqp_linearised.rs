@@ -101,13 +101,15 @@ mod model;
 mod qp;
 
 use nalgebra::{DMatrix, DVector};
-use truss_opt::{NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, StartPolicy, Status};
+use truss_opt::{
+    CscMatrix, NlpProblem, NlpSolver, RawSolution, Result, SolverSettings, StartPolicy, Status,
+};
 
 use crate::catalogue::OSQP_LINEARISED;
 use consistency::{SparseEqualityCheck, Verdict};
 use iteration::{raw, Relaxation};
-use model::{dense_equalities_consistent, CurvatureMetric, NonlinearEval};
-use qp::{HessianPattern, QpData, QpWorkspace, Shape};
+use model::{dense_equalities_consistent, symmetric_upper, CurvatureMetric, NonlinearEval};
+use qp::{sym_upper_mul, HessianPattern, QpData, QpWorkspace, Shape};
 
 /// From this many variables on, [`Staging::Auto`] stages the QPs sparse: the same threshold as
 /// the truss's own dense/sparse decision ([`truss_model::SPARSE_MIN_COORDS`]; a truss step has
@@ -191,8 +193,12 @@ pub struct OsqpLinearised {
     /// The elastic QP's workspace and data (used when a linearisation is inconsistent).
     elastic_qp: QpWorkspace,
     elastic_data: QpData,
-    /// Symmetrised P.
+    /// Symmetrised P (dense staging; 0 × 0 on the sparse path).
     p_sym: DMatrix<f64>,
+    /// Sparse staging: the upper triangle of the symmetrised P with every diagonal entry
+    /// stored, and the positions of the diagonal entries in its values.
+    p_upper: CscMatrix,
+    p_diag: Vec<usize>,
     /// Proximal metric W_k.
     metric: CurvatureMetric,
     /// Whether the OSQP workspace holds this call's QP (then it is updated, not loaded).
@@ -222,6 +228,8 @@ impl OsqpLinearised {
             elastic_qp: QpWorkspace::default(),
             elastic_data: QpData::default(),
             p_sym: DMatrix::zeros(0, 0),
+            p_upper: CscMatrix::default(),
+            p_diag: Vec::new(),
             metric: CurvatureMetric::default(),
             loaded: false,
             current: NonlinearEval::default(),
@@ -259,26 +267,69 @@ impl OsqpLinearised {
 
     /// The pre-check of A_eq z = b_eq: the dense SVD on the dense path; on the sparse one the
     /// refinement of [`consistency`], the SVD only when that does not decide.
+    /// On the sparse path A_eq is read in CSC ([`NlpProblem::a_eq_csc`]), densified only for
+    /// the SVD fallback.
     fn equalities_consistent(&mut self, problem: &dyn NlpProblem) -> bool {
-        let (a, b, tol) = (problem.a_eq(), problem.b_eq(), self.settings.feas_tol);
+        let (b, tol) = (problem.b_eq(), self.settings.feas_tol);
         if !self.sparse {
-            return dense_equalities_consistent(a, b, tol);
+            return dense_equalities_consistent(problem.a_eq(), b, tol);
         }
-        match self.eq_check.check(a, b, tol) {
+        let a = problem.a_eq_csc();
+        match self.eq_check.check_csc(&a, b, tol) {
             Verdict::Consistent => true,
             Verdict::Inconsistent => false,
-            Verdict::Undecided => dense_equalities_consistent(a, b, tol),
+            Verdict::Undecided => dense_equalities_consistent(&a.to_dense(), b, tol),
         }
     }
 
+    /// Size the staging for this call and load the linear rows: dense, or on the sparse path
+    /// from the CSC accessors (no n × n matrix: H's base is P's upper triangle, W is implicit).
     fn resize(&mut self, problem: &dyn NlpProblem, s: Shape) {
-        self.data.resize(s);
-        self.data.load_linear(problem);
         self.current.resize(s);
         self.trial.resize(s);
+        if self.sparse {
+            self.data.resize_sparse(s);
+            self.data.load_linear(problem);
+            self.p_sym = DMatrix::zeros(0, 0);
+            (self.p_upper, self.p_diag) = symmetric_upper(&problem.p_csc());
+            self.metric.reset_sparse(s.n);
+            return;
+        }
+        self.data.resize(s);
+        self.data.load_linear(problem);
         let p = problem.p();
         self.p_sym = (p + p.transpose()) * 0.5;
         self.metric.reset(s.n);
+    }
+
+    /// P z: the problem's dense P, or on the sparse path its symmetrised upper triangle.
+    fn p_times(&self, problem: &dyn NlpProblem, z: &DVector<f64>) -> DVector<f64> {
+        if self.sparse {
+            sym_upper_mul(&self.p_upper, z)
+        } else {
+            problem.p() * z
+        }
+    }
+
+    /// F(z) = ½zᵀPz + qᵀz, as [`OsqpLinearised::p_times`] reads P.
+    fn objective(&self, problem: &dyn NlpProblem, z: &DVector<f64>) -> f64 {
+        if self.sparse {
+            model::objective_sparse(&self.p_upper, problem.q(), z)
+        } else {
+            model::objective(problem, z)
+        }
+    }
+
+    /// max_i |P_ii|.
+    fn p_diag_max(&self, problem: &dyn NlpProblem) -> f64 {
+        if self.sparse {
+            self.p_diag
+                .iter()
+                .fold(0.0_f64, |w, &k| w.max(self.p_upper.nzval[k].abs()))
+        } else {
+            let p = problem.p();
+            (0..p.nrows()).fold(0.0_f64, |w, i| w.max(p[(i, i)].abs()))
+        }
     }
 }
 

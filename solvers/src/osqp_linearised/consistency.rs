@@ -30,7 +30,10 @@
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use nalgebra::{DMatrix, DVector};
+#[cfg(test)]
+use nalgebra::DMatrix;
+use nalgebra::DVector;
+use truss_opt::CscMatrix;
 
 /// δ relative to the largest squared row norm of A_eq.
 pub(super) const SHIFT_REL: f64 = 1e-10;
@@ -78,6 +81,7 @@ struct Columns {
 }
 
 impl Columns {
+    #[cfg(test)]
     fn of(a: &DMatrix<f64>) -> Self {
         let (m, n) = a.shape();
         let mut ptr = Vec::with_capacity(n + 1);
@@ -89,6 +93,25 @@ impl Columns {
                 if v != 0.0 {
                     rows.push(i);
                     values.push(v);
+                }
+            }
+            ptr.push(rows.len());
+        }
+        Self { ptr, rows, values }
+    }
+
+    /// The nonzeros of a CSC matrix (its stored zeros dropped, so that the same matrix gives
+    /// the same columns as [`Columns::of`]), O(stored entries).
+    fn of_csc(a: &CscMatrix) -> Self {
+        let mut ptr = Vec::with_capacity(a.ncols + 1);
+        let (mut rows, mut values) = (Vec::with_capacity(a.nnz()), Vec::with_capacity(a.nnz()));
+        ptr.push(0);
+        for j in 0..a.ncols {
+            let (r, v) = a.column(j);
+            for (&i, &x) in r.iter().zip(v) {
+                if x != 0.0 {
+                    rows.push(i);
+                    values.push(x);
                 }
             }
             ptr.push(rows.len());
@@ -124,12 +147,23 @@ impl Columns {
 impl SparseEqualityCheck {
     /// Whether A z = b has a solution: its least-squares residual within
     /// `tol`·max(1, ‖b‖∞) (module docs for the method and its cutoff).
+    #[cfg(test)]
     pub fn check(&mut self, a: &DMatrix<f64>, b: &DVector<f64>, tol: f64) -> Verdict {
-        let m = a.nrows();
-        if m == 0 {
+        if a.nrows() == 0 {
             return Verdict::Consistent;
         }
-        let cols = Columns::of(a);
+        self.check_columns(a.nrows(), &Columns::of(a), b, tol)
+    }
+
+    /// [`SparseEqualityCheck::check`] on A in CSC: O(nonzeros) to set up.
+    pub fn check_csc(&mut self, a: &CscMatrix, b: &DVector<f64>, tol: f64) -> Verdict {
+        if a.nrows == 0 {
+            return Verdict::Consistent;
+        }
+        self.check_columns(a.nrows, &Columns::of_csc(a), b, tol)
+    }
+
+    fn check_columns(&mut self, m: usize, cols: &Columns, b: &DVector<f64>, tol: f64) -> Verdict {
         // Pattern of the upper triangle of AAᵀ, keyed (column, row) with row ≤ column.
         let mut keys: Vec<(usize, usize)> = (0..m).map(|i| (i, i)).collect();
         for j in 0..cols.ncols() {
@@ -195,7 +229,7 @@ impl SparseEqualityCheck {
         let Ok(llt) = Llt::try_new_with_symbolic(symbolic, mat, faer::Side::Upper) else {
             return Verdict::Undecided;
         };
-        refine(&cols, &llt, b, tol * b.amax().max(1.0))
+        refine(cols, &llt, b, tol * b.amax().max(1.0))
     }
 }
 

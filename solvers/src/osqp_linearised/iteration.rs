@@ -4,7 +4,7 @@
 use nalgebra::DVector;
 use truss_opt::{Multipliers, NlpProblem, OptError, RawSolution, Result, Status};
 
-use super::model::{merit, objective};
+use super::model::merit;
 use super::qp::{HessianPattern, QpOutcome, Shape};
 use super::OsqpLinearised;
 use crate::catalogue::OSQP_LINEARISED;
@@ -51,14 +51,63 @@ pub(super) enum Relaxation {
 }
 
 impl OsqpLinearised {
-    /// The QP model at z_k: H = P + W + ρI, c = q − (W + ρI) z_k.
+    /// The QP model at z_k: H = P + W + ρI, c = q − (W + ρI) z_k. On the sparse path H's
+    /// upper triangle is written in CSC: P's pattern and the diagonal while W = 0, the whole
+    /// triangle once the curvature update has filled W.
     pub(super) fn set_model(&mut self, q: &DVector<f64>, z: &DVector<f64>, rho: f64) {
+        if self.sparse {
+            self.set_model_sparse(q, z, rho);
+            return;
+        }
         let mut prox = self.metric.w.clone();
         for i in 0..prox.nrows() {
             prox[(i, i)] += rho;
         }
         self.data.c = q - &prox * z;
         self.data.h = &self.p_sym + prox;
+    }
+
+    fn set_model_sparse(&mut self, q: &DVector<f64>, z: &DVector<f64>, rho: f64) {
+        self.data.c = q - (self.metric.times(z) + z * rho);
+        let Some(sp) = self.data.sparse.as_mut() else {
+            return;
+        };
+        let p = &self.p_upper;
+        match self.metric.dense_w() {
+            None => {
+                sp.h.clone_from(p);
+                for &k in &self.p_diag {
+                    sp.h.nzval[k] += rho;
+                }
+            }
+            Some(w) => {
+                let n = p.ncols;
+                let h = &mut sp.h;
+                h.nrows = n;
+                h.ncols = n;
+                h.colptr.clear();
+                h.rowval.clear();
+                h.nzval.clear();
+                h.colptr.push(0);
+                for j in 0..n {
+                    let (rows, vals) = p.column(j);
+                    let mut k = 0;
+                    for i in 0..=j {
+                        let mut v = w[(i, j)];
+                        if k < rows.len() && rows[k] == i {
+                            v += vals[k];
+                            k += 1;
+                        }
+                        if i == j {
+                            v += rho;
+                        }
+                        h.rowval.push(i);
+                        h.nzval.push(v);
+                    }
+                    h.colptr.push(h.nzval.len());
+                }
+            }
+        }
     }
 
     /// The relaxation (module docs): the QP with the nonlinear rows dropped (their bounds
@@ -144,21 +193,22 @@ impl OsqpLinearised {
         d: &DVector<f64>,
         mu: f64,
     ) -> Result<Option<(f64, f64)>> {
-        let (p, q) = (problem.p(), problem.q());
+        let q = problem.q();
         let tol = self.settings.feas_tol;
-        let phi0 = merit(problem, z, &self.current, mu);
-        let f0 = objective(problem, z);
+        let f0 = self.objective(problem, z);
+        let phi0 = merit(f0, problem, z, &self.current, mu);
         let v0 = problem.linear_violation(z).sum + self.current.sum_violation();
         let v0_max = self.violation(problem, z);
-        let slope = (p * z + q).dot(d) - mu * v0;
-        let pred = -slope - 0.5 * d.dot(&(p * d + &self.metric.w * d));
+        let slope = (self.p_times(problem, z) + q).dot(d) - mu * v0;
+        let pred = -slope - 0.5 * d.dot(&(self.p_times(problem, d) + self.metric.times(d)));
         let roundoff = 16.0 * f64::EPSILON * phi0.abs().max(f64::MIN_POSITIVE);
         let mut full_ratio = f64::NEG_INFINITY;
         let mut t = 1.0_f64;
         for i in 0..=MAX_BACKTRACKS {
             let zt = z + d * t;
             if self.trial.evaluate(problem, &zt)? {
-                let phi = merit(problem, &zt, &self.trial, mu);
+                let ft = self.objective(problem, &zt);
+                let phi = merit(ft, problem, &zt, &self.trial, mu);
                 let actual = phi0 - phi;
                 let accepted = if i == 0 {
                     full_ratio = if pred > roundoff { actual / pred } else { 1.0 };
@@ -166,12 +216,10 @@ impl OsqpLinearised {
                     // no worse in either F or the worst violation: the O(‖d‖²) violation the
                     // curvature adds near the solution must not block the full step (Maratos
                     // effect).
-                    let (vt, ft) = (
-                        self.trial
-                            .max_violation()
-                            .max(problem.linear_violation(&zt).max),
-                        objective(problem, &zt),
-                    );
+                    let vt = self
+                        .trial
+                        .max_violation()
+                        .max(problem.linear_violation(&zt).max);
                     let tolerated = (vt <= tol && ft <= f0 + mu * v0 + roundoff)
                         || (vt <= v0_max.max(tol) && ft <= f0 + roundoff);
                     if tolerated {
@@ -220,7 +268,7 @@ impl OsqpLinearised {
     pub(super) fn kkt_residual(&self, d: &DVector<f64>, rho: f64) -> f64 {
         let (y_g, y_h) = self.nonlinear_duals();
         let stationarity =
-            self.current.jacobian_change(&self.trial, y_g, y_h) - &self.metric.w * d - d * rho;
+            self.current.jacobian_change(&self.trial, y_g, y_h) - self.metric.times(d) - d * rho;
         let complementarity = y_g
             .iter()
             .zip(self.trial.g.iter())
@@ -275,19 +323,23 @@ impl OsqpLinearised {
     ) -> Result<RawSolution> {
         let s = self.data.shape;
         let mut z = z0.clone();
-        self.metric.reset(s.n);
+        if self.sparse {
+            self.metric.reset_sparse(s.n);
+        } else {
+            self.metric.reset(s.n);
+        }
         if !self.current.evaluate(problem, &z)? {
             return Ok(raw(&z, Status::NumericalFailure, 0, None));
         }
-        let (p, q) = (problem.p(), problem.q());
-        let p_diag = (0..s.n).fold(0.0_f64, |w, i| w.max(p[(i, i)].abs()));
+        let q = problem.q();
+        let p_diag = self.p_diag_max(problem);
         // Without curvature in P (a linear objective, e.g. HS39) the weight is scaled by the
         // objective's gradient instead, so that the proximal QP that bounds an LP step is
         // well scaled.
         let scale = if p_diag > 0.0 {
             p_diag.max(1e-8)
         } else {
-            (p * &z + q).amax().max(1.0)
+            (self.p_times(problem, &z) + q).amax().max(1.0)
         };
         let rho_start = RHO_START * scale;
         let rho_max = RHO_MAX_FACTOR * rho_start;
@@ -300,7 +352,7 @@ impl OsqpLinearised {
         // Consecutive accepted steps shorter than the full one, at feasible iterates.
         let mut cut_steps = 0usize;
         // Fixed per run, so that the elastic steps cannot inflate it through μ.
-        let elastic_penalty = ELASTIC_PENALTY * (p * &z + q).amax().max(1.0);
+        let elastic_penalty = ELASTIC_PENALTY * (self.p_times(problem, &z) + q).amax().max(1.0);
         // Worst violation after each accepted step, for the stall test.
         let mut history: Vec<f64> = Vec::with_capacity(budget);
         for k in 1..=budget {
@@ -434,8 +486,14 @@ impl OsqpLinearised {
             // Secant pair of the step for the metric: the rows at z_k are now in `trial`.
             let (y_g, y_h) = self.data.y[s.linear_rows()..].split_at(s.m_g);
             let step = &d * t;
-            let y_l = p * &step + self.trial.jacobian_change(&self.current, y_g, y_h);
-            self.metric.update(&self.p_sym, &step, &y_l, rho_max);
+            let y_l =
+                self.p_times(problem, &step) + self.trial.jacobian_change(&self.current, y_g, y_h);
+            if self.sparse {
+                self.metric
+                    .update_sparse(&self.p_upper, &step, &y_l, rho_max);
+            } else {
+                self.metric.update(&self.p_sym, &step, &y_l, rho_max);
+            }
         }
         Ok(raw(
             &z,

@@ -6,7 +6,7 @@ mod data;
 mod pattern;
 mod workspace;
 
-pub(crate) use data::{HessianPattern, QpData, Shape};
+pub(crate) use data::{sym_upper_mul, HessianPattern, QpData, Shape};
 pub(crate) use workspace::{QpOutcome, QpWorkspace};
 
 #[cfg(test)]

@@ -75,14 +75,18 @@ impl QpWorkspace {
         options: &OsqpLinearisedOptions,
     ) -> Result<bool> {
         let s = data.shape;
-        let (hm, am) = data.masks(h_pattern);
+        let (hm, am) = data.patterns(h_pattern);
         if let Some(c) = self
             .cache
             .as_mut()
             .filter(|c| c.shape == s && c.h_pattern.covers(&hm) && c.a_pattern.covers(&am))
         {
-            c.h_pattern.gather(&data.h, &mut self.h_values);
-            c.a_pattern.gather(&data.a, &mut self.a_values);
+            data.gather(
+                &c.h_pattern,
+                &c.a_pattern,
+                &mut self.h_values,
+                &mut self.a_values,
+            );
             let (hp, ap, solver, y) = (&c.h_pattern, &c.a_pattern, &mut c.solver, &c.y);
             let (hv, av) = (&self.h_values, &self.a_values);
             let ok = guarded(|| {
@@ -96,14 +100,16 @@ impl QpWorkspace {
             }
             return Ok(ok);
         }
-        let (hm, am) = match self.cache.take() {
+        let (h_pattern, a_pattern): (Pattern, Pattern) = match self.cache.take() {
             Some(c) if c.shape == s => (c.h_pattern.union(&hm), c.a_pattern.union(&am)),
             _ => (hm, am),
         };
-        let h_pattern = Pattern::from_mask(s.n, s.n, hm);
-        let a_pattern = Pattern::from_mask(s.rows(), s.n, am);
-        h_pattern.gather(&data.h, &mut self.h_values);
-        a_pattern.gather(&data.a, &mut self.a_values);
+        data.gather(
+            &h_pattern,
+            &a_pattern,
+            &mut self.h_values,
+            &mut self.a_values,
+        );
         let settings = osqp_settings(options);
         let (hv, av) = (&self.h_values, &self.a_values);
         let mut built = None;
@@ -156,7 +162,7 @@ impl QpWorkspace {
         if c.shape != data.shape {
             return false;
         }
-        let (hm, am) = data.masks(h_pattern);
+        let (hm, am) = data.patterns(h_pattern);
         c.h_pattern.covers(&hm) && c.a_pattern.covers(&am)
     }
 
@@ -175,8 +181,12 @@ impl QpWorkspace {
         let Some(c) = self.cache.as_mut() else {
             return false;
         };
-        c.h_pattern.gather(&data.h, &mut self.h_values);
-        c.a_pattern.gather(&data.a, &mut self.a_values);
+        data.gather(
+            &c.h_pattern,
+            &c.a_pattern,
+            &mut self.h_values,
+            &mut self.a_values,
+        );
         let (hp, ap, solver) = (&c.h_pattern, &c.a_pattern, &mut c.solver);
         let (hv, av) = (&self.h_values, &self.a_values);
         let ok = guarded(|| {
