@@ -117,7 +117,9 @@ impl NlpProblem for SparseOnly<'_> {
 fn worst_violation(p: &Problem, z: &DVector<f64>) -> f64 {
     let eq = (p.a_eq_csc().mul_vec(z) - NlpProblem::b_eq(p)).amax();
     let ineq = if NlpProblem::num_ineq(p) > 0 {
-        (p.a_ineq_csc().mul_vec(z) - NlpProblem::b_ineq(p)).max().max(0.0)
+        (p.a_ineq_csc().mul_vec(z) - NlpProblem::b_ineq(p))
+            .max()
+            .max(0.0)
     } else {
         0.0
     };
@@ -206,7 +208,9 @@ fn sparse_staging_agrees_across_storages() {
     );
     let zero = DVector::zeros(d.num_vars());
     let rd = solver(Staging::Sparse).solve_raw(&d, &zero).expect("dense");
-    let rs = solver(Staging::Sparse).solve_raw(&s, &zero).expect("sparse");
+    let rs = solver(Staging::Sparse)
+        .solve_raw(&s, &zero)
+        .expect("sparse");
     assert_eq!(rd.status, Status::Solved);
     assert_eq!(rd.status, rs.status);
     let rel = relative(&xdot(&t, &rs.z), &xdot(&t, &rd.z));

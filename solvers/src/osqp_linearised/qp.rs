@@ -6,6 +6,8 @@ mod data;
 mod pattern;
 mod workspace;
 
+#[cfg(test)]
+pub(crate) use data::SparseStage;
 pub(crate) use data::{sym_upper_mul, HessianPattern, QpData, Shape};
 pub(crate) use workspace::{QpOutcome, QpWorkspace};
 

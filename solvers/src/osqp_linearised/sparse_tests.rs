@@ -2,9 +2,11 @@
 //! steps, and the sparse equality pre-check against the dense SVD on constructed matrices.
 
 use super::consistency::{SparseEqualityCheck, Verdict};
+use super::model::CurvatureMetric;
 use super::*;
 use truss_model::generators::strip;
 use truss_model::Truss;
+use truss_opt::CscMatrix;
 use truss_opt::{
     Barrier, BrokenRollers, GenericNlp, KktOracle, LengthRateObjective, LoopClosure, Motion,
     Problem, RigidBody, StepInput,
@@ -461,4 +463,108 @@ fn dense_and_sparse_storage_give_the_same_solution() {
     }
     // The strip cases at least are solved (the chain's may stop short on either storage).
     assert!(solved >= 2, "{solved} solved");
+}
+
+/// The barrier-free step on a sparse-stored strip-101 leaves no dense n × n (or rows × n)
+/// matrix in the backend: H holds the nonzeros of P's upper triangle and the diagonal, A the
+/// nonzeros of A_eq and the barrier rows, W was never allocated.
+#[test]
+fn the_barrier_free_sparse_call_holds_no_dense_matrix() {
+    let t = strip(101).expect("strip");
+    let p = large_step(&t, truss_opt::Storage::Sparse, 0.5, &[0.02, 0.01], true);
+    assert!(p.is_sparse());
+    let mut s = with_staging(Staging::Auto);
+    let raw = s
+        .solve_raw(&p, &DVector::zeros(p.num_vars()))
+        .expect("solve");
+    assert_eq!(raw.status, Status::Solved);
+    assert_eq!(raw.iterations, 1);
+    assert_eq!(s.data.h.len(), 0);
+    assert_eq!(s.data.a.len(), 0);
+    assert_eq!(s.p_sym.len(), 0);
+    assert_eq!(s.metric.w.len(), 0);
+    assert!(s.metric.dense_w().is_none());
+    let stage = s.data.sparse.as_ref().expect("sparse stage");
+    let n = p.num_vars();
+    let pc = p.p_csc();
+    let upper_off_diagonal = (0..n)
+        .map(|j| {
+            let (rows, vals) = pc.column(j);
+            rows.iter()
+                .zip(vals)
+                .filter(|(&i, &v)| i < j && v != 0.0)
+                .count()
+        })
+        .sum::<usize>();
+    assert_eq!(stage.h.nnz(), upper_off_diagonal + n);
+    let a_nonzeros = p.a_eq_csc().nzval.iter().filter(|&&v| v != 0.0).count();
+    assert_eq!(stage.a.nnz(), a_nonzeros + p.num_nonlinear() * n);
+    let (h_stored, a_stored) = s.qp.stored_entries().expect("cached");
+    assert_eq!((h_stored, a_stored), (stage.h.nnz(), stage.a.nnz()));
+}
+
+/// A random symmetric positive semidefinite n × n matrix with about `per_col` nonzeros per
+/// column (B Bᵀ of a sparse B) plus a diagonal.
+fn sparse_psd(rng: &mut Lcg, n: usize, per_col: usize) -> DMatrix<f64> {
+    let b = sparse_matrix(rng, n, n, per_col);
+    &b * b.transpose() * 1e-2 + DMatrix::identity(n, n)
+}
+
+/// The sparse path's P (the upper triangle of ½(P + Pᵀ) in CSC, every diagonal entry
+/// stored) is the dense path's p_sym entry for entry, for a P that is not symmetric.
+#[test]
+fn the_sparse_symmetrised_p_is_the_dense_one() {
+    let mut rng = Lcg(11);
+    let n = 40;
+    let mut p = sparse_psd(&mut rng, n, 2);
+    p[(3, 17)] += 0.25; // not symmetric
+    p[(5, 5)] = 0.0; // a missing diagonal entry is still stored
+    let (upper, diag) = model::symmetric_upper(&CscMatrix::from_dense(&p, 0.0));
+    let p_sym = (&p + p.transpose()) * 0.5;
+    let dense = upper.to_dense();
+    for j in 0..n {
+        for i in 0..n {
+            let expect = if i <= j { p_sym[(i, j)] } else { 0.0 };
+            assert_eq!(dense[(i, j)], expect, "({i}, {j})");
+        }
+        assert_eq!(upper.rowval[diag[j]], j);
+    }
+    // Symmetric products from the upper triangle.
+    let x = DVector::from_fn(n, |_, _| rng.next());
+    assert!((qp::sym_upper_mul(&upper, &x) - &p_sym * &x).amax() < 1e-12);
+}
+
+/// The damped BFGS update of the sparse path (P in CSC, W implicit while 0) is the dense
+/// path's update: two successive steps, from W = 0 and from the filled W, agree to rounding;
+/// a skipped update (s = 0) leaves W implicit.
+#[test]
+fn the_sparse_curvature_update_is_the_dense_one() {
+    let mut rng = Lcg(5);
+    let n = 30;
+    let p = sparse_psd(&mut rng, n, 2);
+    let (upper, _) = model::symmetric_upper(&CscMatrix::from_dense(&p, 0.0));
+    let (mut dense, mut sparse) = (CurvatureMetric::default(), CurvatureMetric::default());
+    dense.reset(n);
+    sparse.reset_sparse(n);
+    sparse.update_sparse(&upper, &DVector::zeros(n), &DVector::zeros(n), 1e6);
+    assert!(sparse.dense_w().is_none(), "s = 0 is skipped");
+    for k in 0..2 {
+        let s = DVector::from_fn(n, |_, _| rng.next());
+        // Negative curvature along s on the second step, so that the damping acts.
+        let y_l = &p * &s + DVector::from_fn(n, |_, _| rng.next()) * (1.0 - 3.0 * k as f64);
+        dense.update(&p, &s, &y_l, 1e6);
+        sparse.update_sparse(&upper, &s, &y_l, 1e6);
+        let w = sparse.dense_w().expect("filled");
+        let scale = dense.w.amax().max(1.0);
+        assert!((w - &dense.w).amax() <= 1e-12 * scale, "step {k}");
+        assert_eq!(w, &w.transpose(), "step {k}: symmetric");
+        let d = DVector::from_fn(n, |_, _| rng.next());
+        assert!((sparse.times(&d) - dense.times(&d)).amax() <= 1e-12 * scale);
+    }
+    sparse.reset_sparse(n);
+    assert!(sparse.dense_w().is_none());
+    assert_eq!(
+        sparse.times(&DVector::from_element(n, 1.0)),
+        DVector::zeros(n)
+    );
 }

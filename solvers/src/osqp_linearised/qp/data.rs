@@ -75,7 +75,7 @@ impl SparseStage {
     /// A with the linear rows of `lin` (rows × n, its nonzeros: as on the dense path, so that
     /// a problem stored dense or sparse gives OSQP the same matrix) and `m_nl` dense rows
     /// below them (zero).
-    fn with_linear(lin: &CscMatrix, m_nl: usize) -> Self {
+    pub(crate) fn with_linear(lin: &CscMatrix, m_nl: usize) -> Self {
         let (m, n) = (lin.nrows, lin.ncols);
         let mut a = CscMatrix::zeros(m + m_nl, n);
         a.colptr.clear();

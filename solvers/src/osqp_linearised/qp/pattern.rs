@@ -34,7 +34,12 @@ impl Pattern {
         }
     }
     /// From CSC column pointers and row indices (ascending within each column).
-    pub(crate) fn from_csc(nrows: usize, ncols: usize, indptr: &[usize], indices: &[usize]) -> Self {
+    pub(crate) fn from_csc(
+        nrows: usize,
+        ncols: usize,
+        indptr: &[usize],
+        indices: &[usize],
+    ) -> Self {
         Self {
             nrows,
             ncols,

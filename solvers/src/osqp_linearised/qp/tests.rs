@@ -144,3 +144,156 @@ fn the_elastic_qp_is_feasible_where_the_linearisation_is_not() {
     d.take_elastic_solution(&e);
     assert!((d.x[0] - 0.4).abs() < 1e-7);
 }
+
+/// `d` (dense staging) restaged sparse: H's upper triangle by its nonzeros and diagonal, the
+/// linear rows of A by their nonzeros, the nonlinear rows dense, as the backend's sparse path
+/// writes them.
+fn restaged_sparse(d: &QpData) -> QpData {
+    let s = d.shape;
+    let mut out = QpData::default();
+    out.resize_sparse(s);
+    let lin = truss_opt::CscMatrix::from_dense(&d.a.rows(0, s.linear_rows()).into_owned(), 0.0);
+    let mut stage = SparseStage::with_linear(&lin, s.nonlinear_rows());
+    for (j, &k) in stage.nl_start.iter().enumerate() {
+        for r in 0..s.nonlinear_rows() {
+            stage.a.nzval[k + r] = d.a[(s.linear_rows() + r, j)];
+        }
+    }
+    let mut h = d.h.clone();
+    for i in 0..s.n {
+        // Keep every diagonal entry stored (a structural zero where H has none).
+        if h[(i, i)] == 0.0 {
+            h[(i, i)] = f64::MIN_POSITIVE;
+        }
+    }
+    stage.h = truss_opt::CscMatrix::upper_triangle(&h, 0.0);
+    for j in 0..s.n {
+        let (rows, _) = stage.h.column(j);
+        let k = stage.h.colptr[j] + rows.iter().position(|&i| i == j).expect("diagonal");
+        stage.h.nzval[k] = d.h[(j, j)];
+    }
+    out.sparse = Some(stage);
+    out.c = d.c.clone();
+    out.lower = d.lower.clone();
+    out.upper = d.upper.clone();
+    out
+}
+
+#[test]
+fn sparse_staging_of_a_qp_gives_the_dense_answer_and_the_same_check() {
+    let options = OsqpLinearisedOptions::default();
+    let mut dense = small_qp();
+    let mut sparse = restaged_sparse(&dense);
+    for (d, pattern) in [
+        (&mut dense, HessianPattern::Nonzeros),
+        (&mut sparse, HessianPattern::NonzerosAndDiagonal),
+    ] {
+        let mut ws = QpWorkspace::default();
+        assert!(ws
+            .load(d, pattern, &DVector::zeros(2), &options)
+            .expect("load"));
+        assert_eq!(ws.solve(d, &options), QpOutcome::Solved { accurate: true });
+    }
+    for k in 0..2 {
+        assert!((dense.x[k] - sparse.x[k]).abs() < 1e-12);
+        assert!((dense.y[k] - sparse.y[k]).abs() < 1e-12);
+    }
+    // The independent check reads the CSC data: the same value on the same (x, y), and a
+    // perturbed x is seen.
+    sparse.x.clone_from(&dense.x);
+    sparse.y.clone_from(&dense.y);
+    assert!((dense.error() - sparse.error()).abs() < 1e-15);
+    sparse.x[0] += 1e-6;
+    assert!(sparse.error() > 1e-7);
+}
+
+#[test]
+fn the_sparse_elastic_qp_is_the_dense_one() {
+    let shape = Shape {
+        n: 2,
+        m_eq: 1,
+        m_in: 1,
+        m_g: 1,
+        m_h: 0,
+    };
+    let base = small_qp();
+    let mut d = base.clone();
+    d.resize(shape);
+    d.h = base.h.clone();
+    d.c = base.c.clone();
+    d.a = DMatrix::from_row_slice(3, 2, &[1.0, 1.0, 1.0, 0.0, 1.0, 0.0]);
+    d.lower = vec![1.0, -OSQP_INFTY, 2.0];
+    d.upper = vec![1.0, 0.4, OSQP_INFTY];
+    let s = restaged_sparse(&d);
+    let (mut ed, mut es) = (QpData::default(), QpData::default());
+    d.elastic_into(1e3, &mut ed);
+    s.elastic_into(1e3, &mut es);
+    assert_eq!(ed.shape, es.shape);
+    let stage = es.sparse.as_ref().expect("sparse");
+    // The same matrices entry by entry (H's upper triangle; A whole).
+    let h = stage.h.to_dense();
+    for j in 0..ed.shape.n {
+        for i in 0..=j {
+            assert_eq!(h[(i, j)], ed.h[(i, j)], "H ({i}, {j})");
+        }
+    }
+    assert_eq!(stage.a.to_dense(), ed.a);
+    assert_eq!(
+        (es.c.clone(), es.lower.clone(), es.upper.clone()),
+        (ed.c.clone(), ed.lower.clone(), ed.upper.clone())
+    );
+    let options = OsqpLinearisedOptions::default();
+    let mut ws = QpWorkspace::default();
+    assert!(ws
+        .load(
+            &es,
+            HessianPattern::NonzerosAndDiagonal,
+            &DVector::zeros(3),
+            &options
+        )
+        .expect("load"));
+    assert!(matches!(
+        ws.solve(&mut es, &options),
+        QpOutcome::Solved { .. }
+    ));
+    assert!(
+        (es.x[0] - 0.4).abs() < 1e-7 && (es.x[2] - 1.6).abs() < 1e-7,
+        "{:?}",
+        es.x
+    );
+}
+
+#[test]
+fn patterns_test_cover_and_grow_by_union_as_the_masks_did() {
+    use super::pattern::Pattern;
+    // 3 × 2, column-major masks.
+    let a = Pattern::from_mask(3, 2, &[true, false, true, false, true, false]);
+    let b = Pattern::from_mask(3, 2, &[true, false, false, false, true, true]);
+    let sub = Pattern::from_mask(3, 2, &[false, false, true, false, true, false]);
+    assert!(a.covers(&sub) && a.covers(&a));
+    assert!(!a.covers(&b) && !b.covers(&a));
+    let u = a.union(&b);
+    assert_eq!(
+        u,
+        Pattern::from_mask(3, 2, &[true, false, true, false, true, true])
+    );
+    assert!(u.covers(&a) && u.covers(&b));
+    // From CSC, the same pattern as from the mask.
+    assert_eq!(Pattern::from_csc(3, 2, &[0, 2, 4], &[0, 2, 1, 2]), u);
+    // Gathering a sparse column into a larger pattern fills the gaps with zeros.
+    let (rows, vals) = (vec![2usize], vec![5.0]);
+    let mut out = Vec::new();
+    u.gather_columns(
+        |j| {
+            if j == 0 {
+                (&rows[..], &vals[..])
+            } else {
+                (&[][..], &[][..])
+            }
+        },
+        &mut out,
+    );
+    assert_eq!(out, vec![0.0, 5.0, 0.0, 0.0]);
+    // A different shape is never covered.
+    assert!(!u.covers(&Pattern::from_mask(2, 2, &[false; 4])));
+}
