@@ -10,9 +10,9 @@ use nalgebra::{DMatrix, DVector};
 use solvers::osqp_linearised::{OsqpLinearised, OsqpLinearisedOptions, Staging};
 use solvers::truss_opt::truss_model::{self, Truss};
 use solvers::truss_opt::{
-    Barrier, BrokenRollers, CscMatrix, LengthRateObjective, LoopClosure, Motion, NlpProblem,
-    NlpSolver, Prediction, Problem, RawSolution, RigidBody, SolverSettings, Status, StepInput,
-    Storage, Violation,
+    Barrier, BrokenRollers, CscMatrix, KktOracle, LengthRateObjective, LoopClosure, Motion,
+    NlpProblem, NlpSolver, Prediction, Problem, RawSolution, RigidBody, SolverSettings, Status,
+    StepInput, Storage, Violation,
 };
 
 /// The controller's step of `examples/step_phases.rs` at the nominal pose: length-rate
@@ -196,6 +196,47 @@ fn sparse_staging_agrees_with_dense_staging_on_barrier_free_large_steps() {
     }
 }
 
+/// The same steps' barrier-free optimum, exactly (the KKT oracle's direct solve of the
+/// relaxation, which is the whole answer here: the barrier does not bind): the sparse staging
+/// reaches it on strip-101 and octahedron chains of 16 and 64 octahedra, ẋ to 1e-9 relative
+/// and the objective to 1e-9 relative. (Until session 11 the polish left ẋ 8·10⁻⁸ from it on
+/// strip-101 and 5·10⁻⁵ on octahedron-chain-64, with the independent check passing: the
+/// data of these steps are small and ill-conditioned; `qp/workspace.rs`, the polishing
+/// regularisation.)
+#[test]
+fn the_sparse_staging_reaches_the_exact_barrier_free_optimum() {
+    let cases = [
+        ("strip-101", vec![0.02, 0.01]),
+        ("octahedron-chain-16", vec![0.02, 0.01, 0.0]),
+        ("octahedron-chain-64", vec![0.02, 0.01, 0.0]),
+    ];
+    for (name, v) in cases {
+        let t = truss_model::named(name).expect("truss");
+        let p = step(&t, Storage::Sparse, 0.5, &v);
+        // The same step without the barrier: the relaxation, solved exactly.
+        let mut free = Problem::new(&t)
+            .with_storage(Storage::Sparse)
+            .with_objective(LengthRateObjective::default())
+            .with(Motion::all_axes())
+            .with(RigidBody)
+            .with(LoopClosure)
+            .with(BrokenRollers::new(vec![]));
+        let input = StepInput::new(t.nominal_pose().clone(), DVector::from_column_slice(&v));
+        free.set_state(&input).expect("state");
+        let exact = KktOracle::new().solve(&free, None).expect("oracle");
+        let (raw, _) = sparse_only_solve(&p, Staging::Auto);
+        assert_eq!(raw.status, Status::Solved, "{name}");
+        let rel = relative(&xdot(&t, &raw.z), &xdot(&t, &exact.z));
+        let (f, g) = (p.objective_value(&raw.z), free.objective_value(&exact.z));
+        eprintln!("{name}: ẋ {rel:e} from the exact optimum, objectives {f:e} {g:e}");
+        assert!(rel <= 1e-9, "{name}: ẋ {rel:e} from the exact optimum");
+        assert!(
+            (f - g).abs() <= 1e-9 * g.abs(),
+            "{name}: {f:e} against {g:e}"
+        );
+    }
+}
+
 /// The same step stored dense and stored sparse, both staged sparse: the CSC data of the
 /// dense storage are converted from its dense matrices, so this compares the two storages
 /// through the sparse staging (same status, ẋ to 1e-7 relative).
@@ -263,7 +304,11 @@ fn sparse_staging_agrees_with_dense_staging_when_the_barrier_binds() {
 }
 
 /// strip-1001 (3006 variables), the size the sparse staging is for: the barrier-free call
-/// reads only the CSC data and its answer satisfies every constraint.
+/// reads only the CSC data, solves its one QP to the independent 1e-9 check (`Solved`, not
+/// `AlmostSolved`: the polishing regularisation of the sparse path, item 8), satisfies every
+/// constraint, and reaches the optimum of this convex step that sqp-clarabel's interior point
+/// method reaches (objective to 1e-6 relative; z itself is poorly determined along the
+/// step's flat directions).
 #[test]
 fn the_strip_1001_step_is_staged_from_the_sparse_data_only() {
     let tol = SolverSettings::default().feas_tol;
@@ -277,7 +322,19 @@ fn the_strip_1001_step_is_staged_from_the_sparse_data_only() {
         raw.iterations,
         worst_violation(&p, &raw.z)
     );
-    assert!(raw.status.is_solved(), "{:?}", raw.status);
+    assert_eq!(raw.status, Status::Solved);
     assert_eq!(raw.iterations, 1);
     assert!(worst_violation(&p, &raw.z) <= tol);
+    #[cfg(feature = "sqp-clarabel")]
+    {
+        let mut reference = solvers::backend("sqp-clarabel").expect("sqp-clarabel");
+        let other = reference
+            .solve_raw(&p, &DVector::zeros(p.num_vars()))
+            .expect("sqp-clarabel");
+        assert_eq!(other.status, Status::Solved);
+        assert!(worst_violation(&p, &other.z) <= tol);
+        let (f, g) = (p.objective_value(&raw.z), p.objective_value(&other.z));
+        eprintln!("strip-1001 objectives: osqp-linearised {f:e}, sqp-clarabel {g:e}");
+        assert!((f - g).abs() <= 1e-6 * g.abs(), "{f:e} against {g:e}");
+    }
 }

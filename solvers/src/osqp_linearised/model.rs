@@ -281,7 +281,8 @@ impl CurvatureMetric {
         };
         let r = y_l * theta + &hs * (1.0 - theta);
         let sr = s.dot(&r);
-        if !(sr > 0.0) {
+        let curved = sr > 0.0;
+        if !curved {
             return;
         }
         if !self.filled {

@@ -93,7 +93,7 @@ impl SparseStage {
             }
             nl_start.push(a.nzval.len());
             a.rowval.extend(m..m + m_nl);
-            a.nzval.extend(std::iter::repeat(0.0).take(m_nl));
+            a.nzval.extend(std::iter::repeat_n(0.0, m_nl));
             a.colptr.push(a.nzval.len());
         }
         Self {

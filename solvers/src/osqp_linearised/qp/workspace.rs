@@ -9,7 +9,7 @@ use truss_opt::{OptError, Result};
 use super::data::{HessianPattern, QpData, Shape};
 use super::pattern::Pattern;
 use crate::catalogue::OSQP_LINEARISED;
-use crate::osqp_linearised::OsqpLinearisedOptions;
+use crate::osqp_linearised::{OsqpLinearisedOptions, SPARSE_MIN_VARS};
 
 /// What one QP gave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,7 +110,7 @@ impl QpWorkspace {
             &mut self.h_values,
             &mut self.a_values,
         );
-        let settings = osqp_settings(options);
+        let settings = osqp_settings(options, data.shape.n >= SPARSE_MIN_VARS);
         let (hv, av) = (&self.h_values, &self.a_values);
         let mut built = None;
         let ok = guarded(|| {
@@ -293,8 +293,28 @@ impl QpWorkspace {
     }
 }
 
-fn osqp_settings(o: &OsqpLinearisedOptions) -> osqp::Settings {
-    osqp::Settings::default()
+/// OSQP's polishing regularisation δ and refinement steps from [`SPARSE_MIN_VARS`] variables
+/// on, whichever the staging (so that the staging does not change the answer); below,
+/// OSQP's default δ = 1e-6 and 10 steps (the presets' results bit for bit). Polishing solves
+/// the active set's KKT system regularised by ±δI and refines against the unregularised one;
+/// each step reduces the error by about δ/λ for the KKT's eigenvalues λ. A large truss
+/// step's data are small (the length-rate objective at 0.02 m/s: objectives of 1e-6 to 1e-9)
+/// and ill-conditioned, so at δ = 1e-6 with 10 steps the refinement does not converge and
+/// polishing keeps ADMM's eps-accurate point: on octahedron-chain-64 ẋ was 5·10⁻⁵ (relative)
+/// from the exact optimum although the independent check passed, and on strip-1001 the check
+/// failed and the re-solve at eps 1e-9 ran 4 475 ADMM iterations to an `AlmostSolved` point
+/// whose objective was 2.7 times the optimum. With δ = 1e-10 and 50 steps the first polish
+/// is exact on every large step measured (strip-101, strip-301, strip-1001,
+/// octahedron-chain-16/32/64: ẋ within 1e-10 of the KKT oracle or objectives within 1e-9 of
+/// sqp-clarabel's, 50 ADMM iterations); δ = 1e-12 is too small (the factor loses accuracy),
+/// and δ = 1e-8 left strip-1001 0.7 % above its optimum (docs/solvers/osqp-linearised.md,
+/// item 8).
+const POLISH_DELTA_LARGE: f64 = 1e-10;
+/// See [`POLISH_DELTA_LARGE`].
+const POLISH_REFINE_LARGE: u32 = 50;
+
+fn osqp_settings(o: &OsqpLinearisedOptions, large: bool) -> osqp::Settings {
+    let settings = osqp::Settings::default()
         .verbose(false)
         .eps_abs(o.eps)
         .eps_rel(o.eps)
@@ -306,5 +326,12 @@ fn osqp_settings(o: &OsqpLinearisedOptions) -> osqp::Settings {
         .warm_start(true)
         // A fixed interval: the default (a fraction of the measured setup time) makes the
         // iterates depend on the machine's timing.
-        .adaptive_rho_interval(Some(25))
+        .adaptive_rho_interval(Some(25));
+    if large {
+        settings
+            .delta(POLISH_DELTA_LARGE)
+            .polish_refine_iter(POLISH_REFINE_LARGE)
+    } else {
+        settings
+    }
 }
