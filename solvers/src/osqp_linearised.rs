@@ -65,7 +65,10 @@
 //! **QP accuracy.** OSQP runs at eps 1e-6 with polishing, which solves the KKT system of the
 //! active set ADMM has identified exactly; the result is checked independently (primal, scaled
 //! dual and complementarity residuals ≤ 1e-9, `qp::QpData::error`) and, if it fails, re-solved
-//! from there at eps 1e-9 (`eps_refine`).
+//! from there at eps 1e-9 (`eps_refine`). From [`SPARSE_MIN_VARS`] variables on the polish is
+//! regularised by δ = 1e-10 with 50 refinement steps (OSQP's 1e-6 and 10 below): large truss
+//! steps are small and ill-conditioned, and at the defaults the polish did not converge
+//! (`qp/workspace.rs`).
 //!
 //! **Status mapping.** [`Status::Solved`]: converged (or the relaxation was feasible), the last
 //! QP Solved and checked. [`Status::AlmostSolved`]: the same with the last QP SolvedInaccurate
@@ -127,8 +130,10 @@ pub enum Staging {
     /// H stored dense once there are nonlinear rows (every QP of a call is an in-place update,
     /// the KKT factor is dense), consistency by a dense SVD of A_eq.
     Dense,
-    /// H stored by its structural nonzeros and its diagonal (set up again, with the union, when
-    /// the curvature metric fills it), consistency by refinement on a sparse Cholesky factor of
+    /// P, A_eq and A_in read through the CSC accessors only ([`NlpProblem::p_csc`] …), the QP
+    /// staged in CSC: H stored by its nonzeros and its diagonal (set up again, with the union,
+    /// when the curvature metric fills it; W is implicit until then, so a barrier-free step
+    /// forms no n × n matrix), consistency by refinement on a sparse Cholesky factor of
     /// A_eq A_eqᵀ + δI, falling back to the SVD when that does not decide.
     Sparse,
 }
