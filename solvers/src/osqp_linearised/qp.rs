@@ -6,7 +6,9 @@ mod data;
 mod pattern;
 mod workspace;
 
-pub(crate) use data::{HessianPattern, QpData, Shape};
+#[cfg(test)]
+pub(crate) use data::SparseStage;
+pub(crate) use data::{sym_upper_mul, HessianPattern, QpData, Shape};
 pub(crate) use workspace::{QpOutcome, QpWorkspace};
 
 #[cfg(test)]
