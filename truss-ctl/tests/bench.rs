@@ -315,6 +315,7 @@ fn cli_bench_rejects_bad_input_in_one_line() -> TestResult {
         vec!["truss", "bench", "--broken", "9"],
         vec!["truss", "bench", "--time-budget", "-1"],
         vec!["truss", "bench", "--time-budget", "nan"],
+        vec!["truss", "bench", "--time-budget", "1e300"],
     ] {
         let mut out = Vec::new();
         let e = execute(&parse_from(args.clone())?, &mut out)

@@ -47,11 +47,13 @@ struct Deadline {
 }
 
 impl Deadline {
+    /// None without a budget, or with one too long to represent as an instant (no limit).
     fn new(budget: Option<Duration>) -> Option<Self> {
         let start = Instant::now();
-        budget.map(|b| Self {
-            warmup_end: start + b / 4,
-            end: start + b,
+        let b = budget?;
+        Some(Self {
+            warmup_end: start.checked_add(b / 4)?,
+            end: start.checked_add(b)?,
         })
     }
 }

@@ -238,8 +238,15 @@ pub fn run(args: &BenchArgs, out: &mut dyn Write) -> Result<(), CliError> {
     options.runs = args.runs;
     options.repeats = args.repeats;
     options.warmup = args.warmup;
-    options.time_budget =
-        (args.time_budget > 0.0).then(|| Duration::from_secs_f64(args.time_budget));
+    options.time_budget = if args.time_budget > 0.0 {
+        Some(
+            Duration::try_from_secs_f64(args.time_budget).map_err(|_| CliError::Input {
+                message: format!("--time-budget {} s is too large", args.time_budget),
+            })?,
+        )
+    } else {
+        None
+    };
     options.track.controller.barrier = !args.no_barrier;
     options.track.controller.prediction = args.prediction;
     options.track.controller.sigma_min = bench_sigma_min(&truss, args.sigma_min)?;
