@@ -266,25 +266,9 @@ impl CurvatureMetric {
         if self.filled {
             hs += &self.w * s;
         }
-        let shs = s.dot(&hs);
-        let ss = s.norm_squared();
-        let h_max = self.h_amax(p_upper);
-        let informative = ss > 0.0 && shs > BFGS_FLAT * ss * h_max.max(1.0);
-        if !informative {
+        let Some((shs, r, sr)) = damped_secant(s, &hs, y_l, self.h_amax(p_upper)) else {
             return;
-        }
-        let sy = s.dot(y_l);
-        let theta = if sy >= 0.2 * shs {
-            1.0
-        } else {
-            0.8 * shs / (shs - sy)
         };
-        let r = y_l * theta + &hs * (1.0 - theta);
-        let sr = s.dot(&r);
-        let curved = sr > 0.0;
-        if !curved {
-            return;
-        }
         if !self.filled {
             if self.w.shape() != (n, n) {
                 self.w = DMatrix::zeros(n, n);
@@ -333,26 +317,9 @@ impl CurvatureMetric {
     pub fn update(&mut self, p: &DMatrix<f64>, s: &DVector<f64>, y_l: &DVector<f64>, cap: f64) {
         let h = p + &self.w;
         let hs = &h * s;
-        let shs = s.dot(&hs);
-        let ss = s.norm_squared();
-        // Written so that a NaN also skips the update.
-        let informative = ss > 0.0 && shs > BFGS_FLAT * ss * h.amax().max(1.0);
-        if !informative {
+        let Some((shs, r, sr)) = damped_secant(s, &hs, y_l, h.amax()) else {
             return;
-        }
-        // Powell's damping (Nocedal & Wright, Procedure 18.2).
-        let sy = s.dot(y_l);
-        let theta = if sy >= 0.2 * shs {
-            1.0
-        } else {
-            0.8 * shs / (shs - sy)
         };
-        let r = y_l * theta + &hs * (1.0 - theta);
-        let sr = s.dot(&r);
-        let curved = sr > 0.0;
-        if !curved {
-            return;
-        }
         let updated = h - (&hs * hs.transpose()) / shs + (&r * r.transpose()) / sr - p;
         self.w = if updated.iter().all(|v| v.is_finite()) && updated.amax() <= cap {
             (&updated + updated.transpose()) * 0.5
@@ -360,4 +327,32 @@ impl CurvatureMetric {
             DMatrix::zeros(p.nrows(), p.ncols())
         };
     }
+}
+
+/// The damped secant pair of one BFGS update of H, from Hs, y_L and h_max = max|H_ij|:
+/// (sᵀHs, r, sᵀr) with r = θ y_L + (1 − θ) Hs, Powell's damping (Nocedal & Wright, Procedure
+/// 18.2). None, and no update, when s is negligible or H is flat along s, or when sᵀr ≤ 0;
+/// written so that a NaN also skips the update.
+fn damped_secant(
+    s: &DVector<f64>,
+    hs: &DVector<f64>,
+    y_l: &DVector<f64>,
+    h_max: f64,
+) -> Option<(f64, DVector<f64>, f64)> {
+    let shs = s.dot(hs);
+    let ss = s.norm_squared();
+    let informative = ss > 0.0 && shs > BFGS_FLAT * ss * h_max.max(1.0);
+    if !informative {
+        return None;
+    }
+    let sy = s.dot(y_l);
+    let theta = if sy >= 0.2 * shs {
+        1.0
+    } else {
+        0.8 * shs / (shs - sy)
+    };
+    let r = y_l * theta + hs * (1.0 - theta);
+    let sr = s.dot(&r);
+    let curved = sr > 0.0;
+    curved.then_some((shs, r, sr))
 }
