@@ -8,12 +8,94 @@
 //! (relative to max(1, ‖ẋ‖∞)) and in the objective (relative to 1 + |f|), and both must be
 //! Solved. Where the barrier binds (the scenario's `barrier_active`, decided by the exact
 //! KKT oracle), the fast path must never be taken.
+//!
+//! The barrier's inactivity certificate (a Weyl bound standing in for the spectrum of R(x⁺),
+//! `truss_opt::Barrier`, module docs) must change nothing: the same solver run through a view
+//! of the problem that offers no certificate returns the same answer bit for bit, and the
+//! certificate is valid (at or below every barrier row evaluated at the answer).
 
 use proptest::strategy::{Strategy, ValueTree};
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use solvers::conformance::{scenarios, Scenario};
 use solvers::sqp_clarabel::SqpClarabel;
-use solvers::truss_opt::{NlpSolver, SolverSettings, Status};
+use nalgebra::{DMatrix, DVector};
+use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, SolverSettings, Status};
+
+/// The problem without its certificate: every method but `nonlinear_lower_bound` (left at the
+/// trait's default, no proof) forwarded.
+struct NoCertificate<'a>(&'a Problem<'a>);
+
+impl NlpProblem for NoCertificate<'_> {
+    fn num_vars(&self) -> usize {
+        self.0.num_vars()
+    }
+    fn p(&self) -> &DMatrix<f64> {
+        NlpProblem::p(self.0)
+    }
+    fn q(&self) -> &DVector<f64> {
+        NlpProblem::q(self.0)
+    }
+    fn a_eq(&self) -> &DMatrix<f64> {
+        NlpProblem::a_eq(self.0)
+    }
+    fn b_eq(&self) -> &DVector<f64> {
+        NlpProblem::b_eq(self.0)
+    }
+    fn a_ineq(&self) -> &DMatrix<f64> {
+        NlpProblem::a_ineq(self.0)
+    }
+    fn b_ineq(&self) -> &DVector<f64> {
+        NlpProblem::b_ineq(self.0)
+    }
+    fn num_nonlinear(&self) -> usize {
+        NlpProblem::num_nonlinear(self.0)
+    }
+    fn nonlinear(
+        &self,
+        z: &DVector<f64>,
+        g: &mut DVector<f64>,
+        jac: &mut DMatrix<f64>,
+    ) -> Result<(), OptError> {
+        NlpProblem::nonlinear(self.0, z, g, jac)
+    }
+}
+
+#[test]
+fn the_barrier_certificate_changes_no_answer_and_is_valid() -> Result<(), Box<dyn std::error::Error>>
+{
+    let settings = SolverSettings::default();
+    let margin = 10.0 * settings.feas_tol;
+    let mut with = SqpClarabel::new(settings.clone());
+    let mut without = SqpClarabel::new(settings);
+    let (mut certified, mut compared) = (0, 0);
+    for s in drawn() {
+        if s.barrier_active {
+            continue;
+        }
+        let problem = s.problem()?;
+        let start = DVector::zeros(problem.num_vars());
+        let a = with.solve_raw(&problem, &start)?;
+        let b = without.solve_raw(&NoCertificate(&problem), &start)?;
+        compared += 1;
+        let bits = |z: &DVector<f64>| z.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.z), bits(&b.z), "{s:?}");
+        assert_eq!((a.status, a.iterations), (b.status, b.iterations), "{s:?}");
+        assert_eq!(a.multipliers, b.multipliers, "{s:?}");
+        // Valid: the bound is at or below every barrier row evaluated at the answer.
+        if let Some(bound) = problem.nonlinear_lower_bound(&a.z)? {
+            let m = NlpProblem::num_nonlinear(&problem);
+            let (mut g, mut jac) = (DVector::zeros(m), DMatrix::zeros(m, problem.num_vars()));
+            NlpProblem::nonlinear(&problem, &a.z, &mut g, &mut jac)?;
+            assert!(g.iter().all(|&gj| gj >= bound), "bound {bound} above g = {g}: {s:?}");
+            if bound >= margin {
+                certified += 1;
+            }
+        }
+    }
+    println!("{certified} of {compared} barrier-inactive scenarios certified at their answer");
+    assert!(certified >= 10, "certificate proved inactivity on {certified} scenarios only");
+    Ok(())
+}
 
 /// Scenarios drawn. Of 120 drawn with this seed, 67 took the fast path and 53 had the
 /// barrier binding; the binding ones cost about a second each to solve, so only the first

@@ -88,6 +88,33 @@ impl Truss {
         Ok(())
     }
 
+    /// ‖R(y) − R(x)‖_F, edge by edge without forming either matrix (O(N_L·D), no
+    /// allocation): row e of R(y) − R(x) is (n_e(y) − n_e(x)) at the columns of joint a and its
+    /// negative at those of b, so the square of the norm is Σ_e 2‖n_e(y) − n_e(x)‖², with the
+    /// unit edge vectors n_e computed as [`Self::rigidity_matrix`] computes its entries. By
+    /// Weyl's inequality every singular value moves by at most this much between x and y:
+    /// |σ_i(R(y)) − σ_i(R(x))| ≤ ‖R(y) − R(x)‖₂ ≤ ‖R(y) − R(x)‖_F.
+    pub fn rigidity_difference_norm(&self, x: &DVector<f64>, y: &DVector<f64>) -> Result<f64> {
+        self.check_pose(x)?;
+        self.check_pose(y)?;
+        let mut sum = 0.0;
+        for (e, edge) in self.edges.iter().enumerate() {
+            let (dx, dy) = (self.edge_vector(x, e), self.edge_vector(y, e));
+            let (lx, ly) = (dx.norm(), dy.norm());
+            if lx <= f64::EPSILON * 16.0 || ly <= f64::EPSILON * 16.0 {
+                return Err(ModelError::ZeroLengthEdge {
+                    a: self.labels[edge.a].clone(),
+                    b: self.labels[edge.b].clone(),
+                });
+            }
+            for k in 0..self.dim {
+                let w = dy[k] / ly - dx[k] / lx;
+                sum += 2.0 * w * w;
+            }
+        }
+        Ok(sum.sqrt())
+    }
+
     /// Directional derivative Ṙ(δ) = Σ_k δ_k ∂R/∂x_k (N_L × D·N): row e carries
     /// ṅ_e = (I − n nᵀ)(δ_a − δ_b)/L_e at the columns of a and −ṅ_e at those of b.
     pub fn rigidity_matrix_derivative(

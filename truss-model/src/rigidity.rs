@@ -138,25 +138,47 @@ impl RigiditySpectrum {
         )
     }
 
-    /// The full dense SVD of R.
-    fn dense(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
-        let n = truss.num_coords();
+    /// The non-structural singular values of R (the truss's R at some pose, N_L × D·N),
+    /// ascending, by the dense SVD without its singular vectors: bit for bit the `sigma` of
+    /// the dense spectrum of the same R (nalgebra's singular values do not depend on whether
+    /// the vectors are accumulated), at about half the cost. What the barrier needs where it
+    /// uses values only (h(x⁺) in the verification, the context's σ_crit and cluster on small
+    /// trusses, whose vectors are computed on first use).
+    pub fn dense_values(truss: &Truss, r: DMatrix<f64>) -> Result<DVector<f64>> {
         let m = r.nrows();
-        let svd = r.svd(true, true);
-        let (u, v_t) = match (svd.u, svd.v_t) {
-            (Some(u), Some(v_t)) => (u, v_t),
-            _ => return Err(ModelError::SingularPose { sigma: f64::NAN }),
-        };
-        let count = svd.singular_values.len();
-        let mut order: Vec<usize> = (0..count).collect();
-        order.sort_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]));
-        // Zeros implied by the shape (R has min(m, n) singular values; n − min are missing).
+        let svd = r.svd(false, false);
+        let kept = Self::kept_order(truss, m, &svd.singular_values)?;
+        Ok(DVector::from_iterator(
+            kept.len(),
+            kept.iter().map(|&k| svd.singular_values[k]),
+        ))
+    }
+
+    /// The indices of the non-structural values among a dense SVD's `values`, ascending by
+    /// value: the D(D+1)/2 structural zeros are skipped, less those implied by the shape
+    /// (R has min(m, n) singular values; n − min are missing).
+    fn kept_order(truss: &Truss, m: usize, values: &DVector<f64>) -> Result<Vec<usize>> {
+        let n = truss.num_coords();
+        let mut order: Vec<usize> = (0..values.len()).collect();
+        order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
         let implied = n - m.min(n);
         let skip = truss.num_rigid_modes().saturating_sub(implied);
         let kept: Vec<usize> = order.into_iter().skip(skip).collect();
         if kept.is_empty() {
             return Err(ModelError::SingularPose { sigma: 0.0 });
         }
+        Ok(kept)
+    }
+
+    /// The full dense SVD of R.
+    fn dense(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
+        let m = r.nrows();
+        let svd = r.svd(true, true);
+        let (u, v_t) = match (svd.u, svd.v_t) {
+            (Some(u), Some(v_t)) => (u, v_t),
+            _ => return Err(ModelError::SingularPose { sigma: f64::NAN }),
+        };
+        let kept = Self::kept_order(truss, m, &svd.singular_values)?;
         Ok(Self {
             sigma: DVector::from_iterator(kept.len(), kept.iter().map(|&k| svd.singular_values[k])),
             u: kept.iter().map(|&k| u.column(k).into_owned()).collect(),
@@ -189,9 +211,17 @@ impl RigiditySpectrum {
     /// Number of singular values in the cluster at σ_crit: those within
     /// `rel_tol · max(σ_crit, 1)` of it (at least 1).
     pub fn cluster(&self, rel_tol: f64) -> usize {
-        let s0 = self.sigma[0];
+        Self::cluster_size(&self.sigma, rel_tol)
+    }
+
+    /// [`Self::cluster`] of ascending non-structural values `sigma` (e.g.
+    /// [`Self::dense_values`]); 0 for no values.
+    pub fn cluster_size(sigma: &DVector<f64>, rel_tol: f64) -> usize {
+        let Some(&s0) = sigma.iter().next() else {
+            return 0;
+        };
         let width = rel_tol * s0.max(1.0);
-        self.sigma
+        sigma
             .iter()
             .take_while(|&&s| s - s0 <= width)
             .count()

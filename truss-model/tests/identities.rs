@@ -399,3 +399,49 @@ fn degraded_jacobian_rejects_unknown_rollers() {
         truss_model::ModelError::UnknownRoller { label: 7, count: 6 }
     );
 }
+
+/// `rigidity_difference_norm(x, y)` is ‖R(y) − R(x)‖_F of the dense matrices (to the rounding
+/// of a sum of N_L·D squares), and it bounds the move of every singular value between the two
+/// poses (Weyl's inequality; the SVDs' own errors, c·n·ε·‖R‖, are added to the bound), at
+/// random pose pairs of every truss, from nearby (1 mm) to far apart (5 cm).
+#[test]
+fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_value() {
+    use rand::Rng;
+    let mut rng = common::seeded(0x5eed_0014);
+    for truss in all_trusses() {
+        for (case, amplitude) in [0.001, 0.01, 0.05].into_iter().cycle().take(12).enumerate() {
+            let x = common::random_pose(&truss, &mut rng, 0.05);
+            let n = truss.num_coords();
+            let y = &x + DVector::from_fn(n, |_, _| rng.gen_range(-amplitude..=amplitude));
+            let (rx, ry) = (
+                truss.rigidity_matrix(&x).expect("R(x)"),
+                truss.rigidity_matrix(&y).expect("R(y)"),
+            );
+            let dense = (&ry - &rx).norm();
+            let edgewise = truss.rigidity_difference_norm(&x, &y).expect("edgewise norm");
+            let rounding = 4.0 * (rx.len() as f64) * f64::EPSILON * dense.max(f64::MIN_POSITIVE);
+            assert!(
+                (edgewise - dense).abs() <= rounding,
+                "{} case {case}: edgewise {edgewise:e} against dense {dense:e}",
+                truss.name()
+            );
+            let mut sx: Vec<f64> = rx.singular_values().iter().copied().collect();
+            let mut sy: Vec<f64> = ry.singular_values().iter().copied().collect();
+            sx.sort_by(f64::total_cmp);
+            sy.sort_by(f64::total_cmp);
+            let svd_error = 100.0 * n as f64 * f64::EPSILON * (rx.norm() + ry.norm());
+            for (i, (a, b)) in sx.iter().zip(&sy).enumerate() {
+                assert!(
+                    (a - b).abs() <= edgewise + svd_error,
+                    "{} case {case}: σ_{i} moved {:e} > bound {edgewise:e}",
+                    truss.name(),
+                    (a - b).abs()
+                );
+            }
+        }
+    }
+    let t = truss_model::testbed_2d();
+    let x = t.nominal_pose().clone();
+    assert_eq!(t.rigidity_difference_norm(&x, &x).expect("same pose"), 0.0);
+    assert!(t.rigidity_difference_norm(&x, &DVector::zeros(3)).is_err());
+}

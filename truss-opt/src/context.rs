@@ -53,11 +53,20 @@ pub struct StepContext<'a> {
     pub lengths: DVector<f64>,
     /// ΔL = L(x_k) − L_0 (N_L, m).
     pub delta_lengths: DVector<f64>,
-    /// SVD of R(x_k), present when some piece asked for it.
-    pub spectrum: Option<RigiditySpectrum>,
+    /// The non-structural singular values of R(x_k), ascending, present when some piece asked
+    /// for the spectrum ([`StepContext::spectrum_values`]).
+    sigma: Option<DVector<f64>>,
+    /// The spectrum of R(x_k) with its vectors ([`StepContext::spectrum`]): computed with the
+    /// context on the large-truss path, on first use on small trusses, where `sigma` comes
+    /// from the dense SVD without vectors (the same values bit for bit; the fast path's step
+    /// never needs the vectors).
+    spectrum: OnceLock<RigiditySpectrum>,
     /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
     /// keyed bitwise on ẋ: see [`PredictionMemo`].
     pub(crate) prediction_memo: PredictionMemo,
+    /// The barrier's last inactivity certificate at this step (dense path), keyed bitwise on
+    /// ẋ like the prediction memo: see [`BoundMemo`].
+    pub(crate) bound_memo: BoundMemo,
     /// R(x_k) by rows, built on first use ([`StepContext::rigidity_rows`]).
     rigidity_rows: OnceLock<CsrMatrix>,
     /// (Bᵀ)⁺R(x_k) by rows, built on first use ([`StepContext::inverse_kinematics_rows`]).
@@ -128,6 +137,55 @@ impl PredictionMemo {
     }
 }
 
+/// The barrier's last inactivity certificate at one step ([`crate::Barrier`], module docs,
+/// "Inactivity certificate"): the key (prediction, cluster width, ẋ) and the proven lower bound
+/// on σ_crit(R(x⁺(ẋ))). Shared by the clones of a context; a lookup hits only on a
+/// bit-identical ẋ with the same prediction and cluster width.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct BoundMemo(Arc<Mutex<Option<BoundEntry>>>);
+
+/// One remembered certificate ([`BoundMemo`]).
+#[derive(Debug, Clone)]
+pub(crate) struct BoundEntry {
+    /// The barrier setting that produced the entry.
+    pub(crate) prediction: crate::Prediction,
+    /// The barrier's cluster width, bitwise.
+    pub(crate) cluster_tol_bits: u64,
+    /// The candidate ẋ (D·N), compared bitwise.
+    pub(crate) xdot: DVector<f64>,
+    /// A proven lower bound on σ_crit(R(x⁺(ẋ))).
+    pub(crate) sigma_lower: f64,
+}
+
+impl BoundMemo {
+    /// The remembered lower bound for this key, if it is the remembered one.
+    pub(crate) fn get(
+        &self,
+        prediction: crate::Prediction,
+        cluster_tol: f64,
+        xdot: &DVector<f64>,
+    ) -> Option<f64> {
+        let guard = self.0.lock().ok()?;
+        let e = guard.as_ref()?;
+        let same = e.prediction == prediction
+            && e.cluster_tol_bits == cluster_tol.to_bits()
+            && e.xdot.len() == xdot.len()
+            && e.xdot
+                .iter()
+                .zip(xdot.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        same.then_some(e.sigma_lower)
+    }
+
+    /// Remember one certificate (replacing the previous one).
+    pub(crate) fn put(&self, entry: BoundEntry) {
+        // A poisoned lock only means another thread panicked mid-update: just skip the memo.
+        if let Ok(mut guard) = self.0.lock() {
+            *guard = Some(entry);
+        }
+    }
+}
+
 impl<'a> StepContext<'a> {
     /// Compute the context at `input`; the spectrum only when `with_spectrum`.
     pub fn new(truss: &'a Truss, input: &StepInput, with_spectrum: bool) -> Result<Self> {
@@ -181,42 +239,17 @@ impl<'a> StepContext<'a> {
             let _ = rigidity.set(r);
         }
         let delta_lengths = &lengths - truss.nominal_lengths();
-        let spectrum = if with_spectrum {
-            let n = truss.num_coords();
-            let usable: Vec<(f64, &RigiditySpectrum)> = if truss.uses_sparse() {
-                warm.iter()
-                    .filter(|(x, w)| x.len() == n && w.v.iter().all(|v| v.len() == n))
-                    .map(|(x, w)| ((*x - &input.x).amax(), *w))
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            let same = usable.iter().find(|(d, w)| {
-                *d == 0.0
-                    && w.method() == truss_model::SpectrumMethod::Sparse
-                    && w.is_complete_for(truss_model::SPARSE_CLUSTER_TOL)
-            });
-            let nearest = usable
-                .iter()
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .map(|(_, w)| *w);
-            Some(match (same, nearest) {
-                (Some((_, w)), _) => (*w).clone(),
-                (None, Some(w)) => RigiditySpectrum::with_options(
-                    truss,
-                    &input.x,
-                    &SpectrumOptions {
-                        warm_start: Some(w),
-                        ..SpectrumOptions::default()
-                    },
-                )?,
-                (None, None) => match rigidity.get() {
-                    Some(r) => RigiditySpectrum::from_matrix(truss, &input.x, r.clone())?,
-                    None => RigiditySpectrum::new(truss, &input.x)?,
-                },
-            })
-        } else {
+        let spectrum = OnceLock::new();
+        let sigma = if !with_spectrum {
             None
+        } else if let Some(r) = rigidity.get().filter(|_| !truss.uses_sparse()) {
+            // Small trusses: the values now, the vectors on first use (`Self::spectrum`).
+            Some(RigiditySpectrum::dense_values(truss, r.clone())?)
+        } else {
+            let full = Self::large_spectrum(truss, input, warm)?;
+            let values = full.sigma.clone();
+            let _ = spectrum.set(full);
+            Some(values)
         };
         Ok(Self {
             truss,
@@ -228,11 +261,50 @@ impl<'a> StepContext<'a> {
             units,
             lengths,
             delta_lengths,
+            sigma,
             spectrum,
             prediction_memo: PredictionMemo::default(),
+            bound_memo: BoundMemo::default(),
             rigidity_rows: OnceLock::new(),
             inverse_kinematics_rows: OnceLock::new(),
             ik_pattern: None,
+        })
+    }
+
+    /// The spectrum at x_k on the large-truss path: a warm spectrum at exactly x_k taken as it
+    /// is, else the sparse method started from the nearest warm one, else from scratch
+    /// ([`Self::with_warm_start`]).
+    fn large_spectrum(
+        truss: &Truss,
+        input: &StepInput,
+        warm: &[(&DVector<f64>, &RigiditySpectrum)],
+    ) -> Result<RigiditySpectrum> {
+        let n = truss.num_coords();
+        let usable: Vec<(f64, &RigiditySpectrum)> = warm
+            .iter()
+            .filter(|(x, w)| x.len() == n && w.v.iter().all(|v| v.len() == n))
+            .map(|(x, w)| ((*x - &input.x).amax(), *w))
+            .collect();
+        let same = usable.iter().find(|(d, w)| {
+            *d == 0.0
+                && w.method() == truss_model::SpectrumMethod::Sparse
+                && w.is_complete_for(truss_model::SPARSE_CLUSTER_TOL)
+        });
+        let nearest = usable
+            .iter()
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, w)| *w);
+        Ok(match (same, nearest) {
+            (Some((_, w)), _) => (*w).clone(),
+            (None, Some(w)) => RigiditySpectrum::with_options(
+                truss,
+                &input.x,
+                &SpectrumOptions {
+                    warm_start: Some(w),
+                    ..SpectrumOptions::default()
+                },
+            )?,
+            (None, None) => RigiditySpectrum::new(truss, &input.x)?,
         })
     }
 
@@ -377,14 +449,59 @@ impl<'a> StepContext<'a> {
         self.truss.uses_sparse()
     }
 
-    /// The spectrum at x_k, computing nothing (error if no piece asked for it).
+    /// The spectrum at x_k with its singular vectors (error if no piece asked for it). On
+    /// small trusses the vectors are computed on the first call (the full dense SVD of R(x_k),
+    /// whose values are [`Self::spectrum_values`] bit for bit), on the large-truss path with
+    /// the context.
     pub fn spectrum(&self) -> Result<&RigiditySpectrum> {
-        self.spectrum
+        self.spectrum_values()?;
+        if let Some(s) = self.spectrum.get() {
+            return Ok(s);
+        }
+        let full = RigiditySpectrum::from_matrix(self.truss, &self.x, self.rigidity().clone())?;
+        // Another clone of this context may have set it meanwhile: the same SVD of the same R.
+        let _ = self.spectrum.set(full);
+        self.spectrum.get().ok_or(OptError::NoState)
+    }
+
+    /// The non-structural singular values of R(x_k), ascending (error if no piece asked for
+    /// the spectrum); computing nothing.
+    pub fn spectrum_values(&self) -> Result<&DVector<f64>> {
+        self.sigma
             .as_ref()
             .ok_or_else(|| OptError::InconsistentPiece {
                 piece: "context".into(),
                 reason: "spectrum requested by a piece that did not declare needs_spectrum".into(),
             })
+    }
+
+    /// σ_crit(R(x_k)) ([`Self::spectrum_values`]).
+    pub fn sigma_crit(&self) -> Result<f64> {
+        self.spectrum_values()?
+            .iter()
+            .next()
+            .copied()
+            .ok_or(OptError::Model(truss_model::ModelError::SingularPose { sigma: 0.0 }))
+    }
+
+    /// The size of the cluster at σ_crit(x_k) for relative width `rel_tol`
+    /// ([`RigiditySpectrum::cluster`]) when the context's values count all of it: always on
+    /// small trusses (every value), on the large-truss path up to the width the sparse
+    /// spectrum was computed for; `None` beyond it.
+    pub fn spectrum_cluster(&self, rel_tol: f64) -> Result<Option<usize>> {
+        let values = self.spectrum_values()?;
+        match self.spectrum.get() {
+            Some(s) if s.method() == truss_model::SpectrumMethod::Sparse => Ok(s
+                .is_complete_for(rel_tol)
+                .then(|| s.cluster(rel_tol))),
+            _ => Ok(Some(RigiditySpectrum::cluster_size(values, rel_tol))),
+        }
+    }
+
+    /// The spectrum with vectors if it has been computed (always on the large-truss path),
+    /// without computing it: for warm starts.
+    pub fn spectrum_if_computed(&self) -> Option<&RigiditySpectrum> {
+        self.spectrum.get()
     }
 }
 

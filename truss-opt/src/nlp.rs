@@ -65,6 +65,16 @@ pub trait NlpProblem {
         g: &mut DVector<f64>,
         jac: &mut DMatrix<f64>,
     ) -> Result<()>;
+    /// A lower bound, proven without evaluating the rows, on every nonlinear inequality row
+    /// at `z`: `Some(b)` means g_j(z) ≥ b for every j (the barrier's Weyl bound, module
+    /// `pieces::barrier`, "Inactivity certificate"); `None` when the problem has no such proof
+    /// here (then evaluate the rows). A backend may accept a point whose rows are all inactive
+    /// on this bound alone, their multipliers being zero (sqp-clarabel's fast path). The
+    /// default is `None`, which is always correct; a wrapper that changes the rows must not
+    /// forward its inner problem's bound.
+    fn nonlinear_lower_bound(&self, _z: &DVector<f64>) -> Result<Option<f64>> {
+        Ok(None)
+    }
     /// Number of nonlinear equality rows h(z) = 0 (none in truss problems).
     fn num_nonlinear_eq(&self) -> usize {
         0

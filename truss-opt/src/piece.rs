@@ -239,6 +239,18 @@ pub trait ConstraintSet: Send + Sync + std::fmt::Debug {
         Ok(())
     }
 
+    /// A lower bound on every one of this piece's nonlinear rows at z, proven without
+    /// evaluating them, or `None` (the default: no proof). See
+    /// [`crate::NlpProblem::nonlinear_lower_bound`].
+    fn nonlinear_lower_bound(
+        &self,
+        _ctx: &StepContext,
+        _vars: &VarLayout,
+        _z: &DVector<f64>,
+    ) -> Result<Option<f64>> {
+        Ok(None)
+    }
+
     /// Add objective terms ½ zᵀ P z + qᵀ z (e.g. a slack penalty).
     fn objective(
         &self,

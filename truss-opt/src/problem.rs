@@ -346,7 +346,7 @@ impl<'a> Problem<'a> {
             warm.push((&**xp, &**spectrum));
         }
         if let Some(s) = self.state.as_ref() {
-            if let Some(spectrum) = s.ctx.spectrum.as_ref() {
+            if let Some(spectrum) = s.ctx.spectrum_if_computed() {
                 warm.push((&s.ctx.x, spectrum));
             }
         }
@@ -629,6 +629,27 @@ impl<'a> Problem<'a> {
         s.p_times(z) + &s.q
     }
 
+    /// A lower bound on every nonlinear row at `z` proven by the pieces without evaluating
+    /// the rows ([`crate::NlpProblem::nonlinear_lower_bound`]): the smallest of the pieces'
+    /// bounds, `None` when some piece with nonlinear rows has none (or there are no rows).
+    pub fn nonlinear_lower_bound(&self, z: &DVector<f64>) -> Result<Option<f64>> {
+        let s = self.st()?;
+        if z.len() != s.n || s.n_nonlinear == 0 {
+            return Ok(None);
+        }
+        let mut lower = f64::INFINITY;
+        for (piece, r) in self.pieces.iter().zip(&s.rows) {
+            if r.nonlinear.is_empty() {
+                continue;
+            }
+            match piece.nonlinear_lower_bound(&s.ctx, &r.vars, z)? {
+                Some(b) if b.is_finite() => lower = lower.min(b),
+                _ => return Ok(None),
+            }
+        }
+        Ok(Some(lower))
+    }
+
     /// Evaluate the nonlinear rows g(z) ≥ 0 into `g` (num_nonlinear) and their Jacobian into
     /// `jac` (num_nonlinear × n).
     pub fn nonlinear(
@@ -857,6 +878,9 @@ impl crate::NlpProblem for Problem<'_> {
         jac: &mut DMatrix<f64>,
     ) -> Result<()> {
         Problem::nonlinear(self, z, g, jac)
+    }
+    fn nonlinear_lower_bound(&self, z: &DVector<f64>) -> Result<Option<f64>> {
+        Problem::nonlinear_lower_bound(self, z)
     }
 }
 

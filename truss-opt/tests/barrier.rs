@@ -322,3 +322,100 @@ fn no_pose_rows_on(t: &Truss) {
         t.uses_sparse()
     );
 }
+
+/// The inactivity certificate (module docs of `pieces::barrier`): wherever it is given it is at
+/// or below every barrier row (computed with their own spectrum, in a fresh problem), it proves
+/// small steps inactive at the nominal pose, and the verification of a certified ẋ reports the
+/// violation a fresh measurement does. Both predictions, the testbed and the octahedron
+/// (repeated σ at nominal), steps from 1 mm/s to 1 m/s.
+#[test]
+fn the_certificate_bounds_every_row_and_verification_is_unchanged() {
+    for t in [testbed_2d(), truss_model::octahedron_3d()] {
+        let n = t.num_coords();
+        for prediction in [Prediction::Kinematic, Prediction::Euler] {
+            let (mut given, mut proven) = (0, 0);
+            for (k, speed) in [1e-3, 1e-2, 0.1, 1.0].into_iter().cycle().take(16).enumerate() {
+                let x = if k < 4 { t.nominal_pose().clone() } else { generic_pose_of(&t, k) };
+                let z = DVector::from_fn(n, |i, _| speed * ((i * 5 + k) as f64 * 0.9).sin());
+                let barrier = || Barrier::new(0.05, 0.2).unwrap().with_prediction(prediction);
+                let p = problem_at_rest(&t, x.clone(), barrier());
+                let Some(bound) = p.nonlinear_lower_bound(&z).unwrap() else {
+                    continue;
+                };
+                given += 1;
+                let fresh = problem_at_rest(&t, x.clone(), barrier());
+                let (g, _) = eval(&fresh, &z);
+                assert!(
+                    g.iter().all(|&gj| gj >= bound),
+                    "{} {prediction} case {k}: bound {bound} above rows {g}",
+                    t.name()
+                );
+                if bound > 0.0 {
+                    proven += 1;
+                }
+                // Verification reads the certificate in `p`, measures afresh in `fresh2`.
+                let fresh2 = problem_at_rest(&t, x, barrier());
+                let a = p.verify(&z).unwrap();
+                let b = fresh2.verify(&z).unwrap();
+                assert_eq!(a, b, "{} {prediction} case {k}", t.name());
+            }
+            assert!(given >= 12, "{} {prediction}: certificate given {given} times", t.name());
+            assert!(proven >= 4, "{} {prediction}: proven inactive {proven} times", t.name());
+        }
+    }
+}
+
+/// At a pose of any dimension with ẋ-independent zero target velocity.
+fn problem_at_rest<'a>(t: &'a Truss, x: DVector<f64>, barrier: Barrier) -> Problem<'a> {
+    let mut p = Problem::new(t).with(barrier);
+    p.set_state(&StepInput::new(x, DVector::zeros(t.dim())))
+        .unwrap();
+    p
+}
+
+/// A generic (no repeated σ) pose near nominal, different for each k.
+fn generic_pose_of(t: &Truss, k: usize) -> DVector<f64> {
+    t.nominal_pose()
+        + DVector::from_fn(t.num_coords(), |i, _| 0.03 * ((i * 3 + 7 * k) as f64).cos())
+}
+
+/// No certificate on the sparse path (its spectrum has a residual tolerance, not a
+/// backward-error bound).
+#[test]
+fn no_certificate_on_the_sparse_path() {
+    let t = truss_model::named("strip-101").unwrap();
+    assert!(t.uses_sparse());
+    let b = Barrier::relative(&t, 0.5, 0.2).unwrap();
+    let p = problem_at_rest(&t, t.nominal_pose().clone(), b);
+    let z = DVector::zeros(p.num_vars());
+    assert_eq!(p.nonlinear_lower_bound(&z).unwrap(), None);
+}
+
+/// The context's eager values (the dense SVD without vectors on small trusses) are the lazily
+/// computed spectrum's `sigma` bit for bit, and its cluster sizes are the spectrum's, at
+/// nominal (repeated σ) and generic poses of the testbed, the octahedron and strip-11.
+#[test]
+fn the_context_values_are_the_full_spectrum_values_bit_for_bit() {
+    for t in [testbed_2d(), truss_model::octahedron_3d(), truss_model::named("strip-11").unwrap()] {
+        assert!(!t.uses_sparse());
+        for k in 0..4 {
+            let x = if k == 0 { t.nominal_pose().clone() } else { generic_pose_of(&t, k) };
+            let input = StepInput::new(x, DVector::zeros(t.dim()));
+            let ctx = truss_opt::StepContext::new(&t, &input, true).unwrap();
+            let values = ctx.spectrum_values().unwrap().clone();
+            assert!(ctx.spectrum_if_computed().is_none(), "vectors computed eagerly");
+            let full = ctx.spectrum().unwrap();
+            let bits = |v: &DVector<f64>| v.iter().map(|s| s.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&values), bits(&full.sigma), "{} pose {k}", t.name());
+            assert_eq!(ctx.sigma_crit().unwrap().to_bits(), full.sigma_crit().to_bits());
+            for tol in [1e-9, 1e-6, 1e-3, 0.5] {
+                assert_eq!(ctx.spectrum_cluster(tol).unwrap(), Some(full.cluster(tol)));
+            }
+            let fresh = truss_model::RigiditySpectrum::new(&t, &input.x).unwrap();
+            assert_eq!(bits(&fresh.sigma), bits(&full.sigma));
+        }
+        let input = StepInput::new(t.nominal_pose().clone(), DVector::zeros(t.dim()));
+        let without = truss_opt::StepContext::new(&t, &input, false).unwrap();
+        assert!(without.spectrum_values().is_err() && without.spectrum().is_err());
+    }
+}

@@ -99,6 +99,29 @@ impl Point {
     /// Evaluate everything at `self.z`. False when a callback failed or returned a non-finite
     /// value (the caller treats the point as unusable).
     pub(super) fn evaluate(&mut self, problem: &dyn NlpProblem) -> bool {
+        self.evaluate_with(problem, None)
+    }
+
+    /// [`Self::evaluate`] for a point that is accepted only with every nonlinear inequality
+    /// inactive (their multipliers zero): when the problem proves every row at least `margin`
+    /// at z without evaluating it ([`NlpProblem::nonlinear_lower_bound`]), each row of g holds
+    /// that bound and ∇g is zero (with zero multipliers it enters neither the stationarity nor
+    /// the complementarity residual, and the violation measures see rows ≥ margin ≥ 0 either
+    /// way). Otherwise everything is evaluated. Such a point's g and ∇g are not the problem's:
+    /// it must be accepted as the answer or discarded, never stepped from.
+    pub(super) fn evaluate_inactive(&mut self, problem: &dyn NlpProblem, margin: f64) -> bool {
+        if self.g.is_empty() || !self.h.is_empty() {
+            return self.evaluate(problem);
+        }
+        match problem.nonlinear_lower_bound(&self.z) {
+            Ok(Some(b)) if b >= margin && b.is_finite() => self.evaluate_with(problem, Some(b)),
+            _ => self.evaluate(problem),
+        }
+    }
+
+    /// [`Self::evaluate`], with the nonlinear inequality rows set to `bound` (and their
+    /// Jacobian to zero) instead of evaluated when it is given ([`Self::evaluate_inactive`]).
+    fn evaluate_with(&mut self, problem: &dyn NlpProblem, bound: Option<f64>) -> bool {
         let z = &self.z;
         let f_nl = if problem.has_nonlinear_objective() {
             match problem.nonlinear_objective(z, &mut self.grad_f) {
@@ -120,7 +143,10 @@ impl Point {
         self.f = 0.5 * z.dot(&self.grad) + problem.q().dot(z) + f_nl;
         self.grad += problem.q();
         self.grad += &self.grad_f;
-        if !self.g.is_empty() && problem.nonlinear(z, &mut self.g, &mut self.jg).is_err() {
+        if let Some(b) = bound {
+            self.g.fill(b);
+            self.jg.fill(0.0);
+        } else if !self.g.is_empty() && problem.nonlinear(z, &mut self.g, &mut self.jg).is_err() {
             return false;
         }
         if !self.h.is_empty() && problem.nonlinear_eq(z, &mut self.h, &mut self.jh).is_err() {

@@ -17,6 +17,18 @@
 //!
 //! μ = 10·`feas_tol`.
 //!
+//! **The barrier's certificate.** Condition 3 is read from
+//! [`NlpProblem::nonlinear_lower_bound`] when the problem proves g_j(z*) ≥ μ without
+//! evaluating the rows (the barrier's Weyl bound on small trusses, `truss_opt::Barrier`, module
+//! docs, "Inactivity certificate"): the spectrum of R(x⁺) and the rows' gradients are then not
+//! computed. With y_g = 0 the gradients enter neither stationarity nor complementarity, so
+//! condition 4 and the answer (z*, y) are the same bit for bit; without a proof the rows are
+//! evaluated as before.
+//!
+//! **Order.** The fast path is tried before the start point is evaluated (phase 0): its
+//! answer does not depend on the start, so when it answers, the start's evaluation (the
+//! barrier's rows at ẋ = 0 included) is not needed.
+//!
 //! **Why z* is then optimal.** (1) gives, for every v ≠ 0 with A_eq v = 0,
 //! vᵀPv = vᵀ(P + ρA_eqᵀA_eq)v > ε·s·‖v‖² > 0: P is positive definite on the null space of
 //! A_eq. For any z ∈ E, v = z − z* lies in that null space, and
@@ -107,7 +119,9 @@ impl SqpClarabel {
         let margin = MARGIN_FEAS_TOLS * self.settings.feas_tol;
         let ws = &mut self.ws;
         ws.trial.z.copy_from(&z);
-        if !ws.trial.evaluate(problem) {
+        // The rows' own proof of inactivity, where the problem has one, stands for condition
+        // 3 (module docs, "The barrier's certificate").
+        if !ws.trial.evaluate_inactive(problem, margin) {
             return false;
         }
         let b_in = problem.b_ineq();

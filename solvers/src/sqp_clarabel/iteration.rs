@@ -201,6 +201,12 @@ impl SqpClarabel {
             let _ = ws.cur.evaluate(problem);
             return ControlFlow::Break(self.finish(Status::Infeasible, 0, false));
         }
+        // The fast path first (module `fast`, "Order"): its answer does not depend on the
+        // start, whose evaluation it then saves.
+        if self.fast_path(problem) {
+            return ControlFlow::Break(self.finish(Status::Solved, 1, true));
+        }
+        let ws = &mut self.ws;
         if !ws.cur.evaluate(problem) {
             return ControlFlow::Break(self.finish(Status::NumericalFailure, 0, false));
         }

@@ -87,11 +87,9 @@ impl SqpClarabel {
     /// warm and cold solves then agree on every step where the barrier is not binding.
     /// Its infeasibility certificate proves the linear rows inconsistent.
     pub(super) fn relaxation(&mut self, problem: &dyn NlpProblem, linear_only: bool) -> Relaxation {
-        // The fast path: the equality-constrained QP, when it leaves every inequality inactive,
-        // is the relaxation's minimiser and the problem's (module `fast`).
-        if self.fast_path(problem) {
-            return Relaxation::Answer(Status::Solved);
-        }
+        // The fast path (the equality-constrained QP, when it leaves every inequality inactive,
+        // is the relaxation's minimiser and the problem's; module `fast`) was tried in phase 0,
+        // before the start was evaluated.
         let ws = &mut self.ws;
         // A problem stored sparse is staged from its CSC matrices, into its own solver.
         let sparse = problem.is_sparse();
@@ -121,7 +119,11 @@ impl SqpClarabel {
             ws.trial.z.copy_from_slice(self.linear.x());
             ws.read_linear_duals(self.linear.z());
         }
-        if !ws.trial.evaluate(problem) {
+        // Accepted below only with y_g = 0 (the relaxation has no nonlinear rows): a proof
+        // that every nonlinear row is ≥ 0 stands for their values (`Point::evaluate_inactive`;
+        // the same violation, stationarity and complementarity bit for bit). When the answer
+        // is not accepted, `ws.trial` is evaluated afresh before any later use.
+        if !ws.trial.evaluate_inactive(problem, 0.0) {
             return if linear_only {
                 std::mem::swap(&mut ws.cur, &mut ws.trial);
                 Relaxation::Answer(Status::NumericalFailure)

@@ -24,6 +24,21 @@
 //! SVD's bit for bit). What is verified is independent of the *solver* (a backend supplies only
 //! ẋ, never σ values), not of truss-model's spectrum. At any other ẋ (a backend that returns a
 //! point it never evaluated) the measure is computed afresh.
+//!
+//! **Inactivity certificate.** On small trusses (the dense spectrum) the barrier can also prove
+//! its rows inactive at a candidate ẋ without a spectrum of R(x⁺)
+//! ([`ConstraintSet::nonlinear_lower_bound`]). By Weyl's inequality every singular value of
+//! R(x⁺) lies within ‖R(x⁺) − R(x_k)‖₂ ≤ ‖R(x⁺) − R(x_k)‖_F of the same-index one of R(x_k),
+//! so with the difference norm δ computed edge by edge
+//! ([`truss_model::Truss::rigidity_difference_norm`]) every row satisfies
+//! g_j = σ_j(x⁺) − c ≥ σ_crit(x⁺) − c ≥ σ_crit(x_k) − δ − e − c, where e = 100·n·ε·2‖R‖_F
+//! covers the two SVDs' rounding (σ computed by a backward-stable SVD is exact for a matrix
+//! within a few n·ε‖R‖ of R). x⁺ is the same prediction the rows use; only the SVD of R(x⁺)
+//! and the gradient are skipped. The bound is remembered with its ẋ (bitwise, like the
+//! prediction memo), and the verification of that ẋ reads it: a bound at or above c proves a
+//! violation of exactly 0, the number the fresh spectrum gives there. On the sparse path there
+//! is no certificate (the sparse spectrum's values carry a residual tolerance, not a
+//! backward-error bound).
 
 use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
 use truss_model::{RigiditySpectrum, SpectrumOptions};
@@ -37,6 +52,10 @@ const FOLD_SCALE: f64 = 0.01;
 /// Speed scale (m/s) of the barrier's value where the predicted lengths have no pose near
 /// the continuation path ([`Barrier::fold_fallback`]).
 const FALLBACK_SPEED: f64 = 0.01;
+
+/// Rounding allowance of the inactivity certificate, in units of n·ε·‖R‖_F per SVD (module
+/// docs, "Inactivity certificate").
+const SVD_ERROR_FACTOR: f64 = 100.0;
 
 /// How the barrier predicts the next pose x⁺ from ẋ.
 ///
@@ -182,7 +201,7 @@ impl Barrier {
 
     /// h(x_k) = σ_crit(x_k) − σ_min.
     pub fn h_now(&self, ctx: &StepContext) -> Result<f64> {
-        Ok(ctx.spectrum()?.sigma_crit() - self.sigma_min)
+        Ok(ctx.sigma_crit()? - self.sigma_min)
     }
 
     /// The bound c = σ_min + (1 − α) h(x_k) that σ_crit(x⁺) must respect.
@@ -216,11 +235,11 @@ impl Barrier {
     /// warm-started from the spectrum at x_k (the sparse method; the dense one ignores both).
     fn spectrum_at(&self, ctx: &StepContext, xp: &DVector<f64>) -> Result<RigiditySpectrum> {
         let rows = ctx
-            .spectrum
-            .as_ref()
-            .filter(|s| s.is_complete_for(self.cluster_tol))
-            .map_or(0, |s| s.cluster(self.cluster_tol));
-        if let Some(now) = ctx.spectrum.as_ref() {
+            .spectrum_cluster(self.cluster_tol)
+            .ok()
+            .flatten()
+            .unwrap_or(0);
+        if ctx.spectrum_values().is_ok() {
             // x⁺ = x_k bit for bit (ẋ = 0, a backend's usual first point: both predictions
             // return x_k itself there): on the sparse path the spectrum at x_k is already known,
             // complete for this width with every row's value; recomputing it from its own
@@ -231,26 +250,25 @@ impl Barrier {
                     .zip(ctx.x.iter())
                     .all(|(a, b)| a.to_bits() == b.to_bits());
             // On small trusses the dense SVD of the same R(x_k) gives the context's spectrum
-            // bit for bit (the dense method ignores the options).
-            if same_pose
-                && !ctx.truss.uses_sparse()
-                && now.method() == truss_model::SpectrumMethod::Dense
-            {
-                return Ok(now.clone());
+            // bit for bit (the dense method ignores the options); its vectors are computed
+            // here, on first use.
+            if same_pose && !ctx.truss.uses_sparse() {
+                return Ok(ctx.spectrum()?.clone());
             }
-            if ctx.truss.uses_sparse()
-                && same_pose
-                && now.method() == truss_model::SpectrumMethod::Sparse
-                && now.is_complete_for(self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL))
-                && now.sigma.len() > rows
-            {
-                return Ok(now.clone());
+            if ctx.truss.uses_sparse() && same_pose {
+                let now = ctx.spectrum()?;
+                if now.method() == truss_model::SpectrumMethod::Sparse
+                    && now.is_complete_for(self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL))
+                    && now.sigma.len() > rows
+                {
+                    return Ok(now.clone());
+                }
             }
         }
         let options = SpectrumOptions {
             method: None,
             cluster_tol: self.cluster_tol.max(truss_model::SPARSE_CLUSTER_TOL),
-            warm_start: ctx.spectrum.as_ref(),
+            warm_start: ctx.spectrum_if_computed(),
             min_count: rows,
         };
         Ok(RigiditySpectrum::with_options(ctx.truss, xp, &options)?)
@@ -341,9 +359,8 @@ impl Barrier {
     }
 
     fn rows(&self, ctx: &StepContext) -> Result<usize> {
-        let spectrum = ctx.spectrum()?;
-        if spectrum.is_complete_for(self.cluster_tol) {
-            return Ok(spectrum.cluster(self.cluster_tol));
+        if let Some(k) = ctx.spectrum_cluster(self.cluster_tol)? {
+            return Ok(k);
         }
         // A sparse spectrum computed for a narrower width than this barrier's: recompute.
         Ok(self.spectrum_at(ctx, &ctx.x)?.cluster(self.cluster_tol))
@@ -431,25 +448,14 @@ fn overbraced_prediction_rows(
         .collect())
 }
 
-/// σ_crit(R(x)) from the singular values alone: the value of [`truss_model::Truss::sigma_crit`]
-/// (same SVD, same ordering and structural-zero count as [`RigiditySpectrum::from_matrix`];
-/// nalgebra's singular values do not depend on whether the vectors are accumulated), without
-/// accumulating U and V, which is most of the cost of the SVD on large trusses.
+/// σ_crit(R(x)) from the singular values alone ([`RigiditySpectrum::dense_values`]): the value
+/// of [`truss_model::Truss::sigma_crit`] bit for bit, without accumulating U and V, which is
+/// most of the cost of the SVD on large trusses.
 fn sigma_crit_values_only(truss: &truss_model::Truss, x: &DVector<f64>) -> Result<f64> {
-    let r = truss.rigidity_matrix(x)?;
-    let (m, n) = (r.nrows(), truss.num_coords());
-    let mut values: Vec<f64> = r
-        .svd(false, false)
-        .singular_values
-        .iter()
-        .copied()
-        .collect();
-    values.sort_by(f64::total_cmp);
-    // Zeros implied by the shape (R has min(m, n) singular values; n − min are missing).
-    let implied = n - m.min(n);
-    let skip = truss.num_rigid_modes().saturating_sub(implied);
+    let values = RigiditySpectrum::dense_values(truss, truss.rigidity_matrix(x)?)?;
     values
-        .get(skip)
+        .iter()
+        .next()
         .copied()
         .ok_or(OptError::Model(truss_model::ModelError::SingularPose {
             sigma: 0.0,
@@ -486,6 +492,46 @@ impl ConstraintSet for Barrier {
             nonlinear: self.rows(ctx)?,
             ..Default::default()
         })
+    }
+    /// The Weyl bound of the module docs ("Inactivity certificate"): dense spectrum only;
+    /// `None` where x⁺ has no realisation or the truss uses the sparse path.
+    fn nonlinear_lower_bound(
+        &self,
+        ctx: &StepContext,
+        vars: &VarLayout,
+        z: &DVector<f64>,
+    ) -> Result<Option<f64>> {
+        // Small trusses only, where σ_crit(x_k) is the dense SVD's.
+        let Ok(sigma_now) = ctx.sigma_crit() else {
+            return Ok(None);
+        };
+        if ctx.truss.uses_sparse() {
+            return Ok(None);
+        }
+        let n = vars.xdot.len();
+        let xdot = z.rows(vars.xdot.start, n).into_owned();
+        let xp = match self.predict(ctx, &xdot) {
+            Ok(xp) => xp,
+            Err(OptError::Model(_)) => return Ok(None),
+            Err(e) => return Err(e),
+        };
+        let Ok(moved) = ctx.truss.rigidity_difference_norm(&ctx.x, &xp) else {
+            return Ok(None);
+        };
+        // Unit rows: ‖R‖_F = √(2 N_L) at both poses.
+        let r_norm = (2.0 * ctx.truss.num_edges() as f64).sqrt();
+        let svd_error = SVD_ERROR_FACTOR * ctx.truss.num_coords() as f64 * f64::EPSILON * 2.0 * r_norm;
+        let sigma_lower = sigma_now - moved * (1.0 + 1e-12) - svd_error;
+        if !sigma_lower.is_finite() {
+            return Ok(None);
+        }
+        ctx.bound_memo.put(crate::context::BoundEntry {
+            prediction: self.prediction,
+            cluster_tol_bits: self.cluster_tol.to_bits(),
+            xdot,
+            sigma_lower,
+        });
+        Ok(Some(sigma_lower - self.bound(ctx)?))
     }
     fn nonlinear(
         &self,
@@ -584,6 +630,13 @@ impl ConstraintSet for Barrier {
     ) -> Result<Option<f64>> {
         let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
         let c = self.bound(ctx)?;
+        // This ẋ's inactivity certificate, if the barrier proved one this step (module docs,
+        // "Inactivity certificate"): σ_crit(x⁺) ≥ bound ≥ c, so the violation is exactly 0.
+        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, &xdot) {
+            if lower >= c {
+                return Ok(Some(0.0));
+            }
+        }
         // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
         // (module docs, "Verification").
         if let Some(s) = ctx

@@ -267,6 +267,10 @@ impl NlpProblem for Deadline<'_> {
         self.check()?;
         self.inner.nonlinear(z, g, jac)
     }
+    fn nonlinear_lower_bound(&self, z: &DVector<f64>) -> Result<Option<f64>, OptError> {
+        self.check()?;
+        self.inner.nonlinear_lower_bound(z)
+    }
     fn num_nonlinear_eq(&self) -> usize {
         self.inner.num_nonlinear_eq()
     }
