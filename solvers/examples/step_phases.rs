@@ -1,7 +1,10 @@
 //! Times the phases of one control step (assembly, backend call, verification) on a named
 //! truss at its nominal pose, the controller's problem with σ_min = ½ σ_crit(nominal):
 //! `cargo run --release -p truss-solvers --example step_phases -- strip-101 sqp-clarabel 21`.
-//! Medians in µs on stdout. For profiling (perf, callgrind) and docs/performance.md.
+//! Medians in µs on stdout. For profiling (perf, callgrind) and docs/performance.md. The
+//! verification is the one `NlpSolver::solve` makes (`Solution::verified_with`: the pieces'
+//! independent measures and the KKT stationarity measure; until session 12 it was the
+//! independent measures alone).
 //!
 //! Arguments: truss, backend, timed steps, prediction (`kinematic` | `euler`), spectrum method
 //! (`auto` | `dense` | `sparse`), path (`fixed` | `closed-loop` | `drift`). `fixed` solves the same
@@ -72,8 +75,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let start = DVector::zeros(problem.num_vars());
         let raw = solver.solve_raw(&problem, &start)?;
         let t2 = Instant::now();
-        let violations = problem.verify(&raw.z)?;
+        // The verification a solve makes (`NlpSolver::solve`): the independent row measures
+        // and the KKT stationarity measure.
+        let settings = solvers::truss_opt::SolverSettings::default();
+        let verified = solvers::truss_opt::Solution::verified_with(
+            &problem,
+            raw.clone(),
+            t2 - t1,
+            backend,
+            settings.verify_tol,
+            settings.kkt_tol,
+        )?;
         let t3 = Instant::now();
+        let violations = verified.violations;
         if k > 0 {
             assembly.push((t1 - t0).as_secs_f64() * 1e6);
             call.push((t2 - t1).as_secs_f64() * 1e6);

@@ -14,12 +14,18 @@
 //! of the problem that offers no certificate returns the same answer bit for bit, and the
 //! certificate is valid (at or below every barrier row evaluated at the answer).
 
+use nalgebra::{DMatrix, DVector};
 use proptest::strategy::{Strategy, ValueTree};
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use solvers::conformance::{scenarios, Scenario};
 use solvers::sqp_clarabel::SqpClarabel;
-use nalgebra::{DMatrix, DVector};
-use solvers::truss_opt::{NlpProblem, NlpSolver, OptError, Problem, SolverSettings, Status};
+use solvers::truss_opt::{
+    stationarity_with, NlpProblem, NlpSolver, OptError, Problem, SolverSettings, Status,
+};
+
+fn settings_verify_tol() -> f64 {
+    SolverSettings::default().verify_tol
+}
 
 /// The problem without its certificate: every method but `nonlinear_lower_bound` (left at the
 /// trait's default, no proof) forwarded.
@@ -81,19 +87,41 @@ fn the_barrier_certificate_changes_no_answer_and_is_valid() -> Result<(), Box<dy
         assert_eq!(bits(&a.z), bits(&b.z), "{s:?}");
         assert_eq!((a.status, a.iterations), (b.status, b.iterations), "{s:?}");
         assert_eq!(a.multipliers, b.multipliers, "{s:?}");
+        // The verification's KKT measure skips the rows the certificate proves inactive: the
+        // same measure bit for bit.
+        let (tol, kkt_tol) = (
+            10.0 * settings_verify_tol(),
+            SolverSettings::default().kkt_tol,
+        );
+        let ka = stationarity_with(&problem, &a.z, tol, a.multipliers.as_ref(), kkt_tol)?;
+        let kb = stationarity_with(
+            &NoCertificate(&problem),
+            &a.z,
+            tol,
+            a.multipliers.as_ref(),
+            kkt_tol,
+        )?;
+        assert_eq!(ka.residual.to_bits(), kb.residual.to_bits(), "{s:?}");
+        assert_eq!(ka, kb, "{s:?}");
         // Valid: the bound is at or below every barrier row evaluated at the answer.
         if let Some(bound) = problem.nonlinear_lower_bound(&a.z)? {
             let m = NlpProblem::num_nonlinear(&problem);
             let (mut g, mut jac) = (DVector::zeros(m), DMatrix::zeros(m, problem.num_vars()));
             NlpProblem::nonlinear(&problem, &a.z, &mut g, &mut jac)?;
-            assert!(g.iter().all(|&gj| gj >= bound), "bound {bound} above g = {g}: {s:?}");
+            assert!(
+                g.iter().all(|&gj| gj >= bound),
+                "bound {bound} above g = {g}: {s:?}"
+            );
             if bound >= margin {
                 certified += 1;
             }
         }
     }
     println!("{certified} of {compared} barrier-inactive scenarios certified at their answer");
-    assert!(certified >= 10, "certificate proved inactivity on {certified} scenarios only");
+    assert!(
+        certified >= 10,
+        "certificate proved inactivity on {certified} scenarios only"
+    );
     Ok(())
 }
 

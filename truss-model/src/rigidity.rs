@@ -139,11 +139,13 @@ impl RigiditySpectrum {
     }
 
     /// The non-structural singular values of R (the truss's R at some pose, N_L × D·N),
-    /// ascending, by the dense SVD without its singular vectors: bit for bit the `sigma` of
-    /// the dense spectrum of the same R (nalgebra's singular values do not depend on whether
-    /// the vectors are accumulated), at about half the cost. What the barrier needs where it
-    /// uses values only (h(x⁺) in the verification, the context's σ_crit and cluster on small
-    /// trusses, whose vectors are computed on first use).
+    /// ascending, by the dense SVD without its singular vectors, at about half the cost of the
+    /// full one (9 × 12: 36 k against 69 k instructions). They agree with the `sigma` of the
+    /// dense spectrum of the same R to rounding, not bit for bit: nalgebra's sweeps round
+    /// differently without the vectors, and the larger values move by a few ulps (σ_crit was
+    /// bit for bit at every pose tested; `identities.rs`,
+    /// `dense_values_agree_with_the_dense_spectrum_to_rounding`). The barrier uses it for
+    /// h(x⁺) where no vectors are needed.
     pub fn dense_values(truss: &Truss, r: DMatrix<f64>) -> Result<DVector<f64>> {
         let m = r.nrows();
         let svd = r.svd(false, false);

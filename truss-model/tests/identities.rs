@@ -418,7 +418,9 @@ fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_valu
                 truss.rigidity_matrix(&y).expect("R(y)"),
             );
             let dense = (&ry - &rx).norm();
-            let edgewise = truss.rigidity_difference_norm(&x, &y).expect("edgewise norm");
+            let edgewise = truss
+                .rigidity_difference_norm(&x, &y)
+                .expect("edgewise norm");
             let rounding = 4.0 * (rx.len() as f64) * f64::EPSILON * dense.max(f64::MIN_POSITIVE);
             assert!(
                 (edgewise - dense).abs() <= rounding,
@@ -444,4 +446,40 @@ fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_valu
     let x = t.nominal_pose().clone();
     assert_eq!(t.rigidity_difference_norm(&x, &x).expect("same pose"), 0.0);
     assert!(t.rigidity_difference_norm(&x, &DVector::zeros(3)).is_err());
+}
+
+/// `RigiditySpectrum::dense_values` (the SVD without vectors) agrees with the dense
+/// spectrum's `sigma` to a few ulps, not bit for bit: nalgebra's QR sweeps differ in rounding
+/// when the vectors are not accumulated (measured here: the larger values move by a few ulps,
+/// σ_crit rarely). The bound is 8 n ε ‖R‖₂, at nominal (repeated σ) and random poses of every
+/// truss.
+#[test]
+fn dense_values_agree_with_the_dense_spectrum_to_rounding() {
+    let mut rng = common::seeded(0x5eed_0015);
+    let (mut same_crit, mut poses) = (0, 0);
+    for mut truss in all_trusses() {
+        truss.set_spectrum_method(truss_model::SpectrumMethod::Dense);
+        for k in 0..24 {
+            let x = if k == 0 {
+                truss.nominal_pose().clone()
+            } else {
+                common::random_pose(&truss, &mut rng, 0.05)
+            };
+            let r = truss.rigidity_matrix(&x).expect("R");
+            let norm = r.norm();
+            let values = RigiditySpectrum::dense_values(&truss, r).expect("values");
+            let full = RigiditySpectrum::new(&truss, &x).expect("spectrum");
+            assert_eq!(values.len(), full.sigma.len());
+            let bound = 8.0 * truss.num_coords() as f64 * f64::EPSILON * norm;
+            let worst = (&values - &full.sigma).amax();
+            assert!(
+                worst <= bound,
+                "{} pose {k}: {worst:e} > {bound:e}",
+                truss.name()
+            );
+            poses += 1;
+            same_crit += usize::from(values[0].to_bits() == full.sigma[0].to_bits());
+        }
+    }
+    println!("σ_crit bit for bit at {same_crit} of {poses} poses");
 }

@@ -53,14 +53,9 @@ pub struct StepContext<'a> {
     pub lengths: DVector<f64>,
     /// ΔL = L(x_k) − L_0 (N_L, m).
     pub delta_lengths: DVector<f64>,
-    /// The non-structural singular values of R(x_k), ascending, present when some piece asked
-    /// for the spectrum ([`StepContext::spectrum_values`]).
-    sigma: Option<DVector<f64>>,
-    /// The spectrum of R(x_k) with its vectors ([`StepContext::spectrum`]): computed with the
-    /// context on the large-truss path, on first use on small trusses, where `sigma` comes
-    /// from the dense SVD without vectors (the same values bit for bit; the fast path's step
-    /// never needs the vectors).
-    spectrum: OnceLock<RigiditySpectrum>,
+    /// The spectrum of R(x_k), present when some piece asked for it
+    /// ([`StepContext::spectrum`], [`StepContext::spectrum_values`]).
+    spectrum: Option<RigiditySpectrum>,
     /// The barrier's last predicted pose and its spectrum at this step (sparse path only),
     /// keyed bitwise on ẋ: see [`PredictionMemo`].
     pub(crate) prediction_memo: PredictionMemo,
@@ -239,17 +234,14 @@ impl<'a> StepContext<'a> {
             let _ = rigidity.set(r);
         }
         let delta_lengths = &lengths - truss.nominal_lengths();
-        let spectrum = OnceLock::new();
-        let sigma = if !with_spectrum {
-            None
-        } else if let Some(r) = rigidity.get().filter(|_| !truss.uses_sparse()) {
-            // Small trusses: the values now, the vectors on first use (`Self::spectrum`).
-            Some(RigiditySpectrum::dense_values(truss, r.clone())?)
-        } else {
-            let full = Self::large_spectrum(truss, input, warm)?;
-            let values = full.sigma.clone();
-            let _ = spectrum.set(full);
-            Some(values)
+        // Small trusses: the dense SVD of R(x_k) (with its vectors: the SVD without them gives
+        // values that differ in the last bits, which the workspace goldens see).
+        let spectrum = match (with_spectrum, rigidity.get()) {
+            (false, _) => None,
+            (true, Some(r)) if !truss.uses_sparse() => {
+                Some(RigiditySpectrum::from_matrix(truss, &input.x, r.clone())?)
+            }
+            (true, _) => Some(Self::large_spectrum(truss, input, warm)?),
         };
         Ok(Self {
             truss,
@@ -261,7 +253,6 @@ impl<'a> StepContext<'a> {
             units,
             lengths,
             delta_lengths,
-            sigma,
             spectrum,
             prediction_memo: PredictionMemo::default(),
             bound_memo: BoundMemo::default(),
@@ -449,30 +440,20 @@ impl<'a> StepContext<'a> {
         self.truss.uses_sparse()
     }
 
-    /// The spectrum at x_k with its singular vectors (error if no piece asked for it). On
-    /// small trusses the vectors are computed on the first call (the full dense SVD of R(x_k),
-    /// whose values are [`Self::spectrum_values`] bit for bit), on the large-truss path with
-    /// the context.
+    /// The spectrum at x_k (error if no piece asked for it).
     pub fn spectrum(&self) -> Result<&RigiditySpectrum> {
-        self.spectrum_values()?;
-        if let Some(s) = self.spectrum.get() {
-            return Ok(s);
-        }
-        let full = RigiditySpectrum::from_matrix(self.truss, &self.x, self.rigidity().clone())?;
-        // Another clone of this context may have set it meanwhile: the same SVD of the same R.
-        let _ = self.spectrum.set(full);
-        self.spectrum.get().ok_or(OptError::NoState)
-    }
-
-    /// The non-structural singular values of R(x_k), ascending (error if no piece asked for
-    /// the spectrum); computing nothing.
-    pub fn spectrum_values(&self) -> Result<&DVector<f64>> {
-        self.sigma
+        self.spectrum
             .as_ref()
             .ok_or_else(|| OptError::InconsistentPiece {
                 piece: "context".into(),
                 reason: "spectrum requested by a piece that did not declare needs_spectrum".into(),
             })
+    }
+
+    /// The non-structural singular values of R(x_k), ascending (error if no piece asked for
+    /// the spectrum); computing nothing.
+    pub fn spectrum_values(&self) -> Result<&DVector<f64>> {
+        Ok(&self.spectrum()?.sigma)
     }
 
     /// σ_crit(R(x_k)) ([`Self::spectrum_values`]).
@@ -481,7 +462,9 @@ impl<'a> StepContext<'a> {
             .iter()
             .next()
             .copied()
-            .ok_or(OptError::Model(truss_model::ModelError::SingularPose { sigma: 0.0 }))
+            .ok_or(OptError::Model(truss_model::ModelError::SingularPose {
+                sigma: 0.0,
+            }))
     }
 
     /// The size of the cluster at σ_crit(x_k) for relative width `rel_tol`
@@ -489,19 +472,13 @@ impl<'a> StepContext<'a> {
     /// small trusses (every value), on the large-truss path up to the width the sparse
     /// spectrum was computed for; `None` beyond it.
     pub fn spectrum_cluster(&self, rel_tol: f64) -> Result<Option<usize>> {
-        let values = self.spectrum_values()?;
-        match self.spectrum.get() {
-            Some(s) if s.method() == truss_model::SpectrumMethod::Sparse => Ok(s
-                .is_complete_for(rel_tol)
-                .then(|| s.cluster(rel_tol))),
-            _ => Ok(Some(RigiditySpectrum::cluster_size(values, rel_tol))),
-        }
+        let s = self.spectrum()?;
+        Ok(s.is_complete_for(rel_tol).then(|| s.cluster(rel_tol)))
     }
 
-    /// The spectrum with vectors if it has been computed (always on the large-truss path),
-    /// without computing it: for warm starts.
+    /// The spectrum if some piece asked for it (`None` otherwise): for warm starts.
     pub fn spectrum_if_computed(&self) -> Option<&RigiditySpectrum> {
-        self.spectrum.get()
+        self.spectrum.as_ref()
     }
 }
 

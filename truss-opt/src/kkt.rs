@@ -85,7 +85,18 @@ impl Point {
         );
         let mut g = DVector::zeros(m_g);
         let mut jg = DMatrix::zeros(m_g, n);
-        if m_g > 0 {
+        // Rows proven above the activity threshold ([`NlpProblem::nonlinear_lower_bound`]: the
+        // barrier's Weyl bound) are inactive, and inactive rows enter no measure below: their
+        // values and gradients are not needed, and the result is the one their evaluation
+        // gives.
+        let bound = if m_g > 0 {
+            problem.nonlinear_lower_bound(z)?
+        } else {
+            None
+        };
+        if let Some(b) = bound.filter(|b| *b > active_tol && b.is_finite()) {
+            g.fill(b);
+        } else if m_g > 0 {
             problem.nonlinear(z, &mut g, &mut jg)?;
         }
         let mut h = DVector::zeros(m_h);

@@ -334,8 +334,17 @@ fn the_certificate_bounds_every_row_and_verification_is_unchanged() {
         let n = t.num_coords();
         for prediction in [Prediction::Kinematic, Prediction::Euler] {
             let (mut given, mut proven) = (0, 0);
-            for (k, speed) in [1e-3, 1e-2, 0.1, 1.0].into_iter().cycle().take(16).enumerate() {
-                let x = if k < 4 { t.nominal_pose().clone() } else { generic_pose_of(&t, k) };
+            for (k, speed) in [1e-3, 1e-2, 0.1, 1.0]
+                .into_iter()
+                .cycle()
+                .take(16)
+                .enumerate()
+            {
+                let x = if k < 4 {
+                    t.nominal_pose().clone()
+                } else {
+                    generic_pose_of(&t, k)
+                };
                 let z = DVector::from_fn(n, |i, _| speed * ((i * 5 + k) as f64 * 0.9).sin());
                 let barrier = || Barrier::new(0.05, 0.2).unwrap().with_prediction(prediction);
                 let p = problem_at_rest(&t, x.clone(), barrier());
@@ -359,8 +368,16 @@ fn the_certificate_bounds_every_row_and_verification_is_unchanged() {
                 let b = fresh2.verify(&z).unwrap();
                 assert_eq!(a, b, "{} {prediction} case {k}", t.name());
             }
-            assert!(given >= 12, "{} {prediction}: certificate given {given} times", t.name());
-            assert!(proven >= 4, "{} {prediction}: proven inactive {proven} times", t.name());
+            assert!(
+                given >= 12,
+                "{} {prediction}: certificate given {given} times",
+                t.name()
+            );
+            assert!(
+                proven >= 4,
+                "{} {prediction}: proven inactive {proven} times",
+                t.name()
+            );
         }
     }
 }
@@ -391,31 +408,52 @@ fn no_certificate_on_the_sparse_path() {
     assert_eq!(p.nonlinear_lower_bound(&z).unwrap(), None);
 }
 
-/// The context's eager values (the dense SVD without vectors on small trusses) are the lazily
-/// computed spectrum's `sigma` bit for bit, and its cluster sizes are the spectrum's, at
-/// nominal (repeated σ) and generic poses of the testbed, the octahedron and strip-11.
+/// The context's spectrum accessors (σ_crit, the values, the cluster sizes) give a fresh
+/// spectrum's numbers bit for bit, at nominal (repeated σ) and generic poses of the testbed,
+/// the octahedron (dense) and strip-11 (sparse: the cluster only up to the width the sparse
+/// spectrum is complete for), and they are typed errors without the spectrum.
 #[test]
-fn the_context_values_are_the_full_spectrum_values_bit_for_bit() {
-    for t in [testbed_2d(), truss_model::octahedron_3d(), truss_model::named("strip-11").unwrap()] {
-        assert!(!t.uses_sparse());
+fn the_context_spectrum_accessors_equal_a_fresh_spectrum() {
+    for t in [
+        testbed_2d(),
+        truss_model::octahedron_3d(),
+        truss_model::named("strip-11").unwrap(),
+    ] {
         for k in 0..4 {
-            let x = if k == 0 { t.nominal_pose().clone() } else { generic_pose_of(&t, k) };
+            let x = if k == 0 {
+                t.nominal_pose().clone()
+            } else {
+                generic_pose_of(&t, k)
+            };
             let input = StepInput::new(x, DVector::zeros(t.dim()));
             let ctx = truss_opt::StepContext::new(&t, &input, true).unwrap();
-            let values = ctx.spectrum_values().unwrap().clone();
-            assert!(ctx.spectrum_if_computed().is_none(), "vectors computed eagerly");
-            let full = ctx.spectrum().unwrap();
-            let bits = |v: &DVector<f64>| v.iter().map(|s| s.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&values), bits(&full.sigma), "{} pose {k}", t.name());
-            assert_eq!(ctx.sigma_crit().unwrap().to_bits(), full.sigma_crit().to_bits());
-            for tol in [1e-9, 1e-6, 1e-3, 0.5] {
-                assert_eq!(ctx.spectrum_cluster(tol).unwrap(), Some(full.cluster(tol)));
-            }
             let fresh = truss_model::RigiditySpectrum::new(&t, &input.x).unwrap();
-            assert_eq!(bits(&fresh.sigma), bits(&full.sigma));
+            let bits = |v: &DVector<f64>| v.iter().map(|s| s.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(ctx.spectrum_values().unwrap()),
+                bits(&fresh.sigma),
+                "{} pose {k}",
+                t.name()
+            );
+            assert_eq!(
+                ctx.sigma_crit().unwrap().to_bits(),
+                fresh.sigma_crit().to_bits()
+            );
+            for tol in [1e-9, 1e-6, 1e-3, 0.5] {
+                let expected = fresh.is_complete_for(tol).then(|| fresh.cluster(tol));
+                assert_eq!(
+                    ctx.spectrum_cluster(tol).unwrap(),
+                    expected,
+                    "{} tol {tol}",
+                    t.name()
+                );
+            }
+            assert!(ctx.spectrum_if_computed().is_some());
         }
         let input = StepInput::new(t.nominal_pose().clone(), DVector::zeros(t.dim()));
         let without = truss_opt::StepContext::new(&t, &input, false).unwrap();
         assert!(without.spectrum_values().is_err() && without.spectrum().is_err());
+        assert!(without.sigma_crit().is_err() && without.spectrum_cluster(1e-6).is_err());
+        assert!(without.spectrum_if_computed().is_none());
     }
 }

@@ -20,8 +20,8 @@
 //! equal, same prediction and cluster width), the x⁺ and spectrum that evaluation computed are
 //! reused instead of being computed a second time: they come from the same deterministic code
 //! on the same inputs, so the number is the one a recomputation gives, bit for bit (on small
-//! trusses the recomputation is the dense singular values alone, whose σ_crit equals the full
-//! SVD's bit for bit). What is verified is independent of the *solver* (a backend supplies only
+//! trusses the recomputation is the dense singular values alone, whose σ_crit equalled the
+//! full SVD's bit for bit at every pose tested). What is verified is independent of the *solver* (a backend supplies only
 //! ẋ, never σ values), not of truss-model's spectrum. At any other ẋ (a backend that returns a
 //! point it never evaluated) the measure is computed afresh.
 //!
@@ -250,8 +250,7 @@ impl Barrier {
                     .zip(ctx.x.iter())
                     .all(|(a, b)| a.to_bits() == b.to_bits());
             // On small trusses the dense SVD of the same R(x_k) gives the context's spectrum
-            // bit for bit (the dense method ignores the options); its vectors are computed
-            // here, on first use.
+            // bit for bit (the dense method ignores the options).
             if same_pose && !ctx.truss.uses_sparse() {
                 return Ok(ctx.spectrum()?.clone());
             }
@@ -448,9 +447,10 @@ fn overbraced_prediction_rows(
         .collect())
 }
 
-/// σ_crit(R(x)) from the singular values alone ([`RigiditySpectrum::dense_values`]): the value
-/// of [`truss_model::Truss::sigma_crit`] bit for bit, without accumulating U and V, which is
-/// most of the cost of the SVD on large trusses.
+/// σ_crit(R(x)) from the singular values alone ([`RigiditySpectrum::dense_values`]), without
+/// accumulating U and V, which is most of the cost of the SVD on large trusses. It equalled
+/// [`truss_model::Truss::sigma_crit`] bit for bit at every pose tested (the larger values
+/// differ in the last bits; `values_only_sigma_crit_equals_the_full_svd`).
 fn sigma_crit_values_only(truss: &truss_model::Truss, x: &DVector<f64>) -> Result<f64> {
     let values = RigiditySpectrum::dense_values(truss, truss.rigidity_matrix(x)?)?;
     values
@@ -510,6 +510,11 @@ impl ConstraintSet for Barrier {
         }
         let n = vars.xdot.len();
         let xdot = z.rows(vars.xdot.start, n).into_owned();
+        // The same ẋ again this step (the backend's acceptance, then the verification's KKT
+        // measure): the remembered bound, the same computation's result.
+        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, &xdot) {
+            return Ok(Some(lower - self.bound(ctx)?));
+        }
         let xp = match self.predict(ctx, &xdot) {
             Ok(xp) => xp,
             Err(OptError::Model(_)) => return Ok(None),
@@ -520,7 +525,8 @@ impl ConstraintSet for Barrier {
         };
         // Unit rows: ‖R‖_F = √(2 N_L) at both poses.
         let r_norm = (2.0 * ctx.truss.num_edges() as f64).sqrt();
-        let svd_error = SVD_ERROR_FACTOR * ctx.truss.num_coords() as f64 * f64::EPSILON * 2.0 * r_norm;
+        let svd_error =
+            SVD_ERROR_FACTOR * ctx.truss.num_coords() as f64 * f64::EPSILON * 2.0 * r_norm;
         let sigma_lower = sigma_now - moved * (1.0 + 1e-12) - svd_error;
         if !sigma_lower.is_finite() {
             return Ok(None);
