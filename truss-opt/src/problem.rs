@@ -632,10 +632,18 @@ impl<'a> Problem<'a> {
     /// A lower bound on every nonlinear row at `z` proven by the pieces without evaluating
     /// the rows ([`crate::NlpProblem::nonlinear_lower_bound`]): the smallest of the pieces'
     /// bounds, `None` when some piece with nonlinear rows has none (or there are no rows).
+    /// Where the rows were last evaluated at this very z, their smallest value.
     pub fn nonlinear_lower_bound(&self, z: &DVector<f64>) -> Result<Option<f64>> {
         let s = self.st()?;
         if z.len() != s.n || s.n_nonlinear == 0 {
             return Ok(None);
+        }
+        // Rows already evaluated at this z (a backend's last evaluation): their smallest value,
+        // exact, and cheaper than any bound.
+        if let Ok(cache) = s.last_nonlinear.lock() {
+            if let Some(c) = cache.as_ref().filter(|c| c.z == *z) {
+                return Ok(c.g.iter().copied().reduce(f64::min).filter(|v| !v.is_nan()));
+            }
         }
         let mut lower = f64::INFINITY;
         for (piece, r) in self.pieces.iter().zip(&s.rows) {
