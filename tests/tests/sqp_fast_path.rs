@@ -118,9 +118,10 @@ fn the_barrier_certificate_changes_no_answer_and_is_valid() -> Result<(), Box<dy
         }
     }
     println!("{certified} of {compared} barrier-inactive scenarios certified at their answer");
+    // 31 of 31 with this seed (23 with the Frobenius norm alone).
     assert!(
-        certified >= 10,
-        "certificate proved inactivity on {certified} scenarios only"
+        certified * 10 >= compared * 9,
+        "certificate proved inactivity on {certified} of {compared} scenarios only"
     );
     Ok(())
 }

@@ -115,6 +115,30 @@ impl Truss {
         Ok(sum.sqrt())
     }
 
+    /// An upper bound on the spectral norm ‖R(y) − R(x)‖₂, the smaller of the Frobenius norm
+    /// ([`Self::rigidity_difference_norm`]) and √(‖E‖₁‖E‖∞) for E = R(y) − R(x) (largest
+    /// column and row sums of |E|; ‖E‖₂² ≤ ‖E‖₁‖E‖∞ holds for every matrix). Edge by edge,
+    /// O(N_L·D); the second one is the tighter when the edges' changes are spread evenly.
+    pub fn rigidity_difference_bound(&self, x: &DVector<f64>, y: &DVector<f64>) -> Result<f64> {
+        let frobenius = self.rigidity_difference_norm(x, y)?;
+        let mut columns = vec![0.0; self.num_coords()];
+        let mut row_max: f64 = 0.0;
+        for (e, edge) in self.edges.iter().enumerate() {
+            let (dx, dy) = (self.edge_vector(x, e), self.edge_vector(y, e));
+            let (lx, ly) = (dx.norm(), dy.norm());
+            let mut row = 0.0;
+            for k in 0..self.dim {
+                let w = (dy[k] / ly - dx[k] / lx).abs();
+                row += 2.0 * w;
+                columns[self.dim * edge.a + k] += w;
+                columns[self.dim * edge.b + k] += w;
+            }
+            row_max = row_max.max(row);
+        }
+        let col_max = columns.iter().copied().fold(0.0, f64::max);
+        Ok(frobenius.min((col_max * row_max).sqrt()))
+    }
+
     /// Directional derivative Ṙ(δ) = Σ_k δ_k ∂R/∂x_k (N_L × D·N): row e carries
     /// ṅ_e = (I − n nᵀ)(δ_a − δ_b)/L_e at the columns of a and −ṅ_e at those of b.
     pub fn rigidity_matrix_derivative(

@@ -401,13 +401,14 @@ fn degraded_jacobian_rejects_unknown_rollers() {
 }
 
 /// `rigidity_difference_norm(x, y)` is ‖R(y) − R(x)‖_F of the dense matrices (to the rounding
-/// of a sum of N_L·D squares), and it bounds the move of every singular value between the two
-/// poses (Weyl's inequality; the SVDs' own errors, c·n·ε·‖R‖, are added to the bound), at
+/// of a sum of N_L·D squares), `rigidity_difference_bound` lies between the spectral and the
+/// Frobenius norm, and it bounds the move of every singular value between the two poses (Weyl's inequality; the SVDs' own errors, c·n·ε·‖R‖, are added to the bound), at
 /// random pose pairs of every truss, from nearby (1 mm) to far apart (5 cm).
 #[test]
 fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_value() {
     use rand::Rng;
     let mut rng = common::seeded(0x5eed_0014);
+    let mut tighter = 0;
     for truss in all_trusses() {
         for (case, amplitude) in [0.001, 0.01, 0.05].into_iter().cycle().take(12).enumerate() {
             let x = common::random_pose(&truss, &mut rng, 0.05);
@@ -427,6 +428,16 @@ fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_valu
                 "{} case {case}: edgewise {edgewise:e} against dense {dense:e}",
                 truss.name()
             );
+            // The tighter bound: at least the spectral norm (up to rounding), at most the
+            // Frobenius norm.
+            let spectral = (&ry - &rx).singular_values().max();
+            let bound = truss.rigidity_difference_bound(&x, &y).expect("bound");
+            assert!(
+                bound >= spectral * (1.0 - 1e-12) && bound <= edgewise,
+                "{} case {case}: bound {bound:e}, spectral {spectral:e}, Frobenius {edgewise:e}",
+                truss.name()
+            );
+            tighter += usize::from(bound < edgewise);
             let mut sx: Vec<f64> = rx.singular_values().iter().copied().collect();
             let mut sy: Vec<f64> = ry.singular_values().iter().copied().collect();
             sx.sort_by(f64::total_cmp);
@@ -434,7 +445,7 @@ fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_valu
             let svd_error = 100.0 * n as f64 * f64::EPSILON * (rx.norm() + ry.norm());
             for (i, (a, b)) in sx.iter().zip(&sy).enumerate() {
                 assert!(
-                    (a - b).abs() <= edgewise + svd_error,
+                    (a - b).abs() <= bound + svd_error,
                     "{} case {case}: σ_{i} moved {:e} > bound {edgewise:e}",
                     truss.name(),
                     (a - b).abs()
@@ -442,9 +453,12 @@ fn rigidity_difference_norm_is_the_frobenius_norm_and_bounds_every_singular_valu
             }
         }
     }
+    // Not vacuous: the second bound is the tighter one on some pairs.
+    assert!(tighter > 0, "√(‖E‖₁‖E‖∞) never below the Frobenius norm");
     let t = truss_model::testbed_2d();
     let x = t.nominal_pose().clone();
     assert_eq!(t.rigidity_difference_norm(&x, &x).expect("same pose"), 0.0);
+    assert_eq!(t.rigidity_difference_bound(&x, &x).expect("same pose"), 0.0);
     assert!(t.rigidity_difference_norm(&x, &DVector::zeros(3)).is_err());
 }
 

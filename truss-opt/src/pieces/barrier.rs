@@ -28,9 +28,9 @@
 //! **Inactivity certificate.** On small trusses (the dense spectrum) the barrier can also prove
 //! its rows inactive at a candidate ẋ without a spectrum of R(x⁺)
 //! ([`ConstraintSet::nonlinear_lower_bound`]). By Weyl's inequality every singular value of
-//! R(x⁺) lies within ‖R(x⁺) − R(x_k)‖₂ ≤ ‖R(x⁺) − R(x_k)‖_F of the same-index one of R(x_k),
-//! so with the difference norm δ computed edge by edge
-//! ([`truss_model::Truss::rigidity_difference_norm`]) every row satisfies
+//! R(x⁺) lies within ‖R(x⁺) − R(x_k)‖₂ of the same-index one of R(x_k), so with an upper
+//! bound δ on that norm computed edge by edge (the smaller of the Frobenius norm and
+//! √(‖E‖₁‖E‖∞), [`truss_model::Truss::rigidity_difference_bound`]) every row satisfies
 //! g_j = σ_j(x⁺) − c ≥ σ_crit(x⁺) − c ≥ σ_crit(x_k) − δ − e − c, where e = 100·n·ε·2‖R‖_F
 //! covers the two SVDs' rounding (σ computed by a backward-stable SVD is exact for a matrix
 //! within a few n·ε‖R‖ of R). x⁺ is the same prediction the rows use; only the SVD of R(x⁺)
@@ -520,7 +520,7 @@ impl ConstraintSet for Barrier {
             Err(OptError::Model(_)) => return Ok(None),
             Err(e) => return Err(e),
         };
-        let Ok(moved) = ctx.truss.rigidity_difference_norm(&ctx.x, &xp) else {
+        let Ok(moved) = ctx.truss.rigidity_difference_bound(&ctx.x, &xp) else {
             return Ok(None);
         };
         // Unit rows: ‖R‖_F = √(2 N_L) at both poses.
