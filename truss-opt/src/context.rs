@@ -71,16 +71,56 @@ pub struct StepContext<'a> {
     pub(crate) ik_pattern: Option<Arc<Vec<Vec<usize>>>>,
 }
 
+/// Whether two vectors are equal bit for bit (same length, every entry's bits equal): the key
+/// comparison of the barrier's memos, and its same-pose test.
+pub(crate) fn bitwise_equal(a: &DVector<f64>, b: &DVector<f64>) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b.iter())
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// The key of a barrier memo entry: the barrier setting, its cluster width and the candidate
+/// ẋ, all compared bitwise ([`MemoKey::matches`]).
+#[derive(Debug, Clone)]
+pub(crate) struct MemoKey {
+    /// The barrier setting that produced the entry ([`crate::Prediction::name`]).
+    prediction: crate::Prediction,
+    /// The barrier's cluster width, bitwise.
+    cluster_tol_bits: u64,
+    /// The candidate ẋ (D·N).
+    xdot: DVector<f64>,
+}
+
+impl MemoKey {
+    /// The key of an evaluation at `xdot` by a barrier with these settings.
+    pub(crate) fn new(prediction: crate::Prediction, cluster_tol: f64, xdot: DVector<f64>) -> Self {
+        Self {
+            prediction,
+            cluster_tol_bits: cluster_tol.to_bits(),
+            xdot,
+        }
+    }
+
+    /// Whether a lookup with these settings at `xdot` is this key.
+    fn matches(
+        &self,
+        prediction: crate::Prediction,
+        cluster_tol: f64,
+        xdot: &DVector<f64>,
+    ) -> bool {
+        self.prediction == prediction
+            && self.cluster_tol_bits == cluster_tol.to_bits()
+            && bitwise_equal(&self.xdot, xdot)
+    }
+}
+
 /// One remembered barrier evaluation: the key (prediction, cluster width, ẋ) and what the
 /// barrier computed from it, x⁺ and the spectrum of R(x⁺).
 #[derive(Debug, Clone)]
 pub(crate) struct MemoEntry {
-    /// The barrier setting that produced the entry ([`crate::Prediction::name`]).
-    pub(crate) prediction: crate::Prediction,
-    /// The barrier's cluster width, bitwise.
-    pub(crate) cluster_tol_bits: u64,
-    /// The candidate ẋ (D·N), compared bitwise.
-    pub(crate) xdot: DVector<f64>,
+    /// What the entry was computed for.
+    pub(crate) key: MemoKey,
     /// The predicted pose x⁺(ẋ).
     pub(crate) xp: Arc<DVector<f64>>,
     /// The spectrum of R(x⁺) the barrier rows were computed from (shared, not copied: the
@@ -105,14 +145,9 @@ impl PredictionMemo {
     ) -> Option<Arc<RigiditySpectrum>> {
         let guard = self.0.lock().ok()?;
         let e = guard.as_ref()?;
-        let same = e.prediction == prediction
-            && e.cluster_tol_bits == cluster_tol.to_bits()
-            && e.xdot.len() == xdot.len()
-            && e.xdot
-                .iter()
-                .zip(xdot.iter())
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-        same.then(|| Arc::clone(&e.spectrum))
+        e.key
+            .matches(prediction, cluster_tol, xdot)
+            .then(|| Arc::clone(&e.spectrum))
     }
 
     /// The remembered pose x⁺ and its spectrum, whatever ẋ produced them.
@@ -142,12 +177,8 @@ pub(crate) struct BoundMemo(Arc<Mutex<Option<BoundEntry>>>);
 /// One remembered certificate ([`BoundMemo`]).
 #[derive(Debug, Clone)]
 pub(crate) struct BoundEntry {
-    /// The barrier setting that produced the entry.
-    pub(crate) prediction: crate::Prediction,
-    /// The barrier's cluster width, bitwise.
-    pub(crate) cluster_tol_bits: u64,
-    /// The candidate ẋ (D·N), compared bitwise.
-    pub(crate) xdot: DVector<f64>,
+    /// What the bound was proven for.
+    pub(crate) key: MemoKey,
     /// A proven lower bound on σ_crit(R(x⁺(ẋ))).
     pub(crate) sigma_lower: f64,
 }
@@ -162,14 +193,9 @@ impl BoundMemo {
     ) -> Option<f64> {
         let guard = self.0.lock().ok()?;
         let e = guard.as_ref()?;
-        let same = e.prediction == prediction
-            && e.cluster_tol_bits == cluster_tol.to_bits()
-            && e.xdot.len() == xdot.len()
-            && e.xdot
-                .iter()
-                .zip(xdot.iter())
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-        same.then_some(e.sigma_lower)
+        e.key
+            .matches(prediction, cluster_tol, xdot)
+            .then_some(e.sigma_lower)
     }
 
     /// Remember one certificate (replacing the previous one).

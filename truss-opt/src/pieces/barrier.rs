@@ -244,11 +244,7 @@ impl Barrier {
             // return x_k itself there): on the sparse path the spectrum at x_k is already known,
             // complete for this width with every row's value; recomputing it from its own
             // vectors would only reproduce it to the residual tolerance.
-            let same_pose = xp.len() == ctx.x.len()
-                && xp
-                    .iter()
-                    .zip(ctx.x.iter())
-                    .all(|(a, b)| a.to_bits() == b.to_bits());
+            let same_pose = crate::context::bitwise_equal(xp, &ctx.x);
             // On small trusses the dense SVD of the same R(x_k) gives the context's spectrum
             // bit for bit (the dense method ignores the options).
             if same_pose && !ctx.truss.uses_sparse() {
@@ -291,6 +287,11 @@ impl Barrier {
         sol.ok_or(OptError::Model(truss_model::ModelError::SingularPose {
             sigma: 0.0,
         }))
+    }
+
+    /// The key of this barrier's memo entries for an evaluation at `xdot`.
+    fn memo_key(&self, xdot: DVector<f64>) -> crate::context::MemoKey {
+        crate::context::MemoKey::new(self.prediction, self.cluster_tol, xdot)
     }
 
     /// The barrier row's value and gradient (w.r.t. ẋ) where the kinematic prediction's
@@ -532,9 +533,7 @@ impl ConstraintSet for Barrier {
             return Ok(None);
         }
         ctx.bound_memo.put(crate::context::BoundEntry {
-            prediction: self.prediction,
-            cluster_tol_bits: self.cluster_tol.to_bits(),
-            xdot,
+            key: self.memo_key(xdot),
             sigma_lower,
         });
         Ok(Some(sigma_lower - self.bound(ctx)?))
@@ -555,12 +554,11 @@ impl ConstraintSet for Barrier {
             let s = std::sync::Arc::new(self.spectrum_at(ctx, &xp)?);
             // Remembered for the verification's independent h(x⁺) at this same ẋ
             // (`independent_violation`), which would otherwise repeat both the prediction and
-            // the spectrum (on small trusses too: there the dense SVD's σ_crit is the
-            // values-only one bit for bit, `values_only_sigma_crit_equals_the_full_svd`).
+            // the spectrum (on small trusses too: there the dense SVD's σ_crit equalled the
+            // values-only one bit for bit at every pose tested,
+            // `values_only_sigma_crit_equals_the_full_svd`).
             ctx.prediction_memo.put(crate::context::MemoEntry {
-                prediction: self.prediction,
-                cluster_tol_bits: self.cluster_tol.to_bits(),
-                xdot: xdot.clone(),
+                key: self.memo_key(xdot.clone()),
                 xp: std::sync::Arc::new(xp.clone()),
                 spectrum: std::sync::Arc::clone(&s),
             });
