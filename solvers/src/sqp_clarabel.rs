@@ -1,4 +1,5 @@
-//! Backend `sqp-clarabel`: sequential quadratic programming, each QP solved by Clarabel.
+//! Backend `sqp-clarabel`: sequential quadratic programming, each QP solved by Clarabel or,
+//! where the answer can be proven, by a direct active-set solve (**Active set** below).
 //!
 //! At an iterate z the step comes from the QP in the new point z⁺ = z + d
 //!
@@ -43,10 +44,28 @@
 //! variables, 31.7 ms against 18.5 ms), i.e. on the small trusses' steps where the barrier
 //! does not bind.
 //!
+//! **Active set.** On dense problems below 100 variables, every regular QP (the second-order
+//! correction's included) is first solved directly: a working set of inequality rows is taken
+//! as equalities and the equality-constrained QP solved by the fast path's Schur-complement
+//! solve; a row of the set with a negative multiplier leaves it, the most violated row
+//! outside joins it, at most 8 solves per QP. The working set starts each run empty and is
+//! carried from one QP to the next, so once the barrier's row has joined it, the later
+//! iterations of a barrier-binding step take one solve each. An answer is accepted only when
+//! the QP is proven strictly convex on its feasible set (a Cholesky factorisation) and the
+//! answer satisfies the QP's KKT conditions to rounding; it is then the QP's unique minimiser
+//! (the proof is in module `active`). Otherwise Clarabel solves the QP, as before. The elastic
+//! QP, the relaxation and the projection always go to Clarabel. The direct answer is exact
+//! where Clarabel's is an interior-point approximation (residuals 1e-10), so the iterates
+//! differ from a Clarabel-only run at about that level (measured on 96 barrier-binding
+//! conformance scenarios: where both end Solved, ẋ within 8.4e-8 relative and the objective
+//! within 8.8e-12, the same iteration count in 67 of 68; 72 Solved against 69;
+//! `tests/tests/sqp_active_set.rs`).
+//! [`SqpClarabel::with_active_set`] turns it off.
+//!
 //! **Globalisation.** Backtracking Armijo search on the ℓ1 merit φ = F + ρ‖c(z)‖₁, with
 //! ρ ≥ 1.5 max|y| and large enough for d to descend on φ. One second-order correction (the
 //! QP re-solved with the nonlinear rows evaluated at z + d) counters the Maratos effect. The
-//! multipliers are Clarabel's duals z of the QP, in the sign convention of
+//! multipliers are the QP's (Clarabel's duals z, or the direct solve's), in the sign convention of
 //! [`truss_opt::Multipliers`].
 //!
 //! **Recovery run.** When the run (and the second start, if any) ends
@@ -69,7 +88,8 @@
 //! complementarity max|y·slack| ≤ `opt_tol` and every constraint within `feas_tol`, all
 //! measured from the problem data at the new iterate. Clarabel itself runs to gaps of 1e-11
 //! and residuals of 1e-10 (`qp::clarabel_settings`). If the steps vanish first (for three
-//! iterations), the result is AlmostSolved when within 1e3·`opt_tol`; that happens at
+//! iterations), the result is AlmostSolved when within 1e3·`opt_tol` and `kkt_tol` (the
+//! verification's stationarity tolerance, so that the claim is never one it refuses); that happens at
 //! optima on coalescing singular values, where the barrier is not smooth.
 //!
 //! **Reuse.** The three Clarabel solvers (regular, elastic, linear rows) are kept together
@@ -78,6 +98,7 @@
 //! factorisation is repeated. The multipliers of nonlinear equalities are not reported,
 //! because [`truss_opt::Multipliers`] has no field for them.
 
+mod active;
 mod bfgs;
 mod eval;
 mod fast;
@@ -113,6 +134,14 @@ pub struct SqpClarabel {
     fast_symbolic: Option<fast::FastSymbolic>,
     /// Whether the current iteration keeps H at H₀ (module docs, **Sparse problems**).
     curvature_free: bool,
+    /// The regular QP's direct active-set solve (module `active`), and whether it is tried.
+    active: active::ActiveSetQp,
+    /// The same for the linear-rows QPs (relaxation, projection).
+    linear_active: active::ActiveSetQp,
+    active_set: bool,
+    /// Whether the current run tries the direct solve (dense problems below
+    /// `fast::FAST_MAX_VARS` variables, with `active_set` on).
+    direct_qp: bool,
 }
 
 /// Iterations of a run on a sparse problem during which H stays at H₀, so that the QPs stay
@@ -143,6 +172,10 @@ impl SqpClarabel {
             fast_path: true,
             fast_symbolic: None,
             curvature_free: false,
+            active: active::ActiveSetQp::default(),
+            linear_active: active::ActiveSetQp::default(),
+            active_set: true,
+            direct_qp: false,
         }
     }
 
@@ -151,6 +184,27 @@ impl SqpClarabel {
     pub fn with_fast_path(mut self, on: bool) -> Self {
         self.fast_path = on;
         self
+    }
+
+    /// With the regular QP's direct active-set solve on (the default) or off; off, Clarabel
+    /// solves every QP (the reference the direct solve is tested against). See **Active set**
+    /// above.
+    pub fn with_active_set(mut self, on: bool) -> Self {
+        self.active_set = on;
+        self
+    }
+
+    /// QPs so far answered by the direct active-set solve, and those it handed to Clarabel
+    /// (regular and linear-rows QPs together; see **Active set** above).
+    pub fn active_set_solves(&self) -> (usize, usize) {
+        let (a, b) = (self.active.counts(), self.linear_active.counts());
+        (a.0 + b.0, a.1 + b.1)
+    }
+
+    /// Whether the direct solve is tried on `problem` (dense, below the fast path's size
+    /// limit, and on).
+    fn direct_dense(&self, problem: &dyn NlpProblem) -> bool {
+        self.active_set && !problem.is_sparse() && problem.num_vars() < fast::FAST_MAX_VARS
     }
 
     /// Solves so far answered by the fast path: the equality-constrained QP solved directly

@@ -79,7 +79,7 @@ use truss_opt::{CscMatrix, NlpProblem, Status};
 use super::SqpClarabel;
 
 /// Positive-definiteness margin of M, relative to max(1, ‖P‖_max).
-const PD_MARGIN: f64 = 1e-10;
+pub(super) const PD_MARGIN: f64 = 1e-10;
 /// Inactivity margin, in units of `feas_tol`.
 const MARGIN_FEAS_TOLS: f64 = 10.0;
 /// Largest problem (variables) the fast path is tried on (module documentation, **Size**).
@@ -177,6 +177,20 @@ pub(super) fn equality_qp(
         shifted[(i, i)] -= PD_MARGIN * s;
     }
     Cholesky::new(shifted)?;
+    kkt_point(sym, rho, q, a, b)
+}
+
+/// The KKT point of min ½zᵀPz + qᵀz s.t. A z = b from M = ½(P + Pᵀ) + ρAᵀA (`sym`, module
+/// documentation, **The solve**), without the margin test of [`equality_qp`]: None when M or
+/// the Schur complement is not positive definite (A rank deficient) or the answer is not
+/// finite.
+pub(super) fn kkt_point(
+    sym: DMatrix<f64>,
+    rho: f64,
+    q: &DVector<f64>,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+) -> Option<(DVector<f64>, DVector<f64>)> {
     let chol = Cholesky::new(sym)?;
     let mut r = -q;
     if a.nrows() > 0 {

@@ -261,6 +261,10 @@ impl SqpClarabel {
         let max_iter = self.settings.max_iter;
         let mut progress = Progress::new();
         let keep_h0 = problem.is_sparse() && !problem.has_nonlinear_objective();
+        // Each run's direct QP solves start from an empty working set (module `active`).
+        self.active.reset();
+        // Dense problems below the fast path's size limit only (module `active`, **Size**).
+        self.direct_qp = self.direct_dense(problem);
         for it in done + 1..=max_iter {
             // On sparse problems H stays at H₀ for the run's first iterations (module docs).
             self.curvature_free = keep_h0 && it - done <= super::SPARSE_CURVATURE_FREE_ITERS;
@@ -437,11 +441,16 @@ impl SqpClarabel {
     }
 
     /// Status from the measures at the current point, `fallback` when not converged.
+    /// AlmostSolved needs the measures within 1e3·`opt_tol`, and never above `kkt_tol`, the
+    /// verification's stationarity tolerance: a claim the verification would refuse is not
+    /// made (`NlpSolver::solve` would report it as Feasible, and the conformance suite's
+    /// honesty check fails on it).
     pub(super) fn verdict(&self, feas: f64, stat: f64, comp: f64, fallback: Status) -> Status {
         let s = &self.settings;
+        let loose = (1e3 * s.opt_tol).min(s.kkt_tol.max(s.opt_tol));
         if feas <= s.feas_tol && stat <= s.opt_tol && comp <= s.opt_tol {
             Status::Solved
-        } else if feas <= s.feas_tol && stat <= 1e3 * s.opt_tol && comp <= 1e3 * s.opt_tol {
+        } else if feas <= s.feas_tol && stat <= loose && comp <= loose {
             Status::AlmostSolved
         } else {
             fallback

@@ -41,6 +41,28 @@ impl SqpClarabel {
         ws.fill_nonlinear_rows(false);
         // H is dense once BFGS has run; at H₀ (sparse problems, module docs) it has P's pattern.
         let dense_h = (nonlinear_rows || problem.has_nonlinear_objective()) && !self.curvature_free;
+        // The direct active-set solve first (module `active`); Clarabel when it declines.
+        if self.direct_qp && self.active.solve(ws.regular_qp()) {
+            ws.zqp.copy_from_slice(self.active.x());
+            ws.read_duals(self.active.z());
+            if !nonlinear_rows || ws.yqp.amax() <= rho_e {
+                return Subproblem::Step { elastic: false };
+            }
+        } else if let Some(outcome) = self.regular_by_clarabel(dense_h, nonlinear_rows, rho_e) {
+            return outcome;
+        }
+        self.elastic_subproblem(dense_h, rho_e)
+    }
+
+    /// The regular QP by Clarabel: `Some` with the outcome, `None` when the elastic QP is
+    /// to be solved.
+    fn regular_by_clarabel(
+        &mut self,
+        dense_h: bool,
+        nonlinear_rows: bool,
+        rho_e: f64,
+    ) -> Option<Subproblem> {
+        let ws = &mut self.ws;
         let status = self.qp.solve(ws.regular_qp(), dense_h, &ws.blocks);
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {
@@ -49,14 +71,21 @@ impl SqpClarabel {
                 // Multipliers above the elastic penalty mean a nearly inconsistent
                 // linearisation: the elastic QP is the better model there.
                 if !nonlinear_rows || ws.yqp.amax() <= rho_e {
-                    return Subproblem::Step { elastic: false };
+                    return Some(Subproblem::Step { elastic: false });
                 }
+                None
             }
-            QpStatus::DualInfeasible => return Subproblem::Unbounded,
-            QpStatus::Failed if !nonlinear_rows => return Subproblem::Failed,
-            QpStatus::PrimalInfeasible if !nonlinear_rows => return Subproblem::Infeasible,
-            QpStatus::PrimalInfeasible | QpStatus::Failed => {}
+            QpStatus::DualInfeasible => Some(Subproblem::Unbounded),
+            QpStatus::Failed if !nonlinear_rows => Some(Subproblem::Failed),
+            QpStatus::PrimalInfeasible if !nonlinear_rows => Some(Subproblem::Infeasible),
+            QpStatus::PrimalInfeasible | QpStatus::Failed => None,
         }
+    }
+
+    /// The ℓ1 elastic QP, solved by Clarabel.
+    fn elastic_subproblem(&mut self, dense_h: bool, rho_e: f64) -> Subproblem {
+        let ws = &mut self.ws;
+        let lay = ws.lay;
         // ℓ1 elastic QP: each unit of slack costs ρ_e, above any multiplier of a consistent
         // linearisation, so slacks appear only where the linearisation is inconsistent.
         ws.fill_elastic(rho_e);
@@ -90,6 +119,7 @@ impl SqpClarabel {
         // The fast path (the equality-constrained QP, when it leaves every inequality inactive,
         // is the relaxation's minimiser and the problem's; module `fast`) was tried in phase 0,
         // before the start was evaluated.
+        let direct_on = self.direct_dense(problem);
         let ws = &mut self.ws;
         // A problem stored sparse is staged from its CSC matrices, into its own solver.
         let sparse = problem.is_sparse();
@@ -98,8 +128,14 @@ impl SqpClarabel {
             ws.solve_relaxation_csc()
         } else {
             ws.stage_relaxation(problem);
-            self.linear.solve(ws.linear_qp(), false, &[])
+            self.linear_active.reset();
+            if direct_on && self.linear_active.solve(ws.linear_qp()) {
+                QpStatus::Solved
+            } else {
+                self.linear.solve(ws.linear_qp(), false, &[])
+            }
         };
+        let direct = !sparse && self.linear_active.answered();
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {}
             QpStatus::PrimalInfeasible => return Relaxation::Answer(Status::Infeasible),
@@ -115,6 +151,9 @@ impl SqpClarabel {
             let (x, z) = (ws.sparse_linear.x().to_vec(), ws.sparse_linear.z().to_vec());
             ws.trial.z.copy_from_slice(&x);
             ws.read_linear_duals(&z);
+        } else if direct {
+            ws.trial.z.copy_from_slice(self.linear_active.x());
+            ws.read_linear_duals(self.linear_active.z());
         } else {
             ws.trial.z.copy_from_slice(self.linear.x());
             ws.read_linear_duals(self.linear.z());
@@ -153,17 +192,29 @@ impl SqpClarabel {
         problem: &dyn NlpProblem,
         of_trial: bool,
     ) -> std::result::Result<(), Status> {
+        let direct_on = self.direct_dense(problem);
         let ws = &mut self.ws;
         let point = if of_trial { &ws.trial } else { &ws.cur };
         if point.linear_violation() <= self.settings.feas_tol {
             return Ok(());
         }
         ws.stage_projection(of_trial);
-        let status = self.linear.solve(ws.linear_qp(), false, &[]);
+        self.linear_active.reset();
+        let direct = direct_on && self.linear_active.solve(ws.linear_qp());
+        let ws = &mut self.ws;
+        let status = if direct {
+            QpStatus::Solved
+        } else {
+            self.linear.solve(ws.linear_qp(), false, &[])
+        };
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {
                 let point = if of_trial { &mut ws.trial } else { &mut ws.cur };
-                point.z.copy_from_slice(self.linear.x());
+                point.z.copy_from_slice(if direct {
+                    self.linear_active.x()
+                } else {
+                    self.linear.x()
+                });
                 if point.evaluate(problem) {
                     Ok(())
                 } else {
@@ -226,14 +277,19 @@ impl SqpClarabel {
                 // Second-order correction: re-solve with the nonlinear rows' values at z + d.
                 ws.fill_nonlinear_rows(true);
                 let dense = !self.curvature_free;
-                let st = self.qp.solve(ws.regular_qp(), dense, &ws.blocks);
-                if st == QpStatus::Solved {
+                let solved = if self.direct_qp && self.active.solve(ws.regular_qp()) {
+                    ws.trial.z.copy_from_slice(self.active.x());
+                    true
+                } else if self.qp.solve(ws.regular_qp(), dense, &ws.blocks) == QpStatus::Solved {
                     ws.trial.z.copy_from_slice(self.qp.x());
-                    if ws.trial.evaluate(problem) {
-                        let phi_soc = ws.trial.f + rho * ws.trial.viol_l1;
-                        if sufficient_decrease(phi0, phi_soc, 1.0, slope, noise) {
-                            return true;
-                        }
+                    true
+                } else {
+                    false
+                };
+                if solved && ws.trial.evaluate(problem) {
+                    let phi_soc = ws.trial.f + rho * ws.trial.viol_l1;
+                    if sufficient_decrease(phi0, phi_soc, 1.0, slope, noise) {
+                        return true;
                     }
                 }
             }

@@ -637,3 +637,23 @@ fn sparse_fast_path_on_a_large_strip() {
         c.status
     );
 }
+
+/// AlmostSolved is never claimed above the verification's stationarity tolerance `kkt_tol`
+/// (1e-5 by default, below 1e3·`opt_tol` = 1e-4): a residual between the two falls back.
+#[test]
+fn almost_solved_is_capped_at_the_verification_tolerance() {
+    let s = solver();
+    let (opt, kkt) = (s.settings.opt_tol, s.settings.kkt_tol);
+    assert!(kkt < 1e3 * opt);
+    let fb = Status::NumericalFailure;
+    assert_eq!(s.verdict(0.0, 0.5 * opt, 0.0, fb), Status::Solved);
+    assert_eq!(s.verdict(0.0, 0.5 * kkt, 0.0, fb), Status::AlmostSolved);
+    assert_eq!(s.verdict(0.0, 0.5 * (kkt + 1e3 * opt), 0.0, fb), fb);
+    assert_eq!(s.verdict(0.0, 0.0, 2.0 * kkt, fb), fb);
+    // With a looser verification, the 1e3·opt_tol band applies.
+    let mut loose = SolverSettings::default();
+    loose.kkt_tol = 1.0;
+    let s = SqpClarabel::new(loose);
+    assert_eq!(s.verdict(0.0, 0.5e3 * opt, 0.0, fb), Status::AlmostSolved);
+    assert_eq!(s.verdict(0.0, 2e3 * opt, 0.0, fb), fb);
+}
