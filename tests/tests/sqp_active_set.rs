@@ -18,9 +18,7 @@
 //! count is compared over the sample: the direct solves must solve at least as many steps as
 //! Clarabel alone.
 
-use proptest::strategy::{Strategy, ValueTree};
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-use solvers::conformance::{scenarios, Scenario};
+use solvers::conformance::Scenario;
 use solvers::sqp_clarabel::SqpClarabel;
 use solvers::truss_opt::{NlpSolver, SolverSettings, Status};
 
@@ -31,23 +29,7 @@ use solvers::truss_opt::{NlpSolver, SolverSettings, Status};
 const ACTIVE_CASES: usize = 48;
 
 fn barrier_binding() -> Vec<Scenario> {
-    let mut runner = TestRunner::new_with_rng(
-        Config::default(),
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[14; 32]),
-    );
-    let strategy = scenarios(2);
-    let mut out = Vec::new();
-    let mut drawn = 0;
-    while out.len() < ACTIVE_CASES && drawn < 2000 {
-        if let Ok(tree) = strategy.new_tree(&mut runner) {
-            drawn += 1;
-            let s = tree.current();
-            if s.barrier_active {
-                out.push(s);
-            }
-        }
-    }
-    out
+    isotruss_tests::fixed_draw(ACTIVE_CASES, 2000, |s| s.barrier_active)
 }
 
 #[test]

@@ -15,9 +15,7 @@
 //! certificate is valid (at or below every barrier row evaluated at the answer).
 
 use nalgebra::{DMatrix, DVector};
-use proptest::strategy::{Strategy, ValueTree};
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-use solvers::conformance::{scenarios, Scenario};
+use solvers::conformance::Scenario;
 use solvers::sqp_clarabel::SqpClarabel;
 use solvers::truss_opt::{
     stationarity_with, NlpProblem, NlpSolver, OptError, Problem, SolverSettings, Status,
@@ -71,7 +69,7 @@ fn the_barrier_certificate_changes_no_answer_and_is_valid() -> Result<(), Box<dy
 {
     let settings = SolverSettings::default();
     let margin = 10.0 * settings.feas_tol;
-    let mut with = SqpClarabel::new(settings.clone());
+    let mut with = SqpClarabel::new(settings);
     let mut without = SqpClarabel::new(settings);
     let (mut certified, mut compared) = (0, 0);
     for s in drawn() {
@@ -134,18 +132,7 @@ const CASES: usize = 60;
 const ACTIVE_CASES: usize = 6;
 
 fn drawn() -> Vec<Scenario> {
-    let mut runner = TestRunner::new_with_rng(
-        Config::default(),
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[14; 32]),
-    );
-    let strategy = scenarios(2);
-    let mut out = Vec::new();
-    while out.len() < CASES {
-        if let Ok(tree) = strategy.new_tree(&mut runner) {
-            out.push(tree.current());
-        }
-    }
-    out
+    isotruss_tests::fixed_draw(CASES, usize::MAX, |_| true)
 }
 
 #[test]

@@ -72,8 +72,6 @@ pub(super) struct ActiveSetQp {
     /// QPs answered here, and QPs handed to Clarabel.
     solved: usize,
     declined: usize,
-    /// Whether the last solve accepted.
-    last: bool,
 }
 
 impl ActiveSetQp {
@@ -81,17 +79,11 @@ impl ActiveSetQp {
     /// earlier solves).
     pub(super) fn reset(&mut self) {
         self.working.clear();
-        self.last = false;
     }
 
     /// QPs answered by the direct solve so far, and QPs it handed to Clarabel.
     pub(super) fn counts(&self) -> (usize, usize) {
         (self.solved, self.declined)
-    }
-
-    /// Whether the last [`ActiveSetQp::solve`] accepted its answer.
-    pub(super) fn answered(&self) -> bool {
-        self.last
     }
 
     /// The accepted minimiser.
@@ -107,7 +99,6 @@ impl ActiveSetQp {
     /// Try to solve `data` (module documentation); true when the answer is in `x` / `z`.
     pub(super) fn solve(&mut self, data: QpData<'_>) -> bool {
         let ok = self.try_solve(data);
-        self.last = ok;
         if ok {
             self.solved += 1;
         } else {

@@ -4,7 +4,8 @@
 
 use truss_opt::{NlpProblem, Status};
 
-use super::qp::QpStatus;
+use super::active::ActiveSetQp;
+use super::qp::{CachedQp, QpStatus};
 use super::SqpClarabel;
 use crate::common::line_search::sufficient_decrease;
 
@@ -120,6 +121,7 @@ impl SqpClarabel {
         // is the relaxation's minimiser and the problem's; module `fast`) was tried in phase 0,
         // before the start was evaluated.
         let direct_on = self.direct_dense(problem);
+        let mut direct = false;
         let ws = &mut self.ws;
         // A problem stored sparse is staged from its CSC matrices, into its own solver.
         let sparse = problem.is_sparse();
@@ -128,14 +130,11 @@ impl SqpClarabel {
             ws.solve_relaxation_csc()
         } else {
             ws.stage_relaxation(problem);
-            self.linear_active.reset();
-            if direct_on && self.linear_active.solve(ws.linear_qp()) {
-                QpStatus::Solved
-            } else {
-                self.linear.solve(ws.linear_qp(), false, &[])
-            }
+            let (status, answered) = self.solve_linear_rows(direct_on);
+            direct = answered;
+            status
         };
-        let direct = !sparse && self.linear_active.answered();
+        let ws = &mut self.ws;
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {}
             QpStatus::PrimalInfeasible => return Relaxation::Answer(Status::Infeasible),
@@ -151,12 +150,10 @@ impl SqpClarabel {
             let (x, z) = (ws.sparse_linear.x().to_vec(), ws.sparse_linear.z().to_vec());
             ws.trial.z.copy_from_slice(&x);
             ws.read_linear_duals(&z);
-        } else if direct {
-            ws.trial.z.copy_from_slice(self.linear_active.x());
-            ws.read_linear_duals(self.linear_active.z());
         } else {
-            ws.trial.z.copy_from_slice(self.linear.x());
-            ws.read_linear_duals(self.linear.z());
+            let (x, z) = linear_answer(&self.linear_active, &self.linear, direct);
+            ws.trial.z.copy_from_slice(x);
+            ws.read_linear_duals(z);
         }
         // Accepted below only with y_g = 0 (the relaxation has no nonlinear rows): a proof
         // that every nonlinear row is ≥ 0 stands for their values (`Point::evaluate_inactive`;
@@ -199,22 +196,14 @@ impl SqpClarabel {
             return Ok(());
         }
         ws.stage_projection(of_trial);
-        self.linear_active.reset();
-        let direct = direct_on && self.linear_active.solve(ws.linear_qp());
+        let (status, direct) = self.solve_linear_rows(direct_on);
         let ws = &mut self.ws;
-        let status = if direct {
-            QpStatus::Solved
-        } else {
-            self.linear.solve(ws.linear_qp(), false, &[])
-        };
         match status {
             QpStatus::Solved | QpStatus::Inaccurate => {
                 let point = if of_trial { &mut ws.trial } else { &mut ws.cur };
-                point.z.copy_from_slice(if direct {
-                    self.linear_active.x()
-                } else {
-                    self.linear.x()
-                });
+                point
+                    .z
+                    .copy_from_slice(linear_answer(&self.linear_active, &self.linear, direct).0);
                 if point.evaluate(problem) {
                     Ok(())
                 } else {
@@ -224,6 +213,17 @@ impl SqpClarabel {
             QpStatus::PrimalInfeasible => Err(Status::Infeasible),
             QpStatus::DualInfeasible | QpStatus::Failed => Err(self.classify_failure(problem)),
         }
+    }
+
+    /// The linear-rows QP as staged (relaxation or projection): by the direct active-set solve
+    /// when `direct_on` and it proves its answer (module `active`), otherwise by Clarabel.
+    /// Returns the status and whether the answer is the direct solve's.
+    fn solve_linear_rows(&mut self, direct_on: bool) -> (QpStatus, bool) {
+        self.linear_active.reset();
+        if direct_on && self.linear_active.solve(self.ws.linear_qp()) {
+            return (QpStatus::Solved, true);
+        }
+        (self.linear.solve(self.ws.linear_qp(), false, &[]), false)
     }
 
     /// Phase 0c, for a nonzero start: the zero vector (projected) replaces the projected
@@ -306,5 +306,19 @@ impl SqpClarabel {
             };
         }
         false
+    }
+}
+
+/// The answer (x, z) of the linear-rows QP just solved: the direct solve's when `direct`,
+/// otherwise Clarabel's.
+fn linear_answer<'a>(
+    active: &'a ActiveSetQp,
+    clarabel: &'a CachedQp,
+    direct: bool,
+) -> (&'a [f64], &'a [f64]) {
+    if direct {
+        (active.x(), active.z())
+    } else {
+        (clarabel.x(), clarabel.z())
     }
 }
