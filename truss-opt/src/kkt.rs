@@ -18,7 +18,7 @@
 //! KKT point and of order 1 at a point where the constraints cannot explain the gradient at
 //! all (e.g. z = 0 on HS39). A non-finite z, gradient or row value gives +∞.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView};
 
 use crate::{Multipliers, NlpProblem, Result};
 
@@ -37,45 +37,118 @@ pub struct Stationarity {
 }
 
 impl Stationarity {
-    fn not_finite(problem: &dyn NlpProblem) -> Self {
+    /// The public result from what the workspace-based measure wrote.
+    fn from_parts(residual: f64, active: usize, multipliers: Multipliers, ws: KktWorkspace) -> Self {
         Self {
-            residual: f64::INFINITY,
-            active: 0,
-            multipliers: Multipliers {
-                eq: DVector::zeros(problem.num_eq()),
-                ineq: DVector::zeros(problem.num_ineq()),
-                nonlinear: DVector::zeros(problem.num_nonlinear()),
-            },
-            nonlinear_eq: DVector::zeros(problem.num_nonlinear_eq()),
+            residual,
+            active,
+            multipliers,
+            nonlinear_eq: ws.nonlinear_eq,
         }
     }
 }
 
-/// The problem's data at one point, evaluated once for both measures.
-struct Point {
+/// Multipliers with no entries (no allocation), to be filled by the measure.
+pub(crate) fn empty_multipliers() -> Multipliers {
+    Multipliers {
+        eq: DVector::zeros(0),
+        ineq: DVector::zeros(0),
+        nonlinear: DVector::zeros(0),
+    }
+}
+
+/// The buffers of the dense measure, reused between calls ([`stationarity_with_into`]): the
+/// problem's data at the point (gradient, rows, equality and active normals) and the
+/// measure's temporaries. Every buffer is resized (reallocated) only when the problem's
+/// shape changes or the active set outgrows it; the numbers never depend on what a buffer
+/// held before.
+#[derive(Debug, Clone)]
+pub(crate) struct KktWorkspace {
     grad: DVector<f64>,
+    g: DVector<f64>,
+    jg: DMatrix<f64>,
+    h: DVector<f64>,
+    jh: DMatrix<f64>,
     /// Equality normals as columns: Eᵀ = [A_eqᵀ | J_hᵀ].
     e: DMatrix<f64>,
-    /// Active inequality normals as columns (a_i for a linear row, −∇g_j for a nonlinear one).
-    gm: DMatrix<f64>,
+    slack: DVector<f64>,
+    /// Active inequality normals as columns (a_i for a linear row, −∇g_j for a nonlinear
+    /// one), column-major, n × `origin.len()` (a `Vec` so that a changing active set reuses
+    /// its capacity).
+    gm: Vec<f64>,
     /// For each column of `gm`: (nonlinear, row index).
     origin: Vec<(bool, usize)>,
+    /// The certificate's μ on the active rows (in `origin`'s order).
+    mu: Vec<f64>,
+    /// The measure's E y, G μ and residual vector.
+    ey: DVector<f64>,
+    gmu: DVector<f64>,
+    r: DVector<f64>,
+    /// Multipliers of the nonlinear equalities written by the last measure.
+    nonlinear_eq: DVector<f64>,
+    n: usize,
     m_eq: usize,
     m_in: usize,
     m_g: usize,
     m_h: usize,
 }
 
-impl Point {
-    /// Evaluate at `z`; `None` when z, the gradient or a row is not finite.
-    fn at(problem: &dyn NlpProblem, z: &DVector<f64>, active_tol: f64) -> Result<Option<Self>> {
+impl Default for KktWorkspace {
+    fn default() -> Self {
+        Self {
+            grad: DVector::zeros(0),
+            g: DVector::zeros(0),
+            jg: DMatrix::zeros(0, 0),
+            h: DVector::zeros(0),
+            jh: DMatrix::zeros(0, 0),
+            e: DMatrix::zeros(0, 0),
+            slack: DVector::zeros(0),
+            gm: Vec::new(),
+            origin: Vec::new(),
+            mu: Vec::new(),
+            ey: DVector::zeros(0),
+            gmu: DVector::zeros(0),
+            r: DVector::zeros(0),
+            nonlinear_eq: DVector::zeros(0),
+            n: 0,
+            m_eq: 0,
+            m_in: 0,
+            m_g: 0,
+            m_h: 0,
+        }
+    }
+}
+
+/// `m` as an all-zero `rows × cols` matrix, reusing its storage when the shape is already right.
+fn zeroed(m: &mut DMatrix<f64>, rows: usize, cols: usize) {
+    if m.shape() == (rows, cols) {
+        m.fill(0.0);
+    } else {
+        *m = DMatrix::zeros(rows, cols);
+    }
+}
+
+/// `v` as an all-zero vector of length `n`, reusing its storage when the length is right.
+fn zeroed_vec(v: &mut DVector<f64>, n: usize) {
+    if v.len() == n {
+        v.fill(0.0);
+    } else {
+        *v = DVector::zeros(n);
+    }
+}
+
+impl KktWorkspace {
+    /// Evaluate the problem's data at `z` (what was `Point::at`); `false` when z, the
+    /// gradient or a row is not finite. The buffers are zeroed as the fresh `zeros` they
+    /// replace were, so the values are the same bit for bit.
+    fn load(&mut self, problem: &dyn NlpProblem, z: &DVector<f64>, active_tol: f64) -> Result<bool> {
         let n = problem.num_vars();
         if z.len() != n || z.iter().any(|v| !v.is_finite()) {
-            return Ok(None);
+            return Ok(false);
         }
-        let grad = problem.total_gradient(z)?;
-        if grad.iter().any(|v| !v.is_finite()) {
-            return Ok(None);
+        problem.total_gradient_into(z, &mut self.grad)?;
+        if self.grad.iter().any(|v| !v.is_finite()) {
+            return Ok(false);
         }
         let (m_eq, m_in, m_g, m_h) = (
             problem.num_eq(),
@@ -83,8 +156,9 @@ impl Point {
             problem.num_nonlinear(),
             problem.num_nonlinear_eq(),
         );
-        let mut g = DVector::zeros(m_g);
-        let mut jg = DMatrix::zeros(m_g, n);
+        (self.n, self.m_eq, self.m_in, self.m_g, self.m_h) = (n, m_eq, m_in, m_g, m_h);
+        zeroed_vec(&mut self.g, m_g);
+        zeroed(&mut self.jg, m_g, n);
         // Rows proven above the activity threshold ([`NlpProblem::nonlinear_lower_bound`]: the
         // barrier's Weyl bound) are inactive, and inactive rows enter no measure below: their
         // values and gradients are not needed, and the result is the one their evaluation
@@ -95,101 +169,113 @@ impl Point {
             None
         };
         if let Some(b) = bound.filter(|b| *b > active_tol && b.is_finite()) {
-            g.fill(b);
+            self.g.fill(b);
         } else if m_g > 0 {
-            problem.nonlinear(z, &mut g, &mut jg)?;
+            problem.nonlinear(z, &mut self.g, &mut self.jg)?;
         }
-        let mut h = DVector::zeros(m_h);
-        let mut jh = DMatrix::zeros(m_h, n);
+        zeroed_vec(&mut self.h, m_h);
+        zeroed(&mut self.jh, m_h, n);
         if m_h > 0 {
-            problem.nonlinear_eq(z, &mut h, &mut jh)?;
+            problem.nonlinear_eq(z, &mut self.h, &mut self.jh)?;
         }
-        if g.iter()
-            .chain(jg.iter())
-            .chain(jh.iter())
+        if self
+            .g
+            .iter()
+            .chain(self.jg.iter())
+            .chain(self.jh.iter())
             .any(|v| !v.is_finite())
         {
-            return Ok(None);
+            return Ok(false);
         }
-        let mut e = DMatrix::zeros(n, m_eq + m_h);
+        // Every column of E is overwritten below, so only its shape matters.
+        if self.e.shape() != (n, m_eq + m_h) {
+            self.e = DMatrix::zeros(n, m_eq + m_h);
+        }
         if m_eq > 0 {
-            e.columns_mut(0, m_eq)
-                .copy_from(&problem.a_eq().transpose());
+            self.e.columns_mut(0, m_eq).tr_copy_from(problem.a_eq());
         }
         if m_h > 0 {
-            e.columns_mut(m_eq, m_h).copy_from(&jh.transpose());
+            self.e.columns_mut(m_eq, m_h).tr_copy_from(&self.jh);
         }
         let a_in = problem.a_ineq();
         let b_in = problem.b_ineq();
-        let mut origin: Vec<(bool, usize)> = Vec::new();
+        self.origin.clear();
         if m_in > 0 {
-            let slack = b_in - a_in * z;
+            // slack = b − A z, with A z by `gemm` as `&A * z` computes it.
+            crate::solution::ensure_len(&mut self.slack, m_in);
+            a_in.mul_to(z, &mut self.slack);
+            self.slack.zip_apply(b_in, |s, b| *s = b - *s);
             for i in 0..m_in {
-                if b_in[i].is_finite() && slack[i] <= active_tol * (1.0 + b_in[i].abs()) {
-                    origin.push((false, i));
+                if b_in[i].is_finite() && self.slack[i] <= active_tol * (1.0 + b_in[i].abs()) {
+                    self.origin.push((false, i));
                 }
             }
         }
         for j in 0..m_g {
-            if g[j] <= active_tol {
-                origin.push((true, j));
+            if self.g[j] <= active_tol {
+                self.origin.push((true, j));
             }
         }
-        let mut gm = DMatrix::zeros(n, origin.len());
-        for (c, &(nonlinear, i)) in origin.iter().enumerate() {
+        self.gm.clear();
+        for &(nonlinear, i) in &self.origin {
             if nonlinear {
-                gm.set_column(c, &(-jg.row(i).transpose()));
+                self.gm.extend(self.jg.row(i).iter().map(|v| -v));
             } else {
-                gm.set_column(c, &a_in.row(i).transpose());
+                self.gm.extend(a_in.row(i).iter().copied());
             }
         }
-        Ok(Some(Self {
-            grad,
-            e,
-            gm,
-            origin,
-            m_eq,
-            m_in,
-            m_g,
-            m_h,
-        }))
+        Ok(true)
+    }
+
+    /// The active normals as an n × k matrix view.
+    fn gm_view(&self) -> DMatrixView<'_, f64> {
+        DMatrixView::from_slice(&self.gm, self.n, self.origin.len())
     }
 
     /// The measure for multipliers y (equalities, A_eq's then h's) and μ (active rows, in
-    /// `origin`'s order).
-    fn measure(&self, y: &DVector<f64>, mu: &DVector<f64>) -> Stationarity {
-        let r = &self.grad + &self.e * y + &self.gm * mu;
-        let residual = r.amax() / (1.0 + self.grad.amax());
-        let mut ineq = DVector::zeros(self.m_in);
-        let mut nonlinear = DVector::zeros(self.m_g);
+    /// `origin`'s order), written into `out` (and the nonlinear-equality multipliers into
+    /// `self.nonlinear_eq`); returns (residual, active rows).
+    fn measure(&mut self, y: &DVector<f64>, mu: &[f64], out: &mut Multipliers) -> (f64, usize) {
+        // r = ∇F + E y + G μ, each product by `gemm` (what `&E * y` calls), summed in that order.
+        crate::solution::ensure_len(&mut self.ey, self.n);
+        crate::solution::ensure_len(&mut self.gmu, self.n);
+        self.e.mul_to(y, &mut self.ey);
+        let k = self.origin.len();
+        let gm = DMatrixView::from_slice(&self.gm, self.n, k);
+        gm.mul_to(&DVectorView::from_slice(mu, k), &mut self.gmu);
+        crate::solution::ensure_len(&mut self.r, self.n);
+        self.r.copy_from(&self.grad);
+        self.r += &self.ey;
+        self.r += &self.gmu;
+        let residual = self.r.amax() / (1.0 + self.grad.amax());
+        zeroed_vec(&mut out.ineq, self.m_in);
+        zeroed_vec(&mut out.nonlinear, self.m_g);
         for (c, &(nl, i)) in self.origin.iter().enumerate() {
             if nl {
-                nonlinear[i] = mu[c];
+                out.nonlinear[i] = mu[c];
             } else {
-                ineq[i] = mu[c];
+                out.ineq[i] = mu[c];
             }
         }
-        Stationarity {
-            residual: if residual.is_nan() {
+        crate::solution::ensure_len(&mut out.eq, self.m_eq);
+        out.eq.copy_from(&y.rows(0, self.m_eq));
+        crate::solution::ensure_len(&mut self.nonlinear_eq, self.m_h);
+        self.nonlinear_eq.copy_from(&y.rows(self.m_eq, self.m_h));
+        (
+            if residual.is_nan() {
                 f64::INFINITY
             } else {
                 residual
             },
-            active: self.origin.len(),
-            multipliers: Multipliers {
-                eq: y.rows(0, self.m_eq).into_owned(),
-                ineq,
-                nonlinear,
-            },
-            nonlinear_eq: y.rows(self.m_eq, self.m_h).into_owned(),
-        }
+            k,
+        )
     }
 
     /// The measure for the caller's multipliers, if they have the problem's sizes and are
     /// finite: negative inequality multipliers are clamped to 0 and multipliers of inactive
     /// rows dropped, so what is measured is always a valid certificate (y free, μ ≥ 0 on
     /// active rows only).
-    fn certificate(&self, m: &Multipliers) -> Option<Stationarity> {
+    fn certificate(&mut self, m: &Multipliers, out: &mut Multipliers) -> Option<(f64, usize)> {
         if m.eq.len() != self.m_eq
             || m.ineq.len() != self.m_in
             || m.nonlinear.len() != self.m_g
@@ -202,22 +288,25 @@ impl Point {
         {
             return None;
         }
-        let mu = DVector::from_iterator(
-            self.origin.len(),
-            self.origin.iter().map(|&(nl, i)| {
-                if nl {
-                    m.nonlinear[i].max(0.0)
-                } else {
-                    m.ineq[i].max(0.0)
-                }
-            }),
-        );
-        Some(self.measure(&m.eq, &mu))
+        // μ lives in `self.mu`; taken out for the measure (no allocation) and put back.
+        let mut mu = std::mem::take(&mut self.mu);
+        mu.clear();
+        mu.extend(self.origin.iter().map(|&(nl, i)| {
+            if nl {
+                m.nonlinear[i].max(0.0)
+            } else {
+                m.ineq[i].max(0.0)
+            }
+        }));
+        let measured = self.measure(&m.eq, &mu, out);
+        self.mu = mu;
+        Some(measured)
     }
 
-    /// The least-squares measure (module docs).
-    fn least_squares(&self) -> Stationarity {
+    /// The least-squares measure (module docs). This fallback allocates (SVDs, NNLS).
+    fn least_squares(&mut self, out: &mut Multipliers) -> (f64, usize) {
         let n = self.grad.len();
+        let gm_owned = self.gm_view().into_owned();
         // Project out the equality span: Q = I − U Uᵀ with U an orthonormal basis of range(E).
         let basis = range_basis(&self.e);
         let project = |v: &DMatrix<f64>| -> DMatrix<f64> {
@@ -228,10 +317,10 @@ impl Point {
         };
         let grad_m = DMatrix::from_column_slice(n, 1, self.grad.as_slice());
         let pg = project(&grad_m).column(0).into_owned();
-        let pgm = project(&self.gm);
+        let pgm = project(&gm_owned);
         let mu = nnls(&pgm, &(-&pg));
         // Equality multipliers: least squares E y = −(∇F + G μ).
-        let rhs = -(&self.grad + &self.gm * &mu);
+        let rhs = -(&self.grad + &gm_owned * &mu);
         let y = if self.e.ncols() > 0 {
             self.e
                 .clone()
@@ -241,8 +330,18 @@ impl Point {
         } else {
             DVector::zeros(0)
         };
-        self.measure(&y, &mu)
+        self.measure(&y, mu.as_slice(), out)
     }
+}
+
+/// The measure at a non-finite z, gradient or row, written into `out`: +∞, no active row,
+/// zero multipliers of the problem's sizes.
+fn not_finite_into(problem: &dyn NlpProblem, ws: &mut KktWorkspace, out: &mut Multipliers) -> (f64, usize) {
+    zeroed_vec(&mut out.eq, problem.num_eq());
+    zeroed_vec(&mut out.ineq, problem.num_ineq());
+    zeroed_vec(&mut out.nonlinear, problem.num_nonlinear());
+    zeroed_vec(&mut ws.nonlinear_eq, problem.num_nonlinear_eq());
+    (f64::INFINITY, 0)
 }
 
 /// Measure first-order stationarity at `z` (module docs). A linear row is active when its
@@ -253,10 +352,14 @@ pub fn stationarity(
     z: &DVector<f64>,
     active_tol: f64,
 ) -> Result<Stationarity> {
-    Ok(match Point::at(problem, z, active_tol)? {
-        Some(point) => point.least_squares(),
-        None => Stationarity::not_finite(problem),
-    })
+    let mut ws = KktWorkspace::default();
+    let mut m = empty_multipliers();
+    let (residual, active) = if ws.load(problem, z, active_tol)? {
+        ws.least_squares(&mut m)
+    } else {
+        not_finite_into(problem, &mut ws, &mut m)
+    };
+    Ok(Stationarity::from_parts(residual, active, m, ws))
 }
 
 /// [`stationarity`], first trying `certificate` (e.g. the backend's own multipliers): when
@@ -273,6 +376,28 @@ pub fn stationarity_with(
     certificate: Option<&Multipliers>,
     accept: f64,
 ) -> Result<Stationarity> {
+    let mut ws = KktWorkspace::default();
+    let mut m = empty_multipliers();
+    let (residual, active) =
+        stationarity_with_into(problem, z, active_tol, certificate, accept, &mut ws, &mut m)?;
+    Ok(Stationarity::from_parts(residual, active, m, ws))
+}
+
+/// [`stationarity_with`] writing the multipliers into `out` (reusing its vectors) and keeping
+/// its temporaries in `ws`; returns (residual, active rows), the nonlinear-equality
+/// multipliers are left in `ws`. The same numbers bit for bit. Once `ws` and `out` have
+/// served a problem of this shape, the dense certificate path allocates nothing besides
+/// what the problem's own callbacks do; the sparse certificate and the least-squares
+/// fallback still allocate.
+pub(crate) fn stationarity_with_into(
+    problem: &dyn NlpProblem,
+    z: &DVector<f64>,
+    active_tol: f64,
+    certificate: Option<&Multipliers>,
+    accept: f64,
+    ws: &mut KktWorkspace,
+    out: &mut Multipliers,
+) -> Result<(f64, usize)> {
     if problem.is_sparse() {
         // Large sparse problems: the certificate checked from the CSC data (no dense
         // n × m normals); the least-squares measure below only when it does not prove it.
@@ -282,22 +407,26 @@ pub fn stationarity_with(
             .flatten()
         {
             if s.residual <= accept {
-                return Ok(s);
+                *out = s.multipliers;
+                ws.nonlinear_eq = s.nonlinear_eq;
+                return Ok((s.residual, s.active));
             }
         }
     }
-    let Some(point) = Point::at(problem, z, active_tol)? else {
-        return Ok(Stationarity::not_finite(problem));
-    };
-    if let Some(s) = certificate.and_then(|m| point.certificate(m)) {
-        if s.residual <= accept {
-            return Ok(s);
+    if !ws.load(problem, z, active_tol)? {
+        return Ok(not_finite_into(problem, ws, out));
+    }
+    if let Some(m) = certificate {
+        if let Some((residual, active)) = ws.certificate(m, out) {
+            if residual <= accept {
+                return Ok((residual, active));
+            }
         }
     }
-    Ok(point.least_squares())
+    Ok(ws.least_squares(out))
 }
 
-/// [`Point::certificate`] from the problem's CSC data: r = ∇F + A_eqᵀy + Σ_active μ_i a_i −
+/// [`KktWorkspace::certificate`] from the problem's CSC data: r = ∇F + A_eqᵀy + Σ_active μ_i a_i −
 /// Σ_active μ_j ∇g_j with the same activity rule, clamping and dropping of inactive
 /// multipliers, so the residual is the dense measure's up to the order of the sums. `None` where
 /// the certificate does not apply (sizes, non-finite values, nonlinear equalities).

@@ -114,6 +114,15 @@ pub trait NlpProblem {
         }
         Ok(self.p() * z + self.q() + g)
     }
+    /// [`NlpProblem::total_gradient`] written into `out` (replaced when its length differs),
+    /// for callers that reuse a buffer between calls (the verification's stationarity
+    /// measure). It must give the same numbers bit for bit; the default calls
+    /// `total_gradient` and moves the result in, implementations override it to fill `out`
+    /// in place without allocating.
+    fn total_gradient_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) -> Result<()> {
+        *out = self.total_gradient(z)?;
+        Ok(())
+    }
     /// Violation of the linear rows at z: |A_eq z − b_eq| and (A_in z − b_in)⁺, in that
     /// order (see [`Violation`]; a NaN residual counts as +∞).
     fn linear_violation(&self, z: &DVector<f64>) -> Violation {
@@ -445,6 +454,9 @@ impl NlpProblem for WithoutNonlinearRows<'_> {
     }
     fn total_gradient(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
         self.0.total_gradient(z)
+    }
+    fn total_gradient_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) -> Result<()> {
+        self.0.total_gradient_into(z, out)
     }
     fn num_nonlinear(&self) -> usize {
         0

@@ -191,19 +191,43 @@ impl Assembled<'_> {
     }
     /// A z − b for the equalities and inequalities, from whichever storage is held.
     fn residuals(&self, z: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
-        match &self.mats {
-            Matrices::Dense { a_eq, a_in, .. } => (a_eq * z - &self.b_eq, a_in * z - &self.b_in),
-            Matrices::Sparse(sp) => (
-                sp.a_eq.mul_vec(z) - &self.b_eq,
-                sp.a_in.mul_vec(z) - &self.b_in,
-            ),
-        }
+        let (mut eq, mut ineq) = (DVector::zeros(0), DVector::zeros(0));
+        self.residuals_into(z, &mut eq, &mut ineq);
+        (eq, ineq)
     }
-    /// P z, from whichever storage is held.
-    fn p_times(&self, z: &DVector<f64>) -> DVector<f64> {
+    /// [`Assembled::residuals`] into reused buffers (resized when their lengths differ): the
+    /// same operations, so the same numbers bit for bit (`A z` by nalgebra's `gemm`, which is
+    /// what `&A * z` calls, or the CSC `mul_add` onto zeros, which is what `mul_vec` does;
+    /// then `− b` element by element).
+    fn residuals_into(&self, z: &DVector<f64>, eq: &mut DVector<f64>, ineq: &mut DVector<f64>) {
+        crate::solution::ensure_len(eq, self.m_eq);
+        crate::solution::ensure_len(ineq, self.m_in);
         match &self.mats {
-            Matrices::Dense { p, .. } => p * z,
-            Matrices::Sparse(sp) => sp.p.mul_vec(z),
+            Matrices::Dense { a_eq, a_in, .. } => {
+                a_eq.mul_to(z, eq);
+                a_in.mul_to(z, ineq);
+            }
+            Matrices::Sparse(sp) => {
+                eq.fill(0.0);
+                sp.a_eq.mul_add(z, eq);
+                ineq.fill(0.0);
+                sp.a_in.mul_add(z, ineq);
+            }
+        }
+        *eq -= &self.b_eq;
+        *ineq -= &self.b_in;
+    }
+    /// P z into a reused buffer (resized when its length differs), from whichever storage is
+    /// held: `&P * z` is nalgebra's `gemm` (here `mul_to`), the CSC `mul_vec` is `mul_add`
+    /// onto zeros, so the numbers are the ones the allocating forms give.
+    fn p_times_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) {
+        crate::solution::ensure_len(out, self.n);
+        match &self.mats {
+            Matrices::Dense { p, .. } => p.mul_to(z, out),
+            Matrices::Sparse(sp) => {
+                out.fill(0.0);
+                sp.p.mul_add(z, out);
+            }
         }
     }
 }
@@ -620,13 +644,27 @@ impl<'a> Problem<'a> {
 
     /// Objective ½ zᵀPz + qᵀz.
     pub fn objective_value(&self, z: &DVector<f64>) -> f64 {
+        self.objective_value_with(z, &mut DVector::zeros(0))
+    }
+    /// [`Problem::objective_value`] with P z formed in `pz` (a reused buffer, resized when
+    /// its length differs): the same number bit for bit.
+    pub(crate) fn objective_value_with(&self, z: &DVector<f64>, pz: &mut DVector<f64>) -> f64 {
         let s = self.st_or_panic();
-        0.5 * z.dot(&s.p_times(z)) + s.q.dot(z)
+        s.p_times_into(z, pz);
+        0.5 * z.dot(pz) + s.q.dot(z)
     }
     /// Objective gradient P z + q.
     pub fn objective_gradient(&self, z: &DVector<f64>) -> DVector<f64> {
+        let mut out = DVector::zeros(0);
+        self.objective_gradient_into(z, &mut out);
+        out
+    }
+    /// [`Problem::objective_gradient`] into a reused buffer (resized when its length
+    /// differs): the same numbers bit for bit.
+    fn objective_gradient_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) {
         let s = self.st_or_panic();
-        s.p_times(z) + &s.q
+        s.p_times_into(z, out);
+        *out += &s.q;
     }
 
     /// A lower bound on every nonlinear row at `z` proven by the pieces without evaluating
@@ -726,26 +764,65 @@ impl<'a> Problem<'a> {
     pub fn xdot_of(&self, z: &DVector<f64>) -> DVector<f64> {
         z.rows(0, self.num_xdot()).into_owned()
     }
+    /// [`Problem::xdot_of`] into a reused buffer (resized when its length differs).
+    pub(crate) fn xdot_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) {
+        let k = self.num_xdot();
+        crate::solution::ensure_len(out, k);
+        out.copy_from(&z.rows(0, k));
+    }
 
     /// Roller velocities ḋ = (Bᵀ)⁺ R(x_k) ẋ of a candidate z (m/s).
     pub fn roller_velocities(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        let mut out = DVector::zeros(0);
+        self.roller_velocities_into(z, &mut out)?;
+        Ok(out)
+    }
+    /// [`Problem::roller_velocities`] into a reused buffer (resized when its length differs):
+    /// `(Bᵀ)⁺R · ẋ` by nalgebra's `gemm` (what `&M * ẋ` calls) or the same sparse row sums,
+    /// so the numbers are identical bit for bit.
+    pub(crate) fn roller_velocities_into(
+        &self,
+        z: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<()> {
         let s = self.st()?;
         let xdot = z.rows(0, self.num_xdot());
         if !s.ctx.is_sparse() {
-            return Ok(s.ctx.inverse_kinematics() * xdot);
+            let ik = s.ctx.inverse_kinematics();
+            crate::solution::ensure_len(out, ik.nrows());
+            ik.mul_to(&xdot, out);
+            return Ok(());
         }
         // Large trusses: by the sparse rows of (Bᵀ)⁺R, without the dense matrix.
         let rows = s.ctx.inverse_kinematics_rows();
-        Ok(DVector::from_fn(rows.nrows, |i, _| {
+        crate::solution::ensure_len(out, rows.nrows);
+        for (i, o) in out.iter_mut().enumerate() {
             let (cols, vals) = rows.row(i);
-            cols.iter().zip(vals).map(|(&c, &v)| v * xdot[c]).sum()
-        }))
+            *o = cols.iter().zip(vals).map(|(&c, &v)| v * xdot[c]).sum();
+        }
+        Ok(())
     }
 
     /// Worst violation of every piece at z, measured here and not taken from any backend:
     /// |A z − b| for equalities, (A z − b)⁺ for inequalities, (−g)⁺ for nonlinear rows, or the
     /// piece's own independent measure when it has one (the barrier recomputes σ_crit at x⁺).
     pub fn verify(&self, z: &DVector<f64>) -> Result<Vec<crate::PieceViolation>> {
+        let mut out = Vec::new();
+        self.verify_into(z, &mut out, &mut VerifyBuffers::default())?;
+        Ok(out)
+    }
+
+    /// [`Problem::verify`] into `out`, reusing its entries (a piece name is rewritten only
+    /// when it differs, into the same `String`) and the buffers in `buf`: once `out` and `buf`
+    /// have held a verification of a problem of this shape, this allocates nothing itself
+    /// (a piece's own [`crate::ConstraintSet::independent_violation`] may). The numbers are
+    /// [`Problem::verify`]'s bit for bit. On `Err`, `out` is left partly updated.
+    pub(crate) fn verify_into(
+        &self,
+        z: &DVector<f64>,
+        out: &mut Vec<crate::PieceViolation>,
+        buf: &mut VerifyBuffers,
+    ) -> Result<()> {
         let s = self.st()?;
         if z.len() != s.n {
             return Err(OptError::SizeMismatch {
@@ -754,38 +831,44 @@ impl<'a> Problem<'a> {
                 got: z.len(),
             });
         }
+        out.truncate(self.pieces.len());
         if z.iter().any(|v| !v.is_finite()) {
-            return Ok(self
-                .pieces
-                .iter()
-                .map(|p| crate::PieceViolation {
-                    piece: p.name().to_string(),
-                    worst: f64::INFINITY,
-                })
-                .collect());
+            for (k, p) in self.pieces.iter().enumerate() {
+                crate::solution::put_violation(out, k, p.name(), f64::INFINITY);
+            }
+            return Ok(());
         }
-        let (eq_res, in_res) = s.residuals(z);
-        let independent = self
-            .pieces
-            .iter()
-            .zip(&s.rows)
-            .map(|(piece, r)| piece.independent_violation(&s.ctx, &r.vars, z))
-            .collect::<Result<Vec<_>>>()?;
+        s.residuals_into(z, &mut buf.eq_res, &mut buf.in_res);
+        buf.independent.clear();
+        for (piece, r) in self.pieces.iter().zip(&s.rows) {
+            let v = piece.independent_violation(&s.ctx, &r.vars, z)?;
+            buf.independent.push(v);
+        }
         // The nonlinear rows are evaluated only when some piece that has them measures its
         // violation from them (the barrier has its own measure, a fresh SVD at x⁺, so for the
         // paper's problem this saves one evaluation, i.e. one SVD of R(x⁺), per solve).
         let rows_needed = s
             .rows
             .iter()
-            .zip(&independent)
+            .zip(&buf.independent)
             .any(|(r, v)| v.is_none() && !r.nonlinear.is_empty());
-        let mut g = DVector::zeros(if rows_needed { s.n_nonlinear } else { 0 });
+        crate::solution::ensure_len(&mut buf.g, if rows_needed { s.n_nonlinear } else { 0 });
         if rows_needed {
-            let mut jac = DMatrix::zeros(s.n_nonlinear, s.n);
-            self.nonlinear(z, &mut g, &mut jac)?;
+            buf.g.fill(0.0);
+            if buf.jac.shape() != (s.n_nonlinear, s.n) {
+                buf.jac = DMatrix::zeros(s.n_nonlinear, s.n);
+            }
+            // `nonlinear` zeroes the Jacobian itself before the pieces write their rows.
+            self.nonlinear(z, &mut buf.g, &mut buf.jac)?;
         }
-        let mut out = Vec::with_capacity(self.pieces.len());
-        for ((piece, r), measured) in self.pieces.iter().zip(&s.rows).zip(independent) {
+        let (eq_res, in_res, g) = (&buf.eq_res, &buf.in_res, &buf.g);
+        for (k, ((piece, r), measured)) in self
+            .pieces
+            .iter()
+            .zip(&s.rows)
+            .zip(buf.independent.iter().copied())
+            .enumerate()
+        {
             let worst = match measured {
                 Some(v) => v,
                 None => {
@@ -796,13 +879,23 @@ impl<'a> Problem<'a> {
                         .max
                 }
             };
-            out.push(crate::PieceViolation {
-                piece: piece.name().to_string(),
-                worst,
-            });
+            crate::solution::put_violation(out, k, piece.name(), worst);
         }
-        Ok(out)
+        Ok(())
     }
+}
+
+/// The buffers [`Problem::verify_into`] reuses between calls (residuals, the pieces'
+/// independent measures, nonlinear rows and P z for the objective value).
+#[derive(Debug, Default, Clone)]
+pub(crate) struct VerifyBuffers {
+    eq_res: DVector<f64>,
+    in_res: DVector<f64>,
+    independent: Vec<Option<f64>>,
+    g: DVector<f64>,
+    jac: DMatrix<f64>,
+    /// P z for [`Problem::objective_value_with`].
+    pub(crate) pz: DVector<f64>,
 }
 
 impl crate::NlpProblem for Problem<'_> {
@@ -857,11 +950,23 @@ impl crate::NlpProblem for Problem<'_> {
         }
     }
     fn total_gradient(&self, z: &DVector<f64>) -> Result<DVector<f64>> {
+        let mut out = DVector::zeros(0);
+        self.total_gradient_into(z, &mut out)?;
+        Ok(out)
+    }
+    fn total_gradient_into(&self, z: &DVector<f64>, out: &mut DVector<f64>) -> Result<()> {
         let s = self.st_or_panic();
         match s.sparse() {
-            Some(_) => Ok(self.objective_gradient(z)),
-            None => Ok(s.p() * z + &s.q + DVector::zeros(s.n)),
+            Some(_) => self.objective_gradient_into(z, out),
+            None => {
+                // P z + q + 0 (the trait's default formula with no nonlinear objective: the
+                // added zero turns a −0 into +0, so it is kept).
+                s.p_times_into(z, out);
+                *out += &s.q;
+                out.add_scalar_mut(0.0);
+            }
         }
+        Ok(())
     }
     fn linear_violation(&self, z: &DVector<f64>) -> crate::Violation {
         let s = self.st_or_panic();

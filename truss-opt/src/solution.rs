@@ -122,6 +122,81 @@ pub struct Solution {
     pub kkt_residual: f64,
     /// The multipliers behind `kkt_residual` (inequality multipliers ≥ 0, 0 on inactive rows).
     pub kkt_multipliers: Multipliers,
+    /// The verification's buffers, kept with the solution they produced so that reusing a
+    /// `Solution` ([`Solution::verified_with_into`], [`crate::NlpSolver::solve_into`]) reuses
+    /// them too. They are kept here rather than in the [`Problem`] (behind a lock, as
+    /// `Problem` must stay `Sync`) or the solver (the verification takes only the problem):
+    /// the `Solution` is the one thing every reusing caller already holds mutably. No part of
+    /// the result: ignored by `==`, not cloned, opaque in `Debug`.
+    pub(crate) scratch: VerifyScratch,
+}
+
+/// The buffers [`Solution::verified_with_into`] reuses between calls: the pieces' residuals
+/// and P z ([`Problem::verify_into`]), the stationarity measure's workspace, and the zero start
+/// of [`crate::NlpSolver::solve_into`].
+#[derive(Default)]
+pub(crate) struct VerifyScratch {
+    pub(crate) verify: crate::problem::VerifyBuffers,
+    pub(crate) kkt: crate::kkt::KktWorkspace,
+    pub(crate) start: DVector<f64>,
+}
+
+impl Clone for VerifyScratch {
+    /// A fresh, empty scratch: buffers carry no result, so a clone need not copy them.
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for VerifyScratch {
+    /// Always equal: buffers carry no result.
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for VerifyScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("VerifyScratch")
+    }
+}
+
+/// `v` of length `n`, reallocated only when its length differs (the contents are then zeros,
+/// otherwise left as they were: callers overwrite every entry).
+pub(crate) fn ensure_len(v: &mut DVector<f64>, n: usize) {
+    if v.len() != n {
+        *v = DVector::zeros(n);
+    }
+}
+
+/// `dst` set to `src`, rewritten (into its own buffer) only when it differs.
+fn set_string(dst: &mut String, src: &str) {
+    if dst != src {
+        dst.clear();
+        dst.push_str(src);
+    }
+}
+
+/// Entry `k` of `out` set to (`name`, `worst`): updated in place when it exists (the name's
+/// `String` reused), pushed otherwise (callers fill `k = 0, 1, …` after truncating `out`).
+pub(crate) fn put_violation(out: &mut Vec<PieceViolation>, k: usize, name: &str, worst: f64) {
+    match out.get_mut(k) {
+        Some(v) => {
+            set_string(&mut v.piece, name);
+            v.worst = worst;
+        }
+        None => out.push(PieceViolation {
+            piece: name.to_string(),
+            worst,
+        }),
+    }
+}
+
+impl Default for Solution {
+    /// [`Solution::empty`].
+    fn default() -> Self {
+        Self::empty()
+    }
 }
 
 impl Solution {
@@ -160,9 +235,56 @@ impl Solution {
         tol: f64,
         kkt_tol: f64,
     ) -> Result<Self> {
-        let violations = problem.verify(&raw.z)?;
+        let mut out = Self::empty();
+        Self::verified_with_into(problem, raw, solve_time, backend, tol, kkt_tol, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Solution::verified`] into an existing solution: see [`Solution::verified_with_into`].
+    pub fn verified_into(
+        problem: &Problem,
+        raw: RawSolution,
+        solve_time: Duration,
+        backend: &str,
+        tol: f64,
+        out: &mut Solution,
+    ) -> Result<()> {
+        Self::verified_with_into(
+            problem,
+            raw,
+            solve_time,
+            backend,
+            tol,
+            crate::defaults::KKT_TOL,
+            out,
+        )
+    }
+
+    /// [`Solution::verified_with`] writing into `out` instead of returning a new solution:
+    /// every field of `out` is overwritten with exactly the numbers `verified_with` gives (bit
+    /// for bit), reusing `out`'s vectors, its `violations` entries and piece names, its
+    /// `backend` string and its verification buffers. `raw.z` and `raw.multipliers` are
+    /// moved in. Once `out` has held a verification of a problem of the same shape (and the
+    /// same active-set size or larger), the verification itself allocates nothing on dense
+    /// problems when the backend's multipliers prove stationarity; the pieces' own
+    /// independent measures, the least-squares fallback and the sparse path may still
+    /// allocate. `out` may have any previous content (any size). On `Err`, `out` is left
+    /// partly updated and should not be read.
+    pub fn verified_with_into(
+        problem: &Problem,
+        raw: RawSolution,
+        solve_time: Duration,
+        backend: &str,
+        tol: f64,
+        kkt_tol: f64,
+        out: &mut Solution,
+    ) -> Result<()> {
+        out.z = raw.z;
+        out.multipliers = raw.multipliers;
+        problem.verify_into(&out.z, &mut out.violations, &mut out.scratch.verify)?;
         // NaN-safe: a NaN worst violation counts as +∞ (f64::max alone would drop it).
-        let max_violation = violations
+        let max_violation = out
+            .violations
             .iter()
             .map(|v| {
                 if v.worst.is_nan() {
@@ -172,39 +294,59 @@ impl Solution {
                 }
             })
             .fold(0.0, f64::max);
-        let kkt = crate::kkt::stationarity_with(
+        let (kkt_residual, _) = crate::kkt::stationarity_with_into(
             problem,
-            &raw.z,
+            &out.z,
             10.0 * tol,
-            raw.multipliers.as_ref(),
+            out.multipliers.as_ref(),
             kkt_tol,
+            &mut out.scratch.kkt,
+            &mut out.kkt_multipliers,
         )?;
         let status = if !raw.status.is_solved() {
             raw.status
         } else if max_violation.is_nan() || max_violation > tol {
             Status::ConstraintViolation
-        } else if kkt.residual.is_nan() || kkt.residual > kkt_tol {
+        } else if kkt_residual.is_nan() || kkt_residual > kkt_tol {
             Status::Feasible
         } else {
             raw.status
         };
-        let xdot = problem.xdot_of(&raw.z);
-        Ok(Self {
-            backend: backend.to_string(),
-            status,
-            claimed_status: raw.status,
-            roller_velocities: problem.roller_velocities(&raw.z)?,
-            objective: problem.objective_value(&raw.z),
-            xdot,
-            z: raw.z,
-            iterations: raw.iterations,
-            solve_time,
-            multipliers: raw.multipliers,
-            violations,
-            max_violation,
-            kkt_residual: kkt.residual,
-            kkt_multipliers: kkt.multipliers,
-        })
+        problem.xdot_into(&out.z, &mut out.xdot);
+        problem.roller_velocities_into(&out.z, &mut out.roller_velocities)?;
+        out.objective = problem.objective_value_with(&out.z, &mut out.scratch.verify.pz);
+        set_string(&mut out.backend, backend);
+        out.status = status;
+        out.claimed_status = raw.status;
+        out.iterations = raw.iterations;
+        out.solve_time = solve_time;
+        out.max_violation = max_violation;
+        out.kkt_residual = kkt_residual;
+        Ok(())
+    }
+
+    /// An empty solution, to be filled by [`Solution::verified_with_into`] or
+    /// [`crate::NlpSolver::solve_into`] (it allocates nothing): no backend, status
+    /// [`Status::NumericalFailure`] (claimed and verified), empty vectors, NaN objective,
+    /// +∞ violation and KKT residual, no multipliers. Not a result: never apply it.
+    pub fn empty() -> Self {
+        Self {
+            backend: String::new(),
+            status: Status::NumericalFailure,
+            claimed_status: Status::NumericalFailure,
+            z: DVector::zeros(0),
+            xdot: DVector::zeros(0),
+            roller_velocities: DVector::zeros(0),
+            objective: f64::NAN,
+            iterations: 0,
+            solve_time: Duration::ZERO,
+            multipliers: None,
+            violations: Vec::new(),
+            max_violation: f64::INFINITY,
+            kkt_residual: f64::INFINITY,
+            kkt_multipliers: crate::kkt::empty_multipliers(),
+            scratch: VerifyScratch::default(),
+        }
     }
 
     /// The worst violation of the piece called `name` (None if absent).

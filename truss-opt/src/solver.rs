@@ -70,12 +70,31 @@ pub trait NlpSolver: Send {
 
     /// Solve a truss step problem, warm-started from `warm_start` (e.g. the previous step's z) or from zero.
     fn solve(&mut self, problem: &Problem, warm_start: Option<&DVector<f64>>) -> Result<Solution> {
+        let mut out = Solution::empty();
+        self.solve_into(problem, warm_start, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`NlpSolver::solve`] writing the verified result into `out` (any previous content, any
+    /// size) instead of returning a new [`Solution`]: the same numbers bit for bit
+    /// ([`Solution::verified_with_into`]), with `out`'s vectors, violation entries, backend
+    /// name and verification buffers reused, so a control loop that keeps one `Solution`
+    /// across steps does not allocate in the verification once warm (the backend's
+    /// [`NlpSolver::solve_raw`] still returns an owned [`RawSolution`]). A warm start is
+    /// passed to the backend as given (no copy); the zero start is kept in `out`. On `Err`,
+    /// `out` is left partly updated and should not be read.
+    fn solve_into(
+        &mut self,
+        problem: &Problem,
+        warm_start: Option<&DVector<f64>>,
+        out: &mut Solution,
+    ) -> Result<()> {
         if !problem.is_assembled() {
             return Err(OptError::NoState);
         }
         let n = problem.num_vars();
         let start = match warm_start {
-            Some(w) if w.len() == n && w.iter().all(|v| v.is_finite()) => w.clone(),
+            Some(w) if w.len() == n && w.iter().all(|v| v.is_finite()) => w,
             Some(w) if w.len() != n => {
                 return Err(OptError::SizeMismatch {
                     what: "warm start".into(),
@@ -88,13 +107,21 @@ pub trait NlpSolver: Send {
                     what: "warm start".into(),
                 })
             }
-            None => DVector::zeros(n),
+            None => {
+                let zero = &mut out.scratch.start;
+                if zero.len() == n {
+                    zero.fill(0.0);
+                } else {
+                    *zero = DVector::zeros(n);
+                }
+                &out.scratch.start
+            }
         };
         let t0 = Instant::now();
-        let raw = self.solve_raw(problem as &dyn NlpProblem, &start)?;
+        let raw = self.solve_raw(problem as &dyn NlpProblem, start)?;
         let elapsed = t0.elapsed();
         let (tol, kkt_tol) = (self.settings().verify_tol, self.settings().kkt_tol);
-        Solution::verified_with(problem, raw, elapsed, self.name(), tol, kkt_tol)
+        Solution::verified_with_into(problem, raw, elapsed, self.name(), tol, kkt_tol, out)
     }
 
     /// Solve any [`NlpProblem`] (e.g. a [`crate::GenericNlp`]) and verify it row by row: a
