@@ -26,8 +26,20 @@ pub struct Jacobian {
 impl Truss {
     /// Edge lengths L(x) (N_L, m).
     pub fn edge_lengths(&self, x: &DVector<f64>) -> Result<DVector<f64>> {
-        self.check_pose(x)?;
         let mut l = DVector::zeros(self.edges.len());
+        self.edge_lengths_into(x, &mut l)?;
+        Ok(l)
+    }
+
+    /// Edge lengths L(x) written into `l`: [`Self::edge_lengths`] without allocating. `l` is
+    /// resized to N_L only when its length differs (so once it has N_L entries nothing is
+    /// allocated); every entry is overwritten. On an error (wrong or non-finite pose, a
+    /// zero-length edge) `l`'s contents are unspecified.
+    pub fn edge_lengths_into(&self, x: &DVector<f64>, l: &mut DVector<f64>) -> Result<()> {
+        self.check_pose(x)?;
+        if l.len() != self.edges.len() {
+            *l = DVector::zeros(self.edges.len());
+        }
         for (e, edge) in self.edges.iter().enumerate() {
             let d = self.edge_vector(x, e);
             let len = d.norm();
@@ -39,7 +51,7 @@ impl Truss {
             }
             l[e] = len;
         }
-        Ok(l)
+        Ok(())
     }
 
     /// p_a − p_b of edge `e` as a length-D vector.
@@ -120,8 +132,22 @@ impl Truss {
     /// column and row sums of |E|; ‖E‖₂² ≤ ‖E‖₁‖E‖∞ holds for every matrix). Edge by edge,
     /// O(N_L·D); the second one is the tighter when the edges' changes are spread evenly.
     pub fn rigidity_difference_bound(&self, x: &DVector<f64>, y: &DVector<f64>) -> Result<f64> {
+        self.rigidity_difference_bound_with(x, y, &mut Vec::new())
+    }
+
+    /// [`Self::rigidity_difference_bound`] with a caller-provided work vector for the column
+    /// sums (D·N entries; cleared and refilled here, so it allocates only while its capacity
+    /// is below D·N). The same value bit for bit, and no allocation once `columns` has held
+    /// D·N entries.
+    pub fn rigidity_difference_bound_with(
+        &self,
+        x: &DVector<f64>,
+        y: &DVector<f64>,
+        columns: &mut Vec<f64>,
+    ) -> Result<f64> {
         let frobenius = self.rigidity_difference_norm(x, y)?;
-        let mut columns = vec![0.0; self.num_coords()];
+        columns.clear();
+        columns.resize(self.num_coords(), 0.0);
         let mut row_max: f64 = 0.0;
         for (e, edge) in self.edges.iter().enumerate() {
             let (dx, dy) = (self.edge_vector(x, e), self.edge_vector(y, e));
@@ -208,12 +234,40 @@ impl Truss {
     }
 
     /// [R; A_fixed] stacked ((N_L + D(D+1)/2) × D·N).
+    ///
+    /// # Panics
+    /// When `r` does not have D·N columns (as before [`Self::constraint_matrix_into`] existed;
+    /// that function reports it as [`ModelError::SizeMismatch`] instead).
     pub fn constraint_matrix(&self, r: &DMatrix<f64>) -> DMatrix<f64> {
         let mut k = DMatrix::zeros(r.nrows() + self.fixed.len(), self.num_coords());
+        if let Err(e) = self.constraint_matrix_into(r, &mut k) {
+            panic!("constraint_matrix: {e}");
+        }
+        k
+    }
+
+    /// [R; A_fixed] written into `k`: [`Self::constraint_matrix`] without allocating. `r` is
+    /// any matrix with D·N columns (normally R(x), N_L × D·N); `k` is resized to
+    /// (rows of `r` + D(D+1)/2) × D·N only when its shape differs, so once it has that shape
+    /// nothing is allocated. Every entry of `k` is overwritten. A wrong column count of `r` is
+    /// [`ModelError::SizeMismatch`].
+    pub fn constraint_matrix_into(&self, r: &DMatrix<f64>, k: &mut DMatrix<f64>) -> Result<()> {
+        let n = self.num_coords();
+        if r.ncols() != n {
+            return Err(ModelError::SizeMismatch {
+                what: "columns of the rigidity matrix".into(),
+                expected: n,
+                got: r.ncols(),
+            });
+        }
+        let rows = r.nrows() + self.fixed.len();
+        if k.nrows() != rows || k.ncols() != n {
+            *k = DMatrix::zeros(rows, n);
+        }
         k.rows_mut(0, r.nrows()).copy_from(r);
         k.rows_mut(r.nrows(), self.fixed.len())
             .copy_from(&self.fixed_matrix);
-        k
+        Ok(())
     }
 
     /// Forward-kinematics Jacobian J(x) = [R; A_fixed]⁻¹ [Bᵀ; 0] (paper Eq. 8), D·N × active

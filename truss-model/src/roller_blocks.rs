@@ -39,6 +39,8 @@ pub struct RollerBlocks {
     blocks: Vec<Block>,
     num_edges: usize,
     num_rollers: usize,
+    /// Edge → (block, position in the block), (usize::MAX, 0) for edges without a roller.
+    slots: Vec<(usize, usize)>,
 }
 
 impl RollerBlocks {
@@ -96,10 +98,20 @@ impl RollerBlocks {
                 }
             })
             .collect();
+        let blocks: Vec<Block> = blocks;
+        let mut slots = vec![(usize::MAX, 0); num_edges];
+        for (t, b) in blocks.iter().enumerate() {
+            for (k, &e) in b.edges.iter().enumerate() {
+                if let Some(slot) = slots.get_mut(e) {
+                    *slot = (t, k);
+                }
+            }
+        }
         Self {
             blocks,
             num_edges,
             num_rollers: rollers.len(),
+            slots,
         }
     }
 
@@ -156,21 +168,25 @@ impl RollerBlocks {
     /// products are ±0, which leave a sum that starts at +0 unchanged, so the result is the
     /// same bit for bit.
     pub(crate) fn apply_matrix(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(self.num_rollers, m.ncols());
+        self.apply_matrix_into(m, &mut out);
+        out
+    }
+
+    /// [`Self::apply_matrix`] into `out` (resized to N_active × columns of `m` only when its
+    /// shape differs, otherwise zeroed): no allocation once `out` has that shape. The edge →
+    /// block map is built once, with the blocks.
+    pub(crate) fn apply_matrix_into(&self, m: &DMatrix<f64>, out: &mut DMatrix<f64>) {
         let cols = m.ncols();
-        let mut out = DMatrix::zeros(self.num_rollers, cols);
-        // Edge → (block, position in the block), usize::MAX for edges without a roller.
-        let mut at = vec![(usize::MAX, 0); m.nrows()];
-        for (t, b) in self.blocks.iter().enumerate() {
-            for (k, &e) in b.edges.iter().enumerate() {
-                if let Some(slot) = at.get_mut(e) {
-                    *slot = (t, k);
-                }
-            }
+        if out.nrows() != self.num_rollers || out.ncols() != cols {
+            *out = DMatrix::zeros(self.num_rollers, cols);
+        } else {
+            out.fill(0.0);
         }
         for c in 0..cols {
             let column = m.column(c);
             for (e, &v) in column.iter().enumerate() {
-                let (t, k) = at[e];
+                let (t, k) = self.slots.get(e).copied().unwrap_or((usize::MAX, 0));
                 if v == 0.0 || t == usize::MAX {
                     continue;
                 }
@@ -183,6 +199,5 @@ impl RollerBlocks {
                 }
             }
         }
-        out
     }
 }

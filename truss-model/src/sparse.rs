@@ -506,16 +506,38 @@ impl Truss {
 
 /// Unit edge vectors n_e (D per edge, flattened), or the zero-length-edge error.
 pub(crate) fn unit_edge_vectors(truss: &Truss, x: &DVector<f64>) -> Result<Vec<f64>> {
+    let mut units = Vec::new();
+    unit_edge_vectors_into(truss, x, &mut units)?;
+    Ok(units)
+}
+
+/// [`unit_edge_vectors`] into `units` (cleared and refilled: no allocation once its capacity
+/// is D·N_L). Each edge's length is the norm [`Truss::edge_lengths`] computes, and the zero-length
+/// check is its check (the first zero-length edge, in edge order, is reported), so the values and the error are
+/// the same bit for bit.
+pub(crate) fn unit_edge_vectors_into(
+    truss: &Truss,
+    x: &DVector<f64>,
+    units: &mut Vec<f64>,
+) -> Result<()> {
     let dim = truss.dim();
-    let lengths = truss.edge_lengths(x)?;
-    let mut units = vec![0.0; dim * truss.num_edges()];
-    for e in 0..truss.num_edges() {
+    truss.check_pose(x)?;
+    units.clear();
+    units.resize(dim * truss.num_edges(), 0.0);
+    for (e, edge) in truss.edges().iter().enumerate() {
         let d = truss.edge_vector(x, e);
+        let len = d.norm();
+        if len <= f64::EPSILON * 16.0 {
+            return Err(ModelError::ZeroLengthEdge {
+                a: truss.labels[edge.a].clone(),
+                b: truss.labels[edge.b].clone(),
+            });
+        }
         for k in 0..dim {
-            units[dim * e + k] = d[k] / lengths[e];
+            units[dim * e + k] = d[k] / len;
         }
     }
-    Ok(units)
+    Ok(())
 }
 
 /// y = R w for the unit edge vectors `units`.
@@ -895,12 +917,33 @@ impl Truss {
         unit_edge_vectors(self, x)
     }
 
+    /// [`Truss::unit_edge_vectors`] written into `units`, which is cleared and refilled with
+    /// D·N_L entries: the same values bit for bit, and no allocation once `units` has capacity
+    /// for D·N_L entries. On an error `units`' contents are unspecified.
+    pub fn unit_edge_vectors_into(&self, x: &DVector<f64>, units: &mut Vec<f64>) -> Result<()> {
+        unit_edge_vectors_into(self, x, units)
+    }
+
     /// (Bᵀ)⁺ R for a rigidity matrix `r` = R(x) of this truss (N_L × D·N), edge by edge: row
     /// e of R(x) is nonzero only in the 2D columns of its two vertices, so only those are
     /// read (any other entry of `r` is ignored). Each output entry sums the same nonzero
     /// products in the same order (edges ascending) as [`Truss::roller_pinv_times`], so the
     /// result is the same bit for bit, at O(N_L·D) instead of a pass over all of R.
     pub fn roller_pinv_times_rigidity(&self, r: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let mut out = DMatrix::zeros(self.num_rollers(), self.num_coords());
+        self.roller_pinv_times_rigidity_into(r, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Truss::roller_pinv_times_rigidity`] written into `out` (active rollers × D·N): the
+    /// same entries bit for bit. `out` is resized only when its shape differs, then zeroed and
+    /// accumulated into, so once it has that shape (and the edge weights are cached, after the
+    /// first call) nothing is allocated. A wrong shape of `r` is [`ModelError::SizeMismatch`].
+    pub fn roller_pinv_times_rigidity_into(
+        &self,
+        r: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) -> Result<()> {
         let (m, n, dim) = (self.num_edges(), self.num_coords(), self.dim());
         if r.nrows() != m || r.ncols() != n {
             return Err(ModelError::SizeMismatch {
@@ -910,7 +953,11 @@ impl Truss {
             });
         }
         let weights = self.roller_pinv_edge_weights();
-        let mut out = DMatrix::zeros(self.num_rollers(), n);
+        if out.nrows() != self.num_rollers() || out.ncols() != n {
+            *out = DMatrix::zeros(self.num_rollers(), n);
+        } else {
+            out.fill(0.0);
+        }
         for (e, edge) in self.edges().iter().enumerate() {
             for vertex in [edge.a, edge.b] {
                 for k in 0..dim {
@@ -925,7 +972,7 @@ impl Truss {
                 }
             }
         }
-        Ok(out)
+        Ok(())
     }
 }
 

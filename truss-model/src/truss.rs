@@ -218,6 +218,25 @@ impl Truss {
         }
         Ok(self.roller_blocks.apply_matrix(m))
     }
+    /// [`Truss::roller_pinv_times`] written into `out` (active rollers × columns of `m`): the
+    /// same entries bit for bit. `out` is resized only when its shape differs (otherwise
+    /// zeroed and accumulated into), so once it has that shape nothing is allocated. `m` must
+    /// have N_L rows ([`crate::ModelError::SizeMismatch`] otherwise).
+    pub fn roller_pinv_times_into(
+        &self,
+        m: &DMatrix<f64>,
+        out: &mut DMatrix<f64>,
+    ) -> crate::Result<()> {
+        if m.nrows() != self.num_edges() {
+            return Err(crate::ModelError::SizeMismatch {
+                what: "rows of the edge-space matrix".into(),
+                expected: self.num_edges(),
+                got: m.nrows(),
+            });
+        }
+        self.roller_blocks.apply_matrix_into(m, out);
+        Ok(())
+    }
     /// Rigid-body matrix A_fixed (D(D+1)/2 × D·N): one unit row per fixed coordinate.
     pub fn fixed_matrix(&self) -> &DMatrix<f64> {
         &self.fixed_matrix
@@ -231,8 +250,40 @@ impl Truss {
         &x.as_slice()[self.dim * v..self.dim * (v + 1)]
     }
     /// Position of the target vertex in pose `x`.
+    ///
+    /// # Panics
+    /// When `x` has fewer than D·N entries (as the slice [`Truss::position`] returns;
+    /// [`Truss::target_position_into`] reports it as an error instead).
     pub fn target_position(&self, x: &DVector<f64>) -> DVector<f64> {
-        DVector::from_column_slice(self.position(x, self.target))
+        let mut p = DVector::zeros(self.dim);
+        if let Err(e) = self.target_position_into(x, &mut p) {
+            panic!("target_position: {e}");
+        }
+        p
+    }
+    /// The target vertex's position in pose `x` written into `out` (D entries; resized only
+    /// when its length differs, so once it has D entries nothing is allocated). A pose with
+    /// fewer than D·N entries is [`crate::ModelError::SizeMismatch`].
+    pub fn target_position_into(
+        &self,
+        x: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> crate::Result<()> {
+        let Some(p) = x
+            .as_slice()
+            .get(self.dim * self.target..self.dim * (self.target + 1))
+        else {
+            return Err(crate::ModelError::SizeMismatch {
+                what: "pose x".into(),
+                expected: self.num_coords(),
+                got: x.len(),
+            });
+        };
+        if out.len() != self.dim {
+            *out = DVector::zeros(self.dim);
+        }
+        out.as_mut_slice().copy_from_slice(p);
+        Ok(())
     }
     /// 1-based label of the roller with 0-based index `i` ("R1", …).
     pub fn roller_label(i: usize) -> String {
