@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod builder;
+mod dense_lu;
 mod description;
 mod error;
 pub mod generators;
@@ -14,6 +15,7 @@ pub mod sparse;
 mod truss;
 
 pub use builder::TrussBuilder;
+pub use dense_lu::DenseLu;
 pub use description::{
     LimitsDescription, TriangleDescription, TrussDescription, VertexDescription,
 };
@@ -21,7 +23,7 @@ pub use error::{ModelError, Result};
 pub use kinematics::{condition_number, manipulability, Jacobian};
 pub use nalgebra;
 pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
-pub use realise::{RealiseOptions, LSQ_FULL_STEP, LSQ_MAX_ITER, LSQ_NOISE_TOL, LSQ_STEP_TOL};
+pub use realise::{RealiseOptions, RealiseScratch, LSQ_FULL_STEP, LSQ_MAX_ITER, LSQ_NOISE_TOL, LSQ_STEP_TOL};
 pub use rigidity::{RigiditySpectrum, SpectrumOptions, CLUSTER_TOL};
 pub use roller_blocks::RollerBlocks;
 pub use sparse::{

@@ -25,7 +25,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::{ModelError, Result, Truss};
+use crate::{DenseLu, ModelError, Result, Truss};
 
 /// Tolerances of [`Truss::realise_with`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,6 +45,32 @@ impl Default for RealiseOptions {
             max_iter: 20,
             max_halvings: 10,
         }
+    }
+}
+
+/// Every buffer [`Truss::realise_into`] needs: the Newton iterate, the residual, the edge
+/// lengths, the continuation's start lengths and goal, R(x), K = [R(x); A_fixed], the step and
+/// the LU factors of K with their pivots ([`DenseLu`]). Start from `RealiseScratch::default()`
+/// and reuse it: the buffers take their sizes on the first call (for one truss), after which
+/// the dense square path allocates nothing. One scratch may serve several trusses; the
+/// buffers are resized when the sizes change.
+#[derive(Debug, Clone, Default)]
+pub struct RealiseScratch {
+    x: DVector<f64>,
+    f: DVector<f64>,
+    l: DVector<f64>,
+    l_start: DVector<f64>,
+    goal: DVector<f64>,
+    r: DMatrix<f64>,
+    k: DMatrix<f64>,
+    dx: DVector<f64>,
+    lu: DenseLu,
+}
+
+/// Make `v` have `n` entries, allocating only when its length differs.
+fn fit(v: &mut DVector<f64>, n: usize) {
+    if v.len() != n {
+        *v = DVector::zeros(n);
     }
 }
 
@@ -74,36 +100,61 @@ impl Truss {
         start: &DVector<f64>,
         opts: &RealiseOptions,
     ) -> Result<DVector<f64>> {
+        let mut out = DVector::zeros(self.num_coords());
+        self.realise_into(lengths, start, opts, &mut out, &mut RealiseScratch::default())?;
+        Ok(out)
+    }
+
+    /// [`Truss::realise_with`] writing the pose into `out` and working in `scratch`: the same
+    /// pose bit for bit (the same floating-point operations in the same order; the LU is
+    /// [`DenseLu`], which reproduces nalgebra's), or the same error.
+    ///
+    /// `out` is resized to D·N entries only when its length differs; `scratch`'s buffers take
+    /// their sizes on the first call. After that, on the dense square path (a truss that is
+    /// not over-braced and below the sparse threshold, [`Truss::uses_sparse`] false) nothing
+    /// is allocated unless an error is returned. The sparse paths and the over-braced dense
+    /// path (an SVD least-squares step) still allocate inside their solves. On an error
+    /// `out`'s contents are unspecified.
+    pub fn realise_into(
+        &self,
+        lengths: &DVector<f64>,
+        start: &DVector<f64>,
+        opts: &RealiseOptions,
+        out: &mut DVector<f64>,
+        scratch: &mut RealiseScratch,
+    ) -> Result<()> {
         self.check_target(lengths, start)?;
-        let l_start = self.edge_lengths(start)?;
-        let mut x = start.clone();
+        self.edge_lengths_into(start, &mut scratch.l_start)?;
+        fit(out, start.len());
+        out.copy_from(start);
         let mut s: f64 = 0.0;
         let mut step: f64 = 1.0;
         let mut halvings = 0;
         while s < 1.0 {
             let next = (s + step).min(1.0);
-            let goal = &l_start + (lengths - &l_start) * next;
-            match self.newton(&goal, &x, start, opts) {
-                Some(y) => {
-                    x = y;
-                    s = next;
-                    step = (step * 2.0).min(1.0 - s).max(f64::EPSILON);
+            fit(&mut scratch.goal, lengths.len());
+            for e in 0..lengths.len() {
+                let ls = scratch.l_start[e];
+                scratch.goal[e] = ls + (lengths[e] - ls) * next;
+            }
+            if self.newton(out, start, opts, scratch) {
+                out.copy_from(&scratch.x);
+                s = next;
+                step = (step * 2.0).min(1.0 - s).max(f64::EPSILON);
+            } else {
+                halvings += 1;
+                if halvings > opts.max_halvings {
+                    return Err(ModelError::NoRealisation {
+                        reason: format!(
+                            "Newton did not converge (continuation stalled at {:.0}%)",
+                            100.0 * s
+                        ),
+                    });
                 }
-                None => {
-                    halvings += 1;
-                    if halvings > opts.max_halvings {
-                        return Err(ModelError::NoRealisation {
-                            reason: format!(
-                                "Newton did not converge (continuation stalled at {:.0}%)",
-                                100.0 * s
-                            ),
-                        });
-                    }
-                    step *= 0.5;
-                }
+                step *= 0.5;
             }
         }
-        Ok(x)
+        Ok(())
     }
 
     /// The start pose is valid and every target length is positive, finite and obeys its
@@ -170,6 +221,36 @@ impl Truss {
         if !self.is_over_braced() {
             return self.realise(lengths, start);
         }
+        self.realise_least_squares_over_braced(lengths, start)
+    }
+
+    /// [`Truss::realise_least_squares`] writing the pose into `out` (resized to D·N entries
+    /// only when its length differs) and working in `scratch`: the same pose bit for bit. On a
+    /// truss that is not over-braced this is [`Truss::realise_into`] with the default options,
+    /// allocation-free after the first call on the dense square path; on an over-braced truss
+    /// the least-squares iteration itself still allocates (only the copy into `out` is saved).
+    pub fn realise_least_squares_into(
+        &self,
+        lengths: &DVector<f64>,
+        start: &DVector<f64>,
+        out: &mut DVector<f64>,
+        scratch: &mut RealiseScratch,
+    ) -> Result<()> {
+        if !self.is_over_braced() {
+            return self.realise_into(lengths, start, &RealiseOptions::default(), out, scratch);
+        }
+        let x = self.realise_least_squares_over_braced(lengths, start)?;
+        fit(out, x.len());
+        out.copy_from(&x);
+        Ok(())
+    }
+
+    /// The over-braced case of [`Truss::realise_least_squares`].
+    fn realise_least_squares_over_braced(
+        &self,
+        lengths: &DVector<f64>,
+        start: &DVector<f64>,
+    ) -> Result<DVector<f64>> {
         self.check_target(lengths, start)?;
         let m = self.num_edges();
         let residual = |x: &DVector<f64>| -> Result<DVector<f64>> {
@@ -340,83 +421,127 @@ impl Truss {
             .ok_or(ModelError::SingularPose { sigma: 0.0 })
     }
 
-    /// Newton iterations towards `goal` from `x0`; `None` unless converged.
+    /// Newton iterations towards `scratch.goal` from `x0`, the iterate in `scratch.x`; false
+    /// unless converged (then `scratch.x` is the converged point).
     fn newton(
         &self,
-        goal: &DVector<f64>,
         x0: &DVector<f64>,
         anchor: &DVector<f64>,
         opts: &RealiseOptions,
-    ) -> Option<DVector<f64>> {
+        scratch: &mut RealiseScratch,
+    ) -> bool {
         let n = self.num_coords();
         let m = self.num_edges();
-        let mut x = x0.clone();
+        let RealiseScratch {
+            x,
+            f,
+            l,
+            goal,
+            r,
+            k,
+            dx,
+            lu,
+            ..
+        } = scratch;
+        fit(x, x0.len());
+        x.copy_from(x0);
+        fit(f, m + self.fixed().len());
+        if r.nrows() != m || r.ncols() != n {
+            *r = DMatrix::zeros(m, n);
+        }
         // Sign of det [R; A_fixed] at x0 on the dense square path (the branch guard).
         let mut branch: Option<f64> = None;
         for iteration in 0..=opts.max_iter {
-            let l = self.edge_lengths(&x).ok()?;
-            let mut f = DVector::zeros(m + self.fixed().len());
-            f.rows_mut(0, m).copy_from(&(&l - goal));
-            for (k, fc) in self.fixed().iter().enumerate() {
+            if self.edge_lengths_into(x, l).is_err() {
+                return false;
+            }
+            for e in 0..m {
+                f[e] = l[e] - goal[e];
+            }
+            for (j, fc) in self.fixed().iter().enumerate() {
                 let i = self.coord(fc.vertex, fc.axis);
-                f[m + k] = x[i] - anchor[i];
+                f[m + j] = x[i] - anchor[i];
             }
             if f.amax() < opts.tol {
                 if let Some(s0) = branch {
                     // The converged point must be on the start's branch too.
-                    let r = self.rigidity_matrix(&x).ok()?;
-                    if self.constraint_matrix(&r).lu().determinant().signum() != s0 {
-                        return None;
+                    if self.rigidity_matrix_into(x, r).is_err()
+                        || self.constraint_matrix_into(r, k).is_err()
+                        || lu.factor(k).is_err()
+                    {
+                        return false;
+                    }
+                    if lu.determinant().signum() != s0 {
+                        return false;
                     }
                 }
-                return Some(x);
+                return true;
             }
             if self.uses_sparse() {
                 // Large trusses: the sparse LU of [R; A_fixed] when it is square, the
                 // least-squares step through the sparse Cholesky of its normal matrix when it
                 // is taller (over-braced); symbolic analyses cached in the truss.
-                let mut dx = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
+                let mut step = DMatrix::from_column_slice(f.len(), 1, f.as_slice());
                 if f.len() == n {
-                    if self.solve_constraint_sparse(&x, &mut dx, false).ok()? {
-                        x -= dx.column(0);
-                        continue;
+                    match self.solve_constraint_sparse(x, &mut step, false) {
+                        Err(_) => return false,
+                        Ok(true) => {
+                            *x -= step.column(0);
+                            continue;
+                        }
+                        Ok(false) => {}
                     }
-                } else if let Some(step) = self
-                    .solve_constraint_least_squares_sparse(&x, &dx, false)
-                    .ok()?
-                {
-                    // Stationary at a nonzero residual (lengths this over-braced truss cannot
-                    // realise): ‖K Δx‖∞ ≤ 2D ‖Δx‖∞, so when the steps left cannot close the
-                    // gap to the tolerance even to first order, assuming none is larger than
-                    // this one (near a stationary point of Gauss–Newton they shrink), the run
-                    // is given up as the full iteration count would end it, without spending it.
-                    let steps_left = (opts.max_iter - iteration + 1) as f64;
-                    let reach = 2.0 * self.dim() as f64 * step.amax() * steps_left;
-                    if reach < f.amax() - opts.tol {
-                        return None;
+                } else {
+                    match self.solve_constraint_least_squares_sparse(x, &step, false) {
+                        Err(_) => return false,
+                        Ok(Some(step)) => {
+                            // Stationary at a nonzero residual (lengths this over-braced truss
+                            // cannot realise): ‖K Δx‖∞ ≤ 2D ‖Δx‖∞, so when the steps left
+                            // cannot close the gap to the tolerance even to first order,
+                            // assuming none is larger than this one (near a stationary point of
+                            // Gauss–Newton they shrink), the run is given up as the full
+                            // iteration count would end it, without spending it.
+                            let steps_left = (opts.max_iter - iteration + 1) as f64;
+                            let reach = 2.0 * self.dim() as f64 * step.amax() * steps_left;
+                            if reach < f.amax() - opts.tol {
+                                return false;
+                            }
+                            *x -= step.column(0);
+                            continue;
+                        }
+                        Ok(None) => {}
                     }
-                    x -= step.column(0);
-                    continue;
                 }
             }
-            let r = self.rigidity_matrix(&x).ok()?;
-            let k = self.constraint_matrix(&r);
-            let dx = if k.nrows() == n {
-                let lu = k.lu();
+            if self.rigidity_matrix_into(x, r).is_err() || self.constraint_matrix_into(r, k).is_err()
+            {
+                return false;
+            }
+            if k.nrows() == n {
+                if lu.factor(k).is_err() {
+                    return false;
+                }
                 let sign = lu.determinant().signum();
                 if *branch.get_or_insert(sign) != sign {
-                    return None;
+                    return false;
                 }
-                lu.solve(&f)?
+                fit(dx, n);
+                dx.copy_from(f);
+                if !lu.solve_mut(dx) {
+                    return false;
+                }
             } else {
-                k.svd(true, true).solve(&f, 1e-12).ok()?
-            };
-            if !dx.iter().all(|v| v.is_finite()) {
-                return None;
+                match k.clone().svd(true, true).solve(&*f, 1e-12) {
+                    Ok(step) => *dx = step,
+                    Err(_) => return false,
+                }
             }
-            x -= dx;
+            if !dx.iter().all(|v| v.is_finite()) {
+                return false;
+            }
+            *x -= &*dx;
         }
-        None
+        false
     }
 
     /// The pose at roller displacements `d` (m, one per active roller) from the nominal
