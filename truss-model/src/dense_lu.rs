@@ -224,7 +224,10 @@ mod tests {
                 }
             }
         }
-        assert!(failures_seen > 100, "singular cases exercised: {failures_seen}");
+        assert!(
+            failures_seen > 100,
+            "singular cases exercised: {failures_seen}"
+        );
     }
 
     #[test]

@@ -23,7 +23,9 @@ pub use error::{ModelError, Result};
 pub use kinematics::{condition_number, manipulability, Jacobian};
 pub use nalgebra;
 pub use presets::{octahedron_3d, preset, testbed_2d, PRESET_NAMES};
-pub use realise::{RealiseOptions, RealiseScratch, LSQ_FULL_STEP, LSQ_MAX_ITER, LSQ_NOISE_TOL, LSQ_STEP_TOL};
+pub use realise::{
+    RealiseOptions, RealiseScratch, LSQ_FULL_STEP, LSQ_MAX_ITER, LSQ_NOISE_TOL, LSQ_STEP_TOL,
+};
 pub use rigidity::{RigiditySpectrum, SpectrumOptions, CLUSTER_TOL};
 pub use roller_blocks::RollerBlocks;
 pub use sparse::{

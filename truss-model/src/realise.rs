@@ -101,7 +101,13 @@ impl Truss {
         opts: &RealiseOptions,
     ) -> Result<DVector<f64>> {
         let mut out = DVector::zeros(self.num_coords());
-        self.realise_into(lengths, start, opts, &mut out, &mut RealiseScratch::default())?;
+        self.realise_into(
+            lengths,
+            start,
+            opts,
+            &mut out,
+            &mut RealiseScratch::default(),
+        )?;
         Ok(out)
     }
 
@@ -513,7 +519,8 @@ impl Truss {
                     }
                 }
             }
-            if self.rigidity_matrix_into(x, r).is_err() || self.constraint_matrix_into(r, k).is_err()
+            if self.rigidity_matrix_into(x, r).is_err()
+                || self.constraint_matrix_into(r, k).is_err()
             {
                 return false;
             }

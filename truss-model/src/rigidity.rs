@@ -72,6 +72,9 @@ pub struct RigiditySpectrum {
     x: DVector<f64>,
     method: SpectrumMethod,
     complete_tol: f64,
+    /// Work space of the dense method's value ordering (reused by
+    /// [`Self::recompute_from_matrix`]).
+    order: Vec<usize>,
 }
 
 impl RigiditySpectrum {
@@ -101,6 +104,29 @@ impl RigiditySpectrum {
         match Self::try_sparse(truss, x, &SpectrumOptions::default())? {
             Some(s) => Ok(s),
             None => Self::dense(truss, x, r),
+        }
+    }
+
+    /// [`Self::from_matrix`] in place: this spectrum becomes the one `from_matrix(truss, x, r)`
+    /// returns, bit for bit, reusing its storage. On the dense method the value list, the
+    /// singular-vector lists, each vector and the ordering work space are reused whenever their
+    /// sizes fit (after one call with the same truss they all do), so the only allocations left
+    /// are those inside nalgebra's SVD of `r` (which consumes `r`). The sparse method, when the
+    /// truss selects it, computes a new spectrum and moves it in (allocating as
+    /// [`Self::from_matrix`] does). On an error this spectrum's contents are unspecified (its
+    /// fields keep their types and lengths match, but the values may be partly updated).
+    pub fn recompute_from_matrix(
+        &mut self,
+        truss: &Truss,
+        x: &DVector<f64>,
+        r: DMatrix<f64>,
+    ) -> Result<()> {
+        match Self::try_sparse(truss, x, &SpectrumOptions::default())? {
+            Some(s) => {
+                *self = s;
+                Ok(())
+            }
+            None => self.fill_dense(truss, x, r),
         }
     }
 
@@ -134,6 +160,7 @@ impl RigiditySpectrum {
                 x: x.clone(),
                 method: SpectrumMethod::Sparse,
                 complete_tol: tol,
+                order: Vec::new(),
             }),
         )
     }
@@ -160,36 +187,94 @@ impl RigiditySpectrum {
     /// value: the D(D+1)/2 structural zeros are skipped, less those implied by the shape
     /// (R has min(m, n) singular values; n − min are missing).
     fn kept_order(truss: &Truss, m: usize, values: &DVector<f64>) -> Result<Vec<usize>> {
+        let mut kept = Vec::new();
+        Self::kept_order_into(truss, m, values, &mut kept)?;
+        Ok(kept)
+    }
+
+    /// [`Self::kept_order`] into `order` (cleared and refilled; no allocation once its
+    /// capacity suffices, the stable sort working on the stack for up to several hundred
+    /// values).
+    fn kept_order_into(
+        truss: &Truss,
+        m: usize,
+        values: &DVector<f64>,
+        order: &mut Vec<usize>,
+    ) -> Result<()> {
         let n = truss.num_coords();
-        let mut order: Vec<usize> = (0..values.len()).collect();
+        order.clear();
+        order.extend(0..values.len());
         order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
         let implied = n - m.min(n);
         let skip = truss.num_rigid_modes().saturating_sub(implied);
-        let kept: Vec<usize> = order.into_iter().skip(skip).collect();
-        if kept.is_empty() {
+        order.drain(..skip.min(order.len()));
+        if order.is_empty() {
             return Err(ModelError::SingularPose { sigma: 0.0 });
         }
-        Ok(kept)
+        Ok(())
     }
 
     /// The full dense SVD of R.
     fn dense(truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<Self> {
+        let mut s = Self {
+            sigma: DVector::zeros(0),
+            u: Vec::new(),
+            v: Vec::new(),
+            rest: Vec::new(),
+            x: DVector::zeros(0),
+            method: SpectrumMethod::Dense,
+            complete_tol: f64::INFINITY,
+            order: Vec::new(),
+        };
+        s.fill_dense(truss, x, r)?;
+        Ok(s)
+    }
+
+    /// The full dense SVD of R, into this spectrum's storage (reallocating a buffer only when
+    /// its size is wrong).
+    fn fill_dense(&mut self, truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<()> {
         let m = r.nrows();
         let svd = r.svd(true, true);
         let (u, v_t) = match (svd.u, svd.v_t) {
             (Some(u), Some(v_t)) => (u, v_t),
             _ => return Err(ModelError::SingularPose { sigma: f64::NAN }),
         };
-        let kept = Self::kept_order(truss, m, &svd.singular_values)?;
-        Ok(Self {
-            sigma: DVector::from_iterator(kept.len(), kept.iter().map(|&k| svd.singular_values[k])),
-            u: kept.iter().map(|&k| u.column(k).into_owned()).collect(),
-            v: kept.iter().map(|&k| v_t.row(k).transpose()).collect(),
-            rest: Vec::new(),
-            x: x.clone(),
-            method: SpectrumMethod::Dense,
-            complete_tol: f64::INFINITY,
-        })
+        Self::kept_order_into(truss, m, &svd.singular_values, &mut self.order)?;
+        let kept = &self.order;
+        if self.sigma.len() != kept.len() {
+            self.sigma = DVector::zeros(kept.len());
+        }
+        for (j, &k) in kept.iter().enumerate() {
+            self.sigma[j] = svd.singular_values[k];
+        }
+        self.u.truncate(kept.len());
+        self.v.truncate(kept.len());
+        for (j, &k) in kept.iter().enumerate() {
+            let column = u.column(k);
+            match self.u.get_mut(j) {
+                Some(uj) if uj.len() == column.len() => uj.copy_from(&column),
+                Some(uj) => *uj = column.into_owned(),
+                None => self.u.push(column.into_owned()),
+            }
+            let row = v_t.row(k);
+            match self.v.get_mut(j) {
+                Some(vj) if vj.len() == row.len() => {
+                    for (c, value) in row.iter().enumerate() {
+                        vj[c] = *value;
+                    }
+                }
+                Some(vj) => *vj = row.transpose(),
+                None => self.v.push(row.transpose()),
+            }
+        }
+        self.rest.clear();
+        if self.x.len() != x.len() {
+            self.x = DVector::zeros(x.len());
+        }
+        self.x.copy_from(x);
+        self.method = SpectrumMethod::Dense;
+        self.complete_tol = f64::INFINITY;
+        Ok(())
     }
 
     /// The method that produced this spectrum: [`SpectrumMethod::Dense`] or
