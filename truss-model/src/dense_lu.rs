@@ -9,7 +9,8 @@
 //!   a zero pivot skips the column;
 //! - a pivot below the diagonal swaps the two rows (recorded as one transposition), then the
 //!   multipliers are the column's entries below the diagonal times 1/pivot, and every later
-//!   column k gets `a_jk = (−a_ik)·l_ji + a_jk` (nalgebra's `gauss_step(_swap)` and `axpy`);
+//!   column k gets `a_jk = (−a_ik)·l_ji + a_jk`, one rounded product and one rounded sum
+//!   (nalgebra's `gauss_step(_swap)` and `axpy`, whose extra factors 1 are exact);
 //! - the determinant is the diagonal's product, left to right from 1, times ±1 by the parity
 //!   of the transpositions;
 //! - a solve applies the transpositions in order, then forward substitution with the unit
@@ -88,7 +89,7 @@ impl DenseLu {
                 }
                 let a = -lu[(i, c)];
                 for r in i + 1..n {
-                    lu[(r, c)] = a * lu[(r, i)] + lu[(r, c)];
+                    lu[(r, c)] += a * lu[(r, i)];
                 }
             }
         }
@@ -113,7 +114,11 @@ impl DenseLu {
         for i in 0..self.lu.nrows() {
             res *= self.lu[(i, i)];
         }
-        let sign = if self.swaps.len() % 2 == 0 { 1.0 } else { -1.0 };
+        let sign = if self.swaps.len().is_multiple_of(2) {
+            1.0
+        } else {
+            -1.0
+        };
         res * sign
     }
 
@@ -133,7 +138,7 @@ impl DenseLu {
             let coeff = b[i] / 1.0;
             let a = -coeff;
             for j in i + 1..n {
-                b[j] = a * lu[(j, i)] + b[j];
+                b[j] += a * lu[(j, i)];
             }
         }
         for i in (0..n).rev() {
@@ -145,7 +150,7 @@ impl DenseLu {
             b[i] = coeff;
             let a = -coeff;
             for j in 0..i {
-                b[j] = a * lu[(j, i)] + b[j];
+                b[j] += a * lu[(j, i)];
             }
         }
         true
@@ -195,8 +200,8 @@ mod tests {
                     a.column_mut(j).fill(0.0);
                 }
                 4 => a.fill(0.0),
-                5 => a.apply(|v| *v = (*v * 3.0).round()),
-                6 => a.apply(|v| *v = if *v > 0.5 { 1.0 } else { 0.0 }),
+                5 => a.apply(|v| *v = f64::round(*v * 3.0)),
+                6 => a.apply(|v: &mut f64| *v = if *v > 0.5 { 1.0 } else { 0.0 }),
                 _ => {}
             }
             let b = DVector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0));
