@@ -132,6 +132,10 @@ pub struct SqpClarabel {
     fast_path: bool,
     /// The sparse fast path's symbolic factorisations, reused while the pattern holds.
     fast_symbolic: Option<fast::FastSymbolic>,
+    /// The dense fast path's buffers (kept so that a routine step allocates nothing there).
+    kkt: fast::KktScratch,
+    /// The caller's answer buffers during `solve_raw_into`, filled by `finish`.
+    spare: Option<RawSolution>,
     /// Whether the current iteration keeps H at H₀ (module docs, **Sparse problems**).
     curvature_free: bool,
     /// The regular QP's direct active-set solve (module `active`), and whether it is tried.
@@ -171,6 +175,8 @@ impl SqpClarabel {
             fast_path_taken: 0,
             fast_path: true,
             fast_symbolic: None,
+            kkt: fast::KktScratch::default(),
+            spare: None,
             curvature_free: false,
             active: active::ActiveSetQp::default(),
             linear_active: active::ActiveSetQp::default(),
@@ -245,7 +251,30 @@ impl NlpSolver for SqpClarabel {
         if !self.ws.fits(problem, &keep) {
             self.ws = Workspace::new(problem, keep);
         }
-        Ok(self.run(problem, start))
+        let answer = self.run(problem, start);
+        self.spare = None;
+        Ok(answer)
+    }
+
+    /// [`NlpSolver::solve_raw`] with the answer copied into `out`'s vectors (reused when
+    /// their lengths fit): the same answer bit for bit, without allocating it.
+    fn solve_raw_into(
+        &mut self,
+        problem: &dyn NlpProblem,
+        start: &DVector<f64>,
+        out: &mut RawSolution,
+    ) -> Result<()> {
+        self.spare = Some(std::mem::replace(
+            out,
+            RawSolution {
+                z: DVector::zeros(0),
+                status: truss_opt::Status::NumericalFailure,
+                iterations: 0,
+                multipliers: None,
+            },
+        ));
+        *out = self.solve_raw(problem, start)?;
+        Ok(())
     }
 }
 

@@ -62,6 +62,8 @@ pub struct StepContext<'a> {
     /// The barrier's last inactivity certificate at this step (dense path), keyed bitwise on
     /// ẋ like the prediction memo: see [`BoundMemo`].
     pub(crate) bound_memo: BoundMemo,
+    /// The barrier's prediction buffers ([`PredictScratch`]).
+    pub(crate) predict_scratch: ScratchCell<PredictScratch>,
     /// R(x_k) by rows, built on first use ([`StepContext::rigidity_rows`]).
     rigidity_rows: OnceLock<CsrMatrix>,
     /// (Bᵀ)⁺R(x_k) by rows, built on first use ([`StepContext::inverse_kinematics_rows`]).
@@ -71,9 +73,56 @@ pub struct StepContext<'a> {
     pub(crate) ik_pattern: Option<Arc<Vec<Vec<usize>>>>,
 }
 
+/// Buffers of the barrier's kinematic prediction on small trusses (its inactivity
+/// certificate, [`crate::Barrier`]): ẋ, the lengths L(x_k) + Δt R(x_k) ẋ, x⁺ and the Newton
+/// realisation's workspace, kept with the context so that the steady state allocates nothing.
+#[derive(Debug, Default)]
+pub(crate) struct PredictScratch {
+    pub(crate) xdot: DVector<f64>,
+    pub(crate) lengths: DVector<f64>,
+    pub(crate) xp: DVector<f64>,
+    pub(crate) realise: truss_model::RealiseScratch,
+    /// The column norms of R(x_k) − R(x⁺) (the Weyl bound's scratch).
+    pub(crate) columns: Vec<f64>,
+}
+
+/// A scratch value shared behind a lock by one context: a clone of the context gets a fresh
+/// one (scratch holds no state between uses), and a caller that finds it in use works on a
+/// fresh one of its own ([`ScratchCell::with`]).
+#[derive(Default)]
+pub(crate) struct ScratchCell<T>(Mutex<T>);
+
+impl<T: Default> Clone for ScratchCell<T> {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl<T> std::fmt::Debug for ScratchCell<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ScratchCell")
+    }
+}
+
+impl<T: Default> ScratchCell<T> {
+    /// Run `f` on the scratch value; on a fresh one when the lock is held (another thread
+    /// using a shared context) or poisoned.
+    pub(crate) fn with<R>(&self, f: impl FnOnce(&mut T) -> R) -> R {
+        match self.0.try_lock() {
+            Ok(mut guard) => f(&mut guard),
+            Err(_) => f(&mut T::default()),
+        }
+    }
+}
+
 /// Whether two vectors are equal bit for bit (same length, every entry's bits equal): the key
 /// comparison of the barrier's memos, and its same-pose test.
 pub(crate) fn bitwise_equal(a: &DVector<f64>, b: &DVector<f64>) -> bool {
+    bitwise_equal_slices(a.as_slice(), b.as_slice())
+}
+
+/// [`bitwise_equal`] on slices.
+pub(crate) fn bitwise_equal_slices(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len()
         && a.iter()
             .zip(b.iter())
@@ -109,9 +158,14 @@ impl MemoKey {
         cluster_tol: f64,
         xdot: &DVector<f64>,
     ) -> bool {
+        self.matches_slice(prediction, cluster_tol, xdot.as_slice())
+    }
+
+    /// [`Self::matches`] with ẋ as a slice.
+    fn matches_slice(&self, prediction: crate::Prediction, cluster_tol: f64, xdot: &[f64]) -> bool {
         self.prediction == prediction
             && self.cluster_tol_bits == cluster_tol.to_bits()
-            && bitwise_equal(&self.xdot, xdot)
+            && bitwise_equal_slices(self.xdot.as_slice(), xdot)
     }
 }
 
@@ -158,6 +212,18 @@ impl PredictionMemo {
             .map(|e| (Arc::clone(&e.xp), Arc::clone(&e.spectrum)))
     }
 
+    /// Forget the entry: in place when no clone of the context shares this memo, else by a
+    /// fresh memo (the clone keeps the old one).
+    pub(crate) fn clear_or_replace(&mut self) {
+        match Arc::get_mut(&mut self.0) {
+            Some(m) => match m.get_mut() {
+                Ok(e) => *e = None,
+                Err(_) => *self = Self::default(),
+            },
+            None => *self = Self::default(),
+        }
+    }
+
     /// Remember one evaluation (replacing the previous one).
     pub(crate) fn put(&self, entry: MemoEntry) {
         // A poisoned lock only means another thread panicked mid-update: just skip the memo.
@@ -181,6 +247,9 @@ pub(crate) struct BoundEntry {
     pub(crate) key: MemoKey,
     /// A proven lower bound on σ_crit(R(x⁺(ẋ))).
     pub(crate) sigma_lower: f64,
+    /// False once the memo was cleared for a new step: the entry is kept only so that its ẋ
+    /// buffer is reused ([`BoundMemo::put_from`]), and never matches.
+    pub(crate) live: bool,
 }
 
 impl BoundMemo {
@@ -189,20 +258,59 @@ impl BoundMemo {
         &self,
         prediction: crate::Prediction,
         cluster_tol: f64,
-        xdot: &DVector<f64>,
+        xdot: &[f64],
     ) -> Option<f64> {
         let guard = self.0.lock().ok()?;
         let e = guard.as_ref()?;
-        e.key
-            .matches(prediction, cluster_tol, xdot)
-            .then_some(e.sigma_lower)
+        (e.live && e.key.matches_slice(prediction, cluster_tol, xdot)).then_some(e.sigma_lower)
     }
 
-    /// Remember one certificate (replacing the previous one).
-    pub(crate) fn put(&self, entry: BoundEntry) {
+    /// Remember the certificate `sigma_lower` for (prediction, cluster width, ẋ), replacing
+    /// the previous one in place (its ẋ buffer reused when the length matches, so that the
+    /// steady state allocates nothing).
+    pub(crate) fn put_from(
+        &self,
+        prediction: crate::Prediction,
+        cluster_tol: f64,
+        xdot: &[f64],
+        sigma_lower: f64,
+    ) {
         // A poisoned lock only means another thread panicked mid-update: just skip the memo.
-        if let Ok(mut guard) = self.0.lock() {
-            *guard = Some(entry);
+        let Ok(mut guard) = self.0.lock() else {
+            return;
+        };
+        match guard.as_mut() {
+            Some(e) if e.key.xdot.len() == xdot.len() => {
+                e.key.prediction = prediction;
+                e.key.cluster_tol_bits = cluster_tol.to_bits();
+                e.key.xdot.as_mut_slice().copy_from_slice(xdot);
+                e.sigma_lower = sigma_lower;
+                e.live = true;
+            }
+            _ => {
+                *guard = Some(BoundEntry {
+                    key: MemoKey::new(
+                        prediction,
+                        cluster_tol,
+                        DVector::from_column_slice(xdot),
+                    ),
+                    sigma_lower,
+                    live: true,
+                });
+            }
+        }
+    }
+
+    /// Forget the entry, as [`PredictionMemo::clear_or_replace`] (in place it is only marked
+    /// dead, so that its buffer is reused).
+    pub(crate) fn clear_or_replace(&mut self) {
+        match Arc::get_mut(&mut self.0) {
+            Some(m) => match m.get_mut() {
+                Ok(Some(e)) => e.live = false,
+                Ok(None) => {}
+                Err(_) => *self = Self::default(),
+            },
+            None => *self = Self::default(),
         }
     }
 }
@@ -228,26 +336,7 @@ impl<'a> StepContext<'a> {
         with_spectrum: bool,
         warm: &[(&DVector<f64>, &RigiditySpectrum)],
     ) -> Result<Self> {
-        truss.check_pose(&input.x)?;
-        if !(input.dt.is_finite() && input.dt > 0.0) {
-            return Err(OptError::InvalidParameter {
-                name: "dt".into(),
-                value: input.dt,
-                reason: "the period must be positive and finite".into(),
-            });
-        }
-        if input.target_velocity.len() != truss.dim() {
-            return Err(OptError::SizeMismatch {
-                what: "target velocity".into(),
-                expected: truss.dim(),
-                got: input.target_velocity.len(),
-            });
-        }
-        if input.target_velocity.iter().any(|v| !v.is_finite()) {
-            return Err(OptError::NonFinite {
-                what: "target velocity".into(),
-            });
-        }
+        Self::check_input(truss, input)?;
         let units = truss.unit_edge_vectors(&input.x)?;
         let lengths = truss.edge_lengths(&input.x)?;
         // Small trusses: the dense R(x_k) and (Bᵀ)⁺R (block by block, one small block per tube,
@@ -282,10 +371,101 @@ impl<'a> StepContext<'a> {
             spectrum,
             prediction_memo: PredictionMemo::default(),
             bound_memo: BoundMemo::default(),
+            predict_scratch: ScratchCell::default(),
             rigidity_rows: OnceLock::new(),
             inverse_kinematics_rows: OnceLock::new(),
             ik_pattern: None,
         })
+    }
+
+    /// Move this context to `input` in place, reusing its buffers: the same context as
+    /// [`Self::new`]`(self.truss, input, with_spectrum)` bit for bit, without allocating once
+    /// the buffers have the truss's sizes (the dense SVD of R(x_k) excepted, which allocates
+    /// inside nalgebra). Small trusses only (the dense path, where [`Self::with_warm_start`]
+    /// ignores warm spectra); on the large-truss path, or when the context was built for
+    /// another truss size, it is rebuilt by [`Self::new`].
+    ///
+    /// The barrier's memos are cleared in place when this context holds the only reference to
+    /// them, and replaced by fresh ones when a clone shares them (a clone keeps its own
+    /// step's entries). On an error the context is left in an unspecified state: rebuild it
+    /// (as [`crate::Problem::set_state`] does) before using it again.
+    pub fn refresh(&mut self, input: &StepInput, with_spectrum: bool) -> Result<()> {
+        let truss = self.truss;
+        if truss.uses_sparse() || self.x.len() != truss.num_coords() {
+            *self = Self::new(truss, input, with_spectrum)?;
+            return Ok(());
+        }
+        Self::check_input(truss, input)?;
+        truss.unit_edge_vectors_into(&input.x, &mut self.units)?;
+        truss.edge_lengths_into(&input.x, &mut self.lengths)?;
+        let mut r = self
+            .rigidity
+            .take()
+            .unwrap_or_else(|| DMatrix::zeros(0, 0));
+        truss.rigidity_matrix_into(&input.x, &mut r)?;
+        let mut ik = self
+            .inverse_kinematics
+            .take()
+            .unwrap_or_else(|| DMatrix::zeros(0, 0));
+        truss.roller_pinv_times_into(&r, &mut ik)?;
+        let _ = self.inverse_kinematics.set(ik);
+        // ΔL = L(x_k) − L_0, entry by entry (as `&lengths - nominal`).
+        if self.delta_lengths.len() != self.lengths.len() {
+            self.delta_lengths = DVector::zeros(self.lengths.len());
+        }
+        self.delta_lengths.copy_from(&self.lengths);
+        self.delta_lengths -= truss.nominal_lengths();
+        if with_spectrum {
+            // In place: only nalgebra's SVD allocates (RigiditySpectrum::recompute_from_matrix).
+            match &mut self.spectrum {
+                Some(spectrum) => spectrum.recompute_from_matrix(truss, &input.x, r.clone())?,
+                None => {
+                    self.spectrum = Some(RigiditySpectrum::from_matrix(truss, &input.x, r.clone())?)
+                }
+            }
+        } else {
+            self.spectrum = None;
+        }
+        let _ = self.rigidity.set(r);
+        self.x.copy_from(&input.x);
+        self.dt = input.dt;
+        if self.target_velocity.len() != input.target_velocity.len() {
+            self.target_velocity = input.target_velocity.clone();
+        } else {
+            self.target_velocity.copy_from(&input.target_velocity);
+        }
+        self.prediction_memo.clear_or_replace();
+        self.bound_memo.clear_or_replace();
+        self.rigidity_rows = OnceLock::new();
+        self.inverse_kinematics_rows = OnceLock::new();
+        self.ik_pattern = None;
+        Ok(())
+    }
+
+    /// The checks of [`Self::with_warm_start`] on the input: a valid pose, a positive finite
+    /// period and a finite target velocity of the truss's dimension.
+    fn check_input(truss: &Truss, input: &StepInput) -> Result<()> {
+        truss.check_pose(&input.x)?;
+        if !(input.dt.is_finite() && input.dt > 0.0) {
+            return Err(OptError::InvalidParameter {
+                name: "dt".into(),
+                value: input.dt,
+                reason: "the period must be positive and finite".into(),
+            });
+        }
+        if input.target_velocity.len() != truss.dim() {
+            return Err(OptError::SizeMismatch {
+                what: "target velocity".into(),
+                expected: truss.dim(),
+                got: input.target_velocity.len(),
+            });
+        }
+        if input.target_velocity.iter().any(|v| !v.is_finite()) {
+            return Err(OptError::NonFinite {
+                what: "target velocity".into(),
+            });
+        }
+        Ok(())
     }
 
     /// The spectrum at x_k on the large-truss path: a warm spectrum at exactly x_k taken as it

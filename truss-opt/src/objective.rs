@@ -80,11 +80,13 @@ impl Objective for LengthRateObjective {
             return Ok(());
         }
         let r = ctx.rigidity();
-        let rtr = r.tr_mul(r);
+        // In place, without temporaries: entry by entry the same operations as
+        // `block += r.tr_mul(r) * 2.0` and `qx += r.tr_mul(ΔL) * k_f` (each entry one `dot` of
+        // two columns, scaled, then added), so the same bits.
         let mut block = p.view_mut((vars.xdot.start, vars.xdot.start), (n, n));
-        block += rtr * 2.0;
+        block.gemm_tr(2.0, r, r, 1.0);
         let mut qx = q.rows_mut(vars.xdot.start, n);
-        qx += r.tr_mul(&ctx.delta_lengths) * self.k_f;
+        qx.gemv_tr(self.k_f, r, &ctx.delta_lengths, 1.0);
         Ok(())
     }
     fn quadratic_sparse(

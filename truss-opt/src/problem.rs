@@ -354,9 +354,32 @@ impl<'a> Problem<'a> {
         self.objective.as_ref()
     }
 
-    /// Assemble at a new state. Reuses every buffer when the dimensions are unchanged.
+    /// Assemble at a new state. Reuses every buffer when the dimensions are unchanged; on
+    /// small trusses the step context too ([`StepContext::refresh`]: bit for bit the context
+    /// [`StepContext::new`] builds, without allocating but inside the SVD of R(x_k)). When
+    /// moving the previous context to the new state fails, the error is returned and the
+    /// problem is left without a state.
     pub fn set_state(&mut self, input: &StepInput) -> Result<()> {
         let needs_spectrum = self.pieces.iter().any(|p| p.needs_spectrum());
+        if !self.is_sparse() && !self.truss.uses_sparse() {
+            if let Some(mut st) = self.state.take() {
+                st.ctx.refresh(input, needs_spectrum)?;
+                let mut rows = std::mem::take(&mut st.rows);
+                let (n, eq, ineq, nl) = self.layout(&st.ctx, &mut rows)?;
+                if st.n == n
+                    && st.m_eq == eq
+                    && st.m_in == ineq
+                    && matches!(st.mats, Matrices::Dense { .. })
+                {
+                    st.rows = rows;
+                    st.n_nonlinear = nl;
+                    st.last_nonlinear = std::sync::Mutex::new(None);
+                    return self.fill(st);
+                }
+                // Other dimensions: assembled afresh below (the dense context ignores the
+                // previous state).
+            }
+        }
         // The previous step's spectrum warm-starts this one on the sparse path (the poses of
         // consecutive steps are close); the dense SVD ignores it.
         // The barrier's last x⁺ (on exact kinematics the pose of this step) and the previous
@@ -382,38 +405,12 @@ impl<'a> Problem<'a> {
             });
             ctx.ik_pattern = Some(pattern.clone());
         }
-        let nx = self.truss.num_coords();
         let mut rows = Vec::with_capacity(self.pieces.len());
-        let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);
-        for piece in &self.pieces {
-            let extra = piece.extra_variables(&ctx)?;
-            let RowCounts {
-                eq: e,
-                ineq: i,
-                nonlinear: g,
-            } = piece.counts(&ctx)?;
-            rows.push(PieceRows {
-                eq: eq..eq + e,
-                ineq: ineq..ineq + i,
-                nonlinear: nl..nl + g,
-                vars: VarLayout {
-                    n: 0,
-                    xdot: 0..nx,
-                    own: n..n + extra,
-                },
-            });
-            n += extra;
-            eq += e;
-            ineq += i;
-            nl += g;
-        }
-        for r in &mut rows {
-            r.vars.n = n;
-        }
+        let (n, eq, ineq, nl) = self.layout(&ctx, &mut rows)?;
         let sparse = self.is_sparse();
         let reuse = matches!(&self.state, Some(s) if s.n == n && s.m_eq == eq && s.m_in == ineq
             && matches!(s.mats, Matrices::Sparse(_)) == sparse);
-        let mut st = match self.state.take() {
+        let st = match self.state.take() {
             Some(s) if reuse => Assembled {
                 ctx,
                 rows,
@@ -443,6 +440,52 @@ impl<'a> Problem<'a> {
                 last_nonlinear: std::sync::Mutex::new(None),
             },
         };
+        self.fill(st)
+    }
+
+    /// The pieces' rows and variables at `ctx`, into `rows` (cleared first): returns the
+    /// variable count and the equality, inequality and nonlinear row counts.
+    fn layout(
+        &self,
+        ctx: &StepContext<'a>,
+        rows: &mut Vec<PieceRows>,
+    ) -> Result<(usize, usize, usize, usize)> {
+        rows.clear();
+        let nx = self.truss.num_coords();
+        let (mut n, mut eq, mut ineq, mut nl) = (nx, 0, 0, 0);
+        for piece in &self.pieces {
+            let extra = piece.extra_variables(ctx)?;
+            let RowCounts {
+                eq: e,
+                ineq: i,
+                nonlinear: g,
+            } = piece.counts(ctx)?;
+            rows.push(PieceRows {
+                eq: eq..eq + e,
+                ineq: ineq..ineq + i,
+                nonlinear: nl..nl + g,
+                vars: VarLayout {
+                    n: 0,
+                    xdot: 0..nx,
+                    own: n..n + extra,
+                },
+            });
+            n += extra;
+            eq += e;
+            ineq += i;
+            nl += g;
+        }
+        for r in rows.iter_mut() {
+            r.vars.n = n;
+        }
+        Ok((n, eq, ineq, nl))
+    }
+
+    /// Fill the problem data of `st` (its context, layout and buffers set) and make it the
+    /// state.
+    fn fill(&mut self, mut st: Assembled<'a>) -> Result<()> {
+        let (n, nx) = (st.n, self.truss.num_coords());
+        let (eq, ineq) = (st.m_eq, st.m_in);
         st.q.fill(0.0);
         st.b_eq.fill(0.0);
         st.b_in.fill(0.0);

@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use nalgebra::DVector;
 
-use crate::{NlpProblem, OptError, Problem, RawSolution, Result, Solution};
+use crate::{NlpProblem, OptError, Problem, RawSolution, Result, Solution, Status};
 
 /// Where a backend starts a nonlinear problem (one with nonlinear rows g or h), for the
 /// backends that run more than one start (nlopt-slsqp, osqp-linearised; the others always
@@ -68,6 +68,21 @@ pub trait NlpSolver: Send {
     /// an infeasible or unconverged solve is a status.
     fn solve_raw(&mut self, problem: &dyn NlpProblem, start: &DVector<f64>) -> Result<RawSolution>;
 
+    /// [`NlpSolver::solve_raw`] into `out`, whose vectors (z and the multipliers) a backend
+    /// may reuse for its answer: the same answer bit for bit. The default calls `solve_raw`
+    /// and replaces `out`; a backend that can write its answer into the given buffers
+    /// overrides it (sqp-clarabel does), so that [`NlpSolver::solve_into`] allocates nothing
+    /// for the answer in the steady state. On `Err`, `out` is unspecified.
+    fn solve_raw_into(
+        &mut self,
+        problem: &dyn NlpProblem,
+        start: &DVector<f64>,
+        out: &mut RawSolution,
+    ) -> Result<()> {
+        *out = self.solve_raw(problem, start)?;
+        Ok(())
+    }
+
     /// Solve a truss step problem, warm-started from `warm_start` (e.g. the previous step's z) or from zero.
     fn solve(&mut self, problem: &Problem, warm_start: Option<&DVector<f64>>) -> Result<Solution> {
         let mut out = Solution::empty();
@@ -118,7 +133,15 @@ pub trait NlpSolver: Send {
             }
         };
         let t0 = Instant::now();
-        let raw = self.solve_raw(problem as &dyn NlpProblem, start)?;
+        // The answer goes into `out`'s own z and multiplier buffers (moved out here, moved
+        // back by the verification).
+        let mut raw = RawSolution {
+            z: std::mem::replace(&mut out.z, DVector::zeros(0)),
+            status: Status::NumericalFailure,
+            iterations: 0,
+            multipliers: out.multipliers.take(),
+        };
+        self.solve_raw_into(problem as &dyn NlpProblem, start, &mut raw)?;
         let elapsed = t0.elapsed();
         let (tol, kkt_tol) = (self.settings().verify_tol, self.settings().kkt_tol);
         Solution::verified_with_into(problem, raw, elapsed, self.name(), tol, kkt_tol, out)

@@ -50,7 +50,7 @@
 
 use nalgebra::{Cholesky, DMatrix, DVector};
 
-use super::fast::{kkt_point, PD_MARGIN};
+use super::fast::{kkt_point, KktScratch, PD_MARGIN};
 use super::qp::QpData;
 
 /// KKT solves per QP before Clarabel takes over.
@@ -72,6 +72,8 @@ pub(super) struct ActiveSetQp {
     /// QPs answered here, and QPs handed to Clarabel.
     solved: usize,
     declined: usize,
+    /// The Schur-complement solve's buffers.
+    kkt: KktScratch,
 }
 
 impl ActiveSetQp {
@@ -134,11 +136,17 @@ impl ActiveSetQp {
                 .collect();
             let a_w = DMatrix::from_fn(rows.len(), n, |i, j| a[(rows[i], j)]);
             let b_w = DVector::from_fn(rows.len(), |i, _| b[rows[i]]);
-            let mut sym = m_eq.clone();
-            add_gram(&mut sym, a, self.working.iter().map(|&k| m_zero + k), rho);
-            let Some((x, y)) = kkt_point(sym, rho, c, &a_w, &b_w) else {
+            let sym = &mut self.kkt.sym;
+            if sym.shape() == m_eq.shape() {
+                sym.copy_from(&m_eq);
+            } else {
+                *sym = m_eq.clone();
+            }
+            add_gram(sym, a, self.working.iter().map(|&k| m_zero + k), rho);
+            if !kkt_point(&mut self.kkt, rho, c, &a_w, &b_w) {
                 return false;
-            };
+            }
+            let (x, y) = (&self.kkt.z, &self.kkt.y);
             // A row of W whose multiplier is negative leaves W.
             let y_scale = if y.is_empty() { 0.0 } else { y.amax() };
             let dual_tol = ACTIVITY_TOL * (1.0 + y_scale);
@@ -163,7 +171,11 @@ impl ActiveSetQp {
                 self.working.push(k);
                 continue;
             }
-            return self.accept(data, &rows, &x, &y, dual_tol);
+            let x = std::mem::replace(&mut self.kkt.z, DVector::zeros(0));
+            let y = std::mem::replace(&mut self.kkt.y, DVector::zeros(0));
+            let accepted = self.accept(data, &rows, &x, &y, dual_tol);
+            (self.kkt.z, self.kkt.y) = (x, y);
+            return accepted;
         }
         false
     }

@@ -103,22 +103,35 @@ impl SqpClarabel {
             return false;
         }
         let solved = if problem.is_sparse() {
-            equality_qp_sparse(
+            match equality_qp_sparse(
                 &problem.p_csc(),
                 problem.q(),
                 &problem.a_eq_csc(),
                 problem.b_eq(),
                 &mut self.fast_symbolic,
-            )
+            ) {
+                Some((z, y)) => {
+                    self.kkt.z = z;
+                    self.kkt.y = y;
+                    true
+                }
+                None => false,
+            }
         } else {
-            equality_qp(problem.p(), problem.q(), problem.a_eq(), problem.b_eq())
+            equality_qp(
+                problem.p(),
+                problem.q(),
+                problem.a_eq(),
+                problem.b_eq(),
+                &mut self.kkt,
+            )
         };
-        let Some((z, y)) = solved else {
+        if !solved {
             return false;
-        };
+        }
         let margin = MARGIN_FEAS_TOLS * self.settings.feas_tol;
         let ws = &mut self.ws;
-        ws.trial.z.copy_from(&z);
+        ws.trial.z.copy_from(&self.kkt.z);
         // The rows' own proof of inactivity, where the problem has one, stands for condition
         // 3 (module docs, "The barrier's certificate").
         if !ws.trial.evaluate_inactive(problem, margin) {
@@ -136,7 +149,7 @@ impl SqpClarabel {
         if !(linear_inactive && barrier_inactive) {
             return false;
         }
-        ws.yqp.eq.copy_from(&y);
+        ws.yqp.eq.copy_from(&self.kkt.y);
         ws.yqp.ineq.fill(0.0);
         ws.yqp.g.fill(0.0);
         ws.yqp.h.fill(0.0);
@@ -152,14 +165,68 @@ impl SqpClarabel {
     }
 }
 
+/// Buffers of the dense equality-QP solve ([`equality_qp`], [`kkt_point`]), kept across
+/// calls: once they have the problem's sizes, a solve allocates nothing. The answer is left
+/// in `z` and `y`.
+#[derive(Debug)]
+pub(super) struct KktScratch {
+    /// P + ρAᵀA, then its shifted copy for the margin test.
+    m: DMatrix<f64>,
+    /// M = ½(P + Pᵀ) + ρAᵀA, factorised in place by [`kkt_point`] (the caller fills it
+    /// before calling [`kkt_point`] directly).
+    pub(super) sym: DMatrix<f64>,
+    r: DVector<f64>,
+    minv_r: DVector<f64>,
+    minv_at: DMatrix<f64>,
+    schur: DMatrix<f64>,
+    tmp: DVector<f64>,
+    /// The KKT point: z* (n) and the equality multipliers y (m_eq).
+    pub(super) z: DVector<f64>,
+    pub(super) y: DVector<f64>,
+}
+
+impl Default for KktScratch {
+    fn default() -> Self {
+        let empty = || DMatrix::zeros(0, 0);
+        Self {
+            m: empty(),
+            sym: empty(),
+            r: DVector::zeros(0),
+            minv_r: DVector::zeros(0),
+            minv_at: empty(),
+            schur: empty(),
+            tmp: DVector::zeros(0),
+            z: DVector::zeros(0),
+            y: DVector::zeros(0),
+        }
+    }
+}
+
+/// `v` with `n` entries, reallocated only when its length differs (the entries are then
+/// overwritten by the caller).
+pub(super) fn sized_vector(v: &mut DVector<f64>, n: usize) {
+    if v.len() != n {
+        *v = DVector::zeros(n);
+    }
+}
+
+/// `m` with shape `r` × `c`, reallocated only when the shape differs.
+pub(super) fn sized_matrix(m: &mut DMatrix<f64>, r: usize, c: usize) {
+    if m.shape() != (r, c) {
+        *m = DMatrix::zeros(r, c);
+    }
+}
+
 /// The KKT point (z*, y) of min ½zᵀPz + qᵀz s.t. A z = b, when P + ρAᵀA is positive
-/// definite with margin and A has full row rank (module documentation); None otherwise.
+/// definite with margin and A has full row rank (module documentation): true with the
+/// answer in `sc.z`, `sc.y`; false otherwise.
 pub(super) fn equality_qp(
     p: &DMatrix<f64>,
     q: &DVector<f64>,
     a: &DMatrix<f64>,
     b: &DVector<f64>,
-) -> Option<(DVector<f64>, DVector<f64>)> {
+    sc: &mut KktScratch,
+) -> bool {
     let n = p.ncols();
     let s = p.amax().max(1.0);
     let rho = if a.nrows() == 0 {
@@ -167,49 +234,91 @@ pub(super) fn equality_qp(
     } else {
         s / a.amax().powi(2).max(1.0)
     };
-    let mut m = p.clone();
+    sized_matrix(&mut sc.m, n, n);
+    sc.m.copy_from(p);
     if a.nrows() > 0 {
-        m.gemm_tr(rho, a, a, 1.0);
+        sc.m.gemm_tr(rho, a, a, 1.0);
     }
-    let sym = (&m + m.transpose()) * 0.5;
-    let mut shifted = sym.clone();
+    // sym = ½(M + Mᵀ), entry by entry (the same operations as `(&m + m.transpose()) * 0.5`).
+    sized_matrix(&mut sc.sym, n, n);
+    for j in 0..n {
+        for i in 0..n {
+            sc.sym[(i, j)] = (sc.m[(i, j)] + sc.m[(j, i)]) * 0.5;
+        }
+    }
+    sc.m.copy_from(&sc.sym);
     for i in 0..n {
-        shifted[(i, i)] -= PD_MARGIN * s;
+        sc.m[(i, i)] -= PD_MARGIN * s;
     }
-    Cholesky::new(shifted)?;
-    kkt_point(sym, rho, q, a, b)
+    let Some(chol) = Cholesky::new(std::mem::replace(&mut sc.m, DMatrix::zeros(0, 0))) else {
+        return false;
+    };
+    sc.m = chol.unpack_dirty();
+    kkt_point(sc, rho, q, a, b)
 }
 
-/// The KKT point of min ½zᵀPz + qᵀz s.t. A z = b from M = ½(P + Pᵀ) + ρAᵀA (`sym`, module
-/// documentation, **The solve**), without the margin test of [`equality_qp`]: None when M or
-/// the Schur complement is not positive definite (A rank deficient) or the answer is not
-/// finite.
+/// The KKT point of min ½zᵀPz + qᵀz s.t. A z = b from M = ½(P + Pᵀ) + ρAᵀA (`sc.sym`, module
+/// documentation, **The solve**), without the margin test of [`equality_qp`]: false when M
+/// or the Schur complement is not positive definite (A rank deficient) or the answer is not
+/// finite; true with the answer in `sc.z`, `sc.y`. `sc.sym` is overwritten by its factor.
 pub(super) fn kkt_point(
-    sym: DMatrix<f64>,
+    sc: &mut KktScratch,
     rho: f64,
     q: &DVector<f64>,
     a: &DMatrix<f64>,
     b: &DVector<f64>,
-) -> Option<(DVector<f64>, DVector<f64>)> {
-    let chol = Cholesky::new(sym)?;
-    let mut r = -q;
-    if a.nrows() > 0 {
-        r.gemv_tr(rho, a, b, 1.0);
+) -> bool {
+    let (n, m) = (sc.sym.nrows(), a.nrows());
+    let Some(chol) = Cholesky::new(std::mem::replace(&mut sc.sym, DMatrix::zeros(0, 0))) else {
+        return false;
+    };
+    sized_vector(&mut sc.r, n);
+    sc.r.copy_from(q);
+    sc.r.neg_mut();
+    if m > 0 {
+        sc.r.gemv_tr(rho, a, b, 1.0);
     }
-    let minv_r = chol.solve(&r);
-    if a.nrows() == 0 {
-        return minv_r
-            .iter()
-            .all(|v| v.is_finite())
-            .then(|| (minv_r, DVector::zeros(0)));
+    sized_vector(&mut sc.minv_r, n);
+    sc.minv_r.copy_from(&sc.r);
+    chol.solve_mut(&mut sc.minv_r);
+    if m == 0 {
+        sc.sym = chol.unpack_dirty();
+        sized_vector(&mut sc.z, n);
+        sc.z.copy_from(&sc.minv_r);
+        sized_vector(&mut sc.y, 0);
+        return sc.z.iter().all(|v| v.is_finite());
     }
-    let minv_at = chol.solve(&a.transpose());
-    let schur = a * &minv_at;
-    let schur = (&schur + schur.transpose()) * 0.5;
-    let rhs = a * &minv_r - b;
-    let y = Cholesky::new(schur)?.solve(&rhs);
-    let z = minv_r - minv_at * &y;
-    (z.iter().all(|v| v.is_finite()) && y.iter().all(|v| v.is_finite())).then_some((z, y))
+    sized_matrix(&mut sc.minv_at, n, m);
+    a.transpose_to(&mut sc.minv_at);
+    chol.solve_mut(&mut sc.minv_at);
+    sc.sym = chol.unpack_dirty();
+    // The Schur complement A M⁻¹Aᵀ, symmetrised entry by entry (as `(&s + s.transpose()) * 0.5`).
+    sized_matrix(&mut sc.schur, m, m);
+    sc.schur.gemm(1.0, a, &sc.minv_at, 0.0);
+    for j in 0..m {
+        for i in 0..j {
+            let v = (sc.schur[(i, j)] + sc.schur[(j, i)]) * 0.5;
+            sc.schur[(i, j)] = v;
+            sc.schur[(j, i)] = v;
+        }
+    }
+    // y = (A M⁻¹Aᵀ)⁻¹ (A M⁻¹ r − b).
+    sized_vector(&mut sc.y, m);
+    sc.y.gemm(1.0, a, &sc.minv_r, 0.0);
+    sc.y -= b;
+    let Some(schur) = Cholesky::new(std::mem::replace(&mut sc.schur, DMatrix::zeros(0, 0)))
+    else {
+        return false;
+    };
+    schur.solve_mut(&mut sc.y);
+    sc.schur = schur.unpack_dirty();
+    // z = M⁻¹r − M⁻¹Aᵀ y.
+    sized_vector(&mut sc.tmp, n);
+    sc.tmp.gemm(1.0, &sc.minv_at, &sc.y, 0.0);
+    sized_vector(&mut sc.z, n);
+    sc.z.copy_from(&sc.minv_r);
+    sc.z -= &sc.tmp;
+    sc.z.iter().all(|v| v.is_finite()) && sc.y.iter().all(|v| v.is_finite())
 }
 
 /// [`equality_qp`] from CSC data (module documentation, **Sparse problems**): the KKT point
@@ -352,5 +461,138 @@ impl FastSymbolic {
             p.0.as_slice() == s.col_ptr() && p.1.as_slice() == s.row_idx()
         };
         same(&self.m_pattern, m) && same(&self.k_pattern, k)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// The allocating implementation of [`equality_qp`] before its buffers were kept (session
+    /// 14), verbatim: the buffered solve must reproduce it bit for bit.
+    fn reference(
+        p: &DMatrix<f64>,
+        q: &DVector<f64>,
+        a: &DMatrix<f64>,
+        b: &DVector<f64>,
+    ) -> Option<(DVector<f64>, DVector<f64>)> {
+        let n = p.ncols();
+        let s = p.amax().max(1.0);
+        let rho = if a.nrows() == 0 {
+            0.0
+        } else {
+            s / a.amax().powi(2).max(1.0)
+        };
+        let mut m = p.clone();
+        if a.nrows() > 0 {
+            m.gemm_tr(rho, a, a, 1.0);
+        }
+        let sym = (&m + m.transpose()) * 0.5;
+        let mut shifted = sym.clone();
+        for i in 0..n {
+            shifted[(i, i)] -= PD_MARGIN * s;
+        }
+        Cholesky::new(shifted)?;
+        let chol = Cholesky::new(sym)?;
+        let mut r = -q;
+        if a.nrows() > 0 {
+            r.gemv_tr(rho, a, b, 1.0);
+        }
+        let minv_r = chol.solve(&r);
+        if a.nrows() == 0 {
+            return minv_r
+                .iter()
+                .all(|v| v.is_finite())
+                .then(|| (minv_r, DVector::zeros(0)));
+        }
+        let minv_at = chol.solve(&a.transpose());
+        let schur = a * &minv_at;
+        let schur = (&schur + schur.transpose()) * 0.5;
+        let rhs = a * &minv_r - b;
+        let y = Cholesky::new(schur)?.solve(&rhs);
+        let z = minv_r - minv_at * &y;
+        (z.iter().all(|v| v.is_finite()) && y.iter().all(|v| v.is_finite())).then_some((z, y))
+    }
+
+    fn bits(v: &DVector<f64>) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Random QPs: P = LLᵀ + shift·I (shift < 0 makes some indefinite, declined), A with
+    /// `m` rows (a repeated row makes it rank deficient, declined).
+    fn qp_data() -> impl Strategy<Value = (DMatrix<f64>, DVector<f64>, DMatrix<f64>, DVector<f64>)>
+    {
+        (1usize..14, 0usize..6, -0.5f64..2.0, any::<bool>()).prop_flat_map(
+            |(n, m, shift, repeat)| {
+                let m = m.min(n);
+                (
+                    proptest::collection::vec(-1.0f64..1.0, n * n),
+                    proptest::collection::vec(-3.0f64..3.0, n),
+                    proptest::collection::vec(-2.0f64..2.0, m * n),
+                    proptest::collection::vec(-1.0f64..1.0, m),
+                )
+                    .prop_map(move |(l, q, a, b)| {
+                        let l = DMatrix::from_vec(n, n, l);
+                        let p = &l * l.transpose() + DMatrix::identity(n, n) * shift;
+                        let mut a = DMatrix::from_vec(m, n, a);
+                        if repeat && m > 1 {
+                            let row = a.row(0).into_owned();
+                            a.set_row(m - 1, &row);
+                        }
+                        (p, DVector::from_vec(q), a, DVector::from_vec(b))
+                    })
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+        /// The buffered solve equals the allocating one bit for bit, accepts and declines
+        /// the same QPs, and gives the same bits again when its buffers are reused at other
+        /// sizes (one scratch for every case of a run, and each case solved twice).
+        #[test]
+        fn buffered_equality_qp_is_the_allocating_one_bit_for_bit(
+            cases in proptest::collection::vec(qp_data(), 1..4)
+        ) {
+            let mut sc = KktScratch::default();
+            for (p, q, a, b) in &cases {
+                let want = reference(p, q, a, b);
+                for _ in 0..2 {
+                    let got = equality_qp(p, q, a, b, &mut sc);
+                    prop_assert_eq!(got, want.is_some());
+                    if let Some((z, y)) = &want {
+                        prop_assert_eq!(bits(&sc.z), bits(z));
+                        prop_assert_eq!(bits(&sc.y), bits(y));
+                    }
+                }
+            }
+        }
+    }
+
+    /// The property above is not vacuous: the strategy's QPs are both accepted and declined.
+    #[test]
+    fn the_strategy_draws_accepted_and_declined_qps() {
+        use proptest::strategy::ValueTree;
+        use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+        let mut runner = TestRunner::new_with_rng(
+            Config::default(),
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]),
+        );
+        let strategy = qp_data();
+        let (mut accepted, mut declined) = (0, 0);
+        for _ in 0..200 {
+            let Ok(tree) = strategy.new_tree(&mut runner) else {
+                continue;
+            };
+            let (p, q, a, b) = tree.current();
+            if reference(&p, &q, &a, &b).is_some() {
+                accepted += 1;
+            } else {
+                declined += 1;
+            }
+        }
+        assert!(accepted >= 40 && declined >= 20, "{accepted} accepted, {declined} declined");
     }
 }

@@ -457,24 +457,50 @@ impl SqpClarabel {
         }
     }
 
-    /// The answer: `ws.cur.z`, with the duals of `ws.yqp` when `with_duals`.
+    /// The answer: `ws.cur.z`, with the duals of `ws.yqp` when `with_duals`; written into the
+    /// buffers `solve_raw_into` left in `spare` when there are any (the same numbers, copied
+    /// into reused vectors instead of cloned).
     pub(super) fn finish(
-        &self,
+        &mut self,
         status: Status,
         iterations: usize,
         with_duals: bool,
     ) -> RawSolution {
         let ws = &self.ws;
-        RawSolution {
-            z: ws.cur.z.clone(),
-            status,
-            iterations,
-            multipliers: with_duals.then(|| Multipliers {
-                eq: ws.yqp.eq.clone(),
-                ineq: ws.yqp.ineq.clone(),
-                nonlinear: ws.yqp.g.clone(),
-            }),
+        let Some(mut out) = self.spare.take() else {
+            return RawSolution {
+                z: ws.cur.z.clone(),
+                status,
+                iterations,
+                multipliers: with_duals.then(|| Multipliers {
+                    eq: ws.yqp.eq.clone(),
+                    ineq: ws.yqp.ineq.clone(),
+                    nonlinear: ws.yqp.g.clone(),
+                }),
+            };
+        };
+        copy_into(&mut out.z, &ws.cur.z);
+        out.status = status;
+        out.iterations = iterations;
+        if with_duals {
+            match &mut out.multipliers {
+                Some(m) => {
+                    copy_into(&mut m.eq, &ws.yqp.eq);
+                    copy_into(&mut m.ineq, &ws.yqp.ineq);
+                    copy_into(&mut m.nonlinear, &ws.yqp.g);
+                }
+                None => {
+                    out.multipliers = Some(Multipliers {
+                        eq: ws.yqp.eq.clone(),
+                        ineq: ws.yqp.ineq.clone(),
+                        nonlinear: ws.yqp.g.clone(),
+                    });
+                }
+            }
+        } else {
+            out.multipliers = None;
         }
+        out
     }
 
     /// Measures at ws.cur with ws.yqp: (violation, stationarity, complementarity).
@@ -492,5 +518,14 @@ impl SqpClarabel {
         } else {
             Status::NumericalFailure
         }
+    }
+}
+
+/// `dst` = `src`, reusing `dst`'s storage when the lengths agree.
+fn copy_into(dst: &mut DVector<f64>, src: &DVector<f64>) {
+    if dst.len() == src.len() {
+        dst.copy_from(src);
+    } else {
+        *dst = src.clone();
     }
 }

@@ -39,6 +39,28 @@ pub struct ControlStep {
     pub halt_reason: Option<String>,
 }
 
+impl ControlStep {
+    /// An empty record (no vectors, not halted), to be filled by
+    /// [`Controller::step_into`].
+    pub fn empty() -> Self {
+        Self {
+            command: DVector::zeros(0),
+            xdot: DVector::zeros(0),
+            target_velocity: DVector::zeros(0),
+            halted: false,
+            solution: None,
+            halt_reason: None,
+        }
+    }
+}
+
+/// `v` with `n` entries, reallocated only when its length differs.
+fn resize(v: &mut DVector<f64>, n: usize) {
+    if v.len() != n {
+        *v = DVector::zeros(n);
+    }
+}
+
 /// A halted period, for the log.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HaltRecord {
@@ -56,7 +78,11 @@ pub struct Controller<'a> {
     problem: Problem<'a>,
     known_failures: Vec<usize>,
     speed_factors: Option<DVector<f64>>,
-    warm: Option<DVector<f64>>,
+    /// The last solved step's z, the next step's warm start when `warm_valid`.
+    warm: DVector<f64>,
+    warm_valid: bool,
+    /// The step input, rebuilt in place each period.
+    input: StepInput,
     steps: usize,
     halts: Vec<HaltRecord>,
 }
@@ -213,14 +239,20 @@ impl<'a> Controller<'a> {
         let problem = build_problem(truss, &config, &known_failures)?;
         Ok(Self {
             truss,
-            config,
             solver,
             problem,
             known_failures,
             speed_factors: None,
-            warm: None,
+            warm: DVector::zeros(0),
+            warm_valid: false,
+            input: StepInput {
+                x: DVector::zeros(truss.num_coords()),
+                dt: config.dt,
+                target_velocity: DVector::zeros(truss.dim()),
+            },
             steps: 0,
             halts: Vec::new(),
+            config,
         })
     }
 
@@ -258,7 +290,7 @@ impl<'a> Controller<'a> {
             &self.known_failures,
             self.speed_factors.as_ref(),
         )?;
-        self.warm = None;
+        self.warm_valid = false;
         Ok(())
     }
 
@@ -319,64 +351,100 @@ impl<'a> Controller<'a> {
 
     /// One control period from the estimate x̂ towards `goal` (D, m).
     pub fn step(&mut self, estimate: &DVector<f64>, goal: &DVector<f64>) -> ControlStep {
+        let mut out = ControlStep::empty();
+        self.step_into(estimate, goal, &mut out);
+        out
+    }
+
+    /// [`Controller::step`] writing into `out` (any previous content): the same period bit
+    /// for bit, with `out`'s vectors and its [`Solution`] reused
+    /// ([`truss_opt::NlpSolver::solve_into`]), so that a loop keeping one `ControlStep`
+    /// across periods allocates nothing in the controller's own bookkeeping once warm
+    /// (docs/performance.md, "Allocations per step", says what still allocates). A halted
+    /// period writes its reason, a `String`.
+    pub fn step_into(&mut self, estimate: &DVector<f64>, goal: &DVector<f64>, out: &mut ControlStep) {
         let index = self.steps;
         self.steps += 1;
         let m = self.truss.num_rollers();
         let n = self.truss.num_coords();
-        let target_velocity =
-            if goal.len() == self.truss.dim() && goal.iter().all(|g| g.is_finite()) {
-                self.target_velocity(estimate, goal)
-            } else {
-                DVector::zeros(self.truss.dim())
-            };
-        let input = StepInput {
-            x: estimate.clone(),
-            dt: self.config.dt,
-            target_velocity: target_velocity.clone(),
-        };
-        let halt = |this: &mut Self, reason: String, solution: Option<Solution>| {
-            this.halts.push(HaltRecord {
-                step: index,
-                reason: reason.clone(),
-            });
-            this.warm = None;
-            ControlStep {
-                command: DVector::zeros(m),
-                xdot: DVector::zeros(n),
-                target_velocity: target_velocity.clone(),
-                halted: true,
-                solution,
-                halt_reason: Some(reason),
+        let dim = self.truss.dim();
+        // The target velocity, into the step input (entry by entry as
+        // [`Controller::target_velocity`]); zero for an unusable goal or estimate.
+        let tv = &mut self.input.target_velocity;
+        resize(tv, dim);
+        let usable = goal.len() == dim
+            && goal.iter().all(|g| g.is_finite())
+            && self.truss.target_position_into(estimate, tv).is_ok();
+        if usable {
+            for (v, g) in tv.iter_mut().zip(goal.iter()) {
+                *v = (*g - *v) / self.config.dt;
+            }
+            let speed = tv.norm();
+            if speed > self.config.target_speed {
+                *tv *= self.config.target_speed / speed;
+            }
+        } else {
+            tv.fill(0.0);
+        }
+        if self.input.x.len() == estimate.len() {
+            self.input.x.copy_from(estimate);
+        } else {
+            self.input.x = estimate.clone();
+        }
+        self.input.dt = self.config.dt;
+        resize(&mut out.target_velocity, dim);
+        out.target_velocity.copy_from(&self.input.target_velocity);
+        let mut solution = out.solution.take().unwrap_or_else(Solution::empty);
+        let outcome = match self.problem.set_state(&self.input) {
+            Err(e) => Err((format!("assembly failed: {e}"), false)),
+            Ok(()) => {
+                let warm = (self.warm_valid && self.warm.len() == self.problem.num_vars())
+                    .then_some(&self.warm);
+                match self.solver.solve_into(&self.problem, warm, &mut solution) {
+                    Err(e) => Err((format!("solver error: {e}"), false)),
+                    Ok(()) if !solution.status.is_solved() => {
+                        Err((solution.status.to_string(), true))
+                    }
+                    Ok(()) => Ok(()),
+                }
             }
         };
-        if let Err(e) = self.problem.set_state(&input) {
-            return halt(self, format!("assembly failed: {e}"), None);
-        }
-        let warm = self
-            .warm
-            .as_ref()
-            .filter(|w| w.len() == self.problem.num_vars())
-            .cloned();
-        let solution = match self.solver.solve(&self.problem, warm.as_ref()) {
-            Ok(s) => s,
-            Err(e) => return halt(self, format!("solver error: {e}"), None),
-        };
-        if !solution.status.is_solved() {
-            let reason = solution.status.to_string();
-            return halt(self, reason, Some(solution));
-        }
-        self.warm = Some(solution.z.clone());
-        let mut command = solution.roller_velocities.clone();
-        if let Some(f) = &self.speed_factors {
-            command.component_div_assign(f);
-        }
-        ControlStep {
-            command,
-            xdot: solution.xdot.clone(),
-            target_velocity,
-            halted: false,
-            solution: Some(solution),
-            halt_reason: None,
+        resize(&mut out.command, m);
+        resize(&mut out.xdot, n);
+        match outcome {
+            Err((reason, with_solution)) => {
+                self.halts.push(HaltRecord {
+                    step: index,
+                    reason: reason.clone(),
+                });
+                self.warm_valid = false;
+                out.command.fill(0.0);
+                out.xdot.fill(0.0);
+                out.halted = true;
+                out.solution = with_solution.then_some(solution);
+                out.halt_reason = Some(reason);
+            }
+            Ok(()) => {
+                resize(&mut self.warm, solution.z.len());
+                self.warm.copy_from(&solution.z);
+                self.warm_valid = true;
+                if out.command.len() == solution.roller_velocities.len() {
+                    out.command.copy_from(&solution.roller_velocities);
+                } else {
+                    out.command = solution.roller_velocities.clone();
+                }
+                if let Some(f) = &self.speed_factors {
+                    out.command.component_div_assign(f);
+                }
+                if out.xdot.len() == solution.xdot.len() {
+                    out.xdot.copy_from(&solution.xdot);
+                } else {
+                    out.xdot = solution.xdot.clone();
+                }
+                out.halted = false;
+                out.solution = Some(solution);
+                out.halt_reason = None;
+            }
         }
     }
 }

@@ -220,6 +220,54 @@ impl Barrier {
         }
     }
 
+    /// [`Self::predict`] on a small truss into `sc.xp`, with ẋ given as a slice: the same
+    /// operations entry by entry, so the same x⁺ bit for bit, without allocating once the
+    /// buffers have the truss's sizes. On the large-truss path it calls [`Self::predict`].
+    fn predict_into(
+        &self,
+        ctx: &StepContext,
+        xdot: &[f64],
+        sc: &mut crate::context::PredictScratch,
+    ) -> Result<()> {
+        if sc.xdot.len() != xdot.len() {
+            sc.xdot = DVector::zeros(xdot.len());
+        }
+        sc.xdot.as_mut_slice().copy_from_slice(xdot);
+        if ctx.truss.uses_sparse() {
+            sc.xp = self.predict(ctx, &sc.xdot)?;
+            return Ok(());
+        }
+        match self.prediction {
+            Prediction::Euler => {
+                // x + Δt ẋ, entry by entry as `&ctx.x + xdot * ctx.dt`.
+                if sc.xp.len() != xdot.len() {
+                    sc.xp = DVector::zeros(xdot.len());
+                }
+                sc.xp.copy_from(&sc.xdot);
+                sc.xp *= ctx.dt;
+                sc.xp += &ctx.x;
+            }
+            Prediction::Kinematic => {
+                // L(x_k) + Δt R(x_k) ẋ, as `&ctx.lengths + (ctx.rigidity() * xdot) * ctx.dt`
+                // (the product by the same gemm as `*`).
+                let r = ctx.rigidity();
+                if sc.lengths.len() != r.nrows() {
+                    sc.lengths = DVector::zeros(r.nrows());
+                }
+                sc.lengths.gemm(1.0, r, &sc.xdot, 0.0);
+                sc.lengths *= ctx.dt;
+                sc.lengths += &ctx.lengths;
+                ctx.truss.realise_least_squares_into(
+                    &sc.lengths,
+                    &ctx.x,
+                    &mut sc.xp,
+                    &mut sc.realise,
+                )?;
+            }
+        }
+        Ok(())
+    }
+
     /// h(x⁺) for a candidate ẋ, by a fresh spectrum: the dense singular values alone on small
     /// trusses, the sparse spectrum warm-started from x_k's on large ones
     /// ([`truss_model::SpectrumMethod`]).
@@ -509,19 +557,26 @@ impl ConstraintSet for Barrier {
         if ctx.truss.uses_sparse() {
             return Ok(None);
         }
-        let n = vars.xdot.len();
-        let xdot = z.rows(vars.xdot.start, n).into_owned();
+        let xdot = &z.as_slice()[vars.xdot.clone()];
         // The same ẋ again this step (the backend's acceptance, then the verification's KKT
         // measure): the remembered bound, the same computation's result.
-        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, &xdot) {
+        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, xdot) {
             return Ok(Some(lower - self.bound(ctx)?));
         }
-        let xp = match self.predict(ctx, &xdot) {
-            Ok(xp) => xp,
-            Err(OptError::Model(_)) => return Ok(None),
-            Err(e) => return Err(e),
-        };
-        let Ok(moved) = ctx.truss.rigidity_difference_bound(&ctx.x, &xp) else {
+        // x⁺ into the context's buffers (no allocation in the steady state).
+        let moved = ctx.predict_scratch.with(|sc| -> Result<Option<f64>> {
+            if let Err(e) = self.predict_into(ctx, xdot, sc) {
+                return match e {
+                    OptError::Model(_) => Ok(None),
+                    e => Err(e),
+                };
+            }
+            Ok(ctx
+                .truss
+                .rigidity_difference_bound_with(&ctx.x, &sc.xp, &mut sc.columns)
+                .ok())
+        })?;
+        let Some(moved) = moved else {
             return Ok(None);
         };
         // Unit rows: ‖R‖_F = √(2 N_L) at both poses.
@@ -532,10 +587,8 @@ impl ConstraintSet for Barrier {
         if !sigma_lower.is_finite() {
             return Ok(None);
         }
-        ctx.bound_memo.put(crate::context::BoundEntry {
-            key: self.memo_key(xdot),
-            sigma_lower,
-        });
+        ctx.bound_memo
+            .put_from(self.prediction, self.cluster_tol, xdot, sigma_lower);
         Ok(Some(sigma_lower - self.bound(ctx)?))
     }
     fn nonlinear(
@@ -632,15 +685,16 @@ impl ConstraintSet for Barrier {
         vars: &VarLayout,
         z: &DVector<f64>,
     ) -> Result<Option<f64>> {
-        let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
         let c = self.bound(ctx)?;
         // This ẋ's inactivity certificate, if the barrier proved one this step (module docs,
         // "Inactivity certificate"): σ_crit(x⁺) ≥ bound ≥ c, so the violation is exactly 0.
-        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, &xdot) {
+        let xdot_slice = &z.as_slice()[vars.xdot.clone()];
+        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, xdot_slice) {
             if lower >= c {
                 return Ok(Some(0.0));
             }
         }
+        let xdot = z.rows(vars.xdot.start, vars.xdot.len()).into_owned();
         // The barrier's own evaluation at this bit-identical ẋ, if it made one this step
         // (module docs, "Verification").
         if let Some(s) = ctx

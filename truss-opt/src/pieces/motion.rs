@@ -22,8 +22,15 @@ impl Motion {
     pub fn axes(axes: Vec<usize>) -> Self {
         Self { axes: Some(axes) }
     }
-    pub(crate) fn resolved(axes: &Option<Vec<usize>>, dim: usize) -> Vec<usize> {
-        axes.clone().unwrap_or_else(|| (0..dim).collect())
+    /// The constrained axes: the given ones, or every axis of a `dim`-dimensional truss
+    /// (borrowed either way, so that assembling a step allocates nothing here).
+    pub(crate) fn resolved(axes: &Option<Vec<usize>>, dim: usize) -> std::borrow::Cow<'_, [usize]> {
+        const ALL: [usize; 3] = [0, 1, 2];
+        match (axes, ALL.get(..dim)) {
+            (Some(a), _) => std::borrow::Cow::Borrowed(a.as_slice()),
+            (None, Some(all)) => std::borrow::Cow::Borrowed(all),
+            (None, None) => std::borrow::Cow::Owned((0..dim).collect()),
+        }
     }
 }
 
