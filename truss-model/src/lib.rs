@@ -2,6 +2,7 @@
 
 mod builder;
 mod dense_lu;
+mod dense_svd;
 mod description;
 mod error;
 pub mod generators;
@@ -16,6 +17,7 @@ mod truss;
 
 pub use builder::TrussBuilder;
 pub use dense_lu::DenseLu;
+pub use dense_svd::{DenseSvd, DenseSvdError};
 pub use description::{
     LimitsDescription, TriangleDescription, TrussDescription, VertexDescription,
 };
