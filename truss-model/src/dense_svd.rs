@@ -541,7 +541,7 @@ impl Sweep<'_> {
                                 .unwrap_or((Givens::IDENTITY, subm[0][0]));
 
                             // rot2.rotate(subm columns 1, 2).
-                            for j in 1..3 {
+                            for j in [1usize, 2] {
                                 let a = subm[0][j];
                                 let b = subm[1][j];
                                 subm[0][j] = a * rot2.c - rot2.s * b;

@@ -17,6 +17,7 @@
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
+use crate::dense_svd::DenseSvd;
 use crate::sparse::{SpectrumMethod, SPARSE_CLUSTER_TOL};
 use crate::{ModelError, Result, Truss};
 
@@ -75,6 +76,9 @@ pub struct RigiditySpectrum {
     /// Work space of the dense method's value ordering (reused by
     /// [`Self::recompute_from_matrix`]).
     order: Vec<usize>,
+    /// Work space of [`Self::recompute_from_matrix`]'s SVD (nalgebra's, bit for bit, without
+    /// its allocations).
+    svd: DenseSvd,
 }
 
 impl RigiditySpectrum {
@@ -107,26 +111,43 @@ impl RigiditySpectrum {
         }
     }
 
-    /// [`Self::from_matrix`] in place: this spectrum becomes the one `from_matrix(truss, x, r)`
-    /// returns, bit for bit, reusing its storage. On the dense method the value list, the
-    /// singular-vector lists, each vector and the ordering work space are reused whenever their
-    /// sizes fit (after one call with the same truss they all do), so the only allocations left
-    /// are those inside nalgebra's SVD of `r` (which consumes `r`). The sparse method, when the
-    /// truss selects it, computes a new spectrum and moves it in (allocating as
+    /// [`Self::from_matrix`] in place: this spectrum becomes the one
+    /// `from_matrix(truss, x, r.clone())` returns, bit for bit, reusing its storage. On the
+    /// dense method the SVD runs in this spectrum's [`DenseSvd`] work space (nalgebra's
+    /// `SVD::new(r.clone(), true, true)` bit for bit), and the value list, the singular-vector
+    /// lists, each vector and the ordering work space are reused whenever their sizes fit:
+    /// after one call with the same truss nothing allocates. The sparse method, when the truss
+    /// selects it, computes a new spectrum and moves it in (allocating as
     /// [`Self::from_matrix`] does). On an error this spectrum's contents are unspecified (its
     /// fields keep their types and lengths match, but the values may be partly updated).
     pub fn recompute_from_matrix(
         &mut self,
         truss: &Truss,
         x: &DVector<f64>,
-        r: DMatrix<f64>,
+        r: &DMatrix<f64>,
     ) -> Result<()> {
         match Self::try_sparse(truss, x, &SpectrumOptions::default())? {
             Some(s) => {
                 *self = s;
                 Ok(())
             }
-            None => self.fill_dense(truss, x, r),
+            None => {
+                let mut svd = std::mem::take(&mut self.svd);
+                let result = match svd.compute(r) {
+                    Ok(()) => self.fill_dense_from(
+                        truss,
+                        x,
+                        r.nrows(),
+                        svd.singular_values(),
+                        svd.u(),
+                        svd.v_t(),
+                    ),
+                    // nalgebra's SVD panics there (an empty R, a NaN value).
+                    Err(_) => Err(ModelError::SingularPose { sigma: f64::NAN }),
+                };
+                self.svd = svd;
+                result
+            }
         }
     }
 
@@ -161,6 +182,7 @@ impl RigiditySpectrum {
                 method: SpectrumMethod::Sparse,
                 complete_tol: tol,
                 order: Vec::new(),
+                svd: DenseSvd::default(),
             }),
         )
     }
@@ -225,13 +247,13 @@ impl RigiditySpectrum {
             method: SpectrumMethod::Dense,
             complete_tol: f64::INFINITY,
             order: Vec::new(),
+            svd: DenseSvd::default(),
         };
         s.fill_dense(truss, x, r)?;
         Ok(s)
     }
 
-    /// The full dense SVD of R, into this spectrum's storage (reallocating a buffer only when
-    /// its size is wrong).
+    /// The full dense SVD of R (nalgebra's), into this spectrum's storage.
     fn fill_dense(&mut self, truss: &Truss, x: &DVector<f64>, r: DMatrix<f64>) -> Result<()> {
         let m = r.nrows();
         let svd = r.svd(true, true);
@@ -239,13 +261,27 @@ impl RigiditySpectrum {
             (Some(u), Some(v_t)) => (u, v_t),
             _ => return Err(ModelError::SingularPose { sigma: f64::NAN }),
         };
-        Self::kept_order_into(truss, m, &svd.singular_values, &mut self.order)?;
+        self.fill_dense_from(truss, x, m, &svd.singular_values, &u, &v_t)
+    }
+
+    /// The dense spectrum from a full SVD of the m-row R (values in the SVD's order), into this
+    /// spectrum's storage (reallocating a buffer only when its size is wrong).
+    fn fill_dense_from(
+        &mut self,
+        truss: &Truss,
+        x: &DVector<f64>,
+        m: usize,
+        values: &DVector<f64>,
+        u: &DMatrix<f64>,
+        v_t: &DMatrix<f64>,
+    ) -> Result<()> {
+        Self::kept_order_into(truss, m, values, &mut self.order)?;
         let kept = &self.order;
         if self.sigma.len() != kept.len() {
             self.sigma = DVector::zeros(kept.len());
         }
         for (j, &k) in kept.iter().enumerate() {
-            self.sigma[j] = svd.singular_values[k];
+            self.sigma[j] = values[k];
         }
         self.u.truncate(kept.len());
         self.v.truncate(kept.len());

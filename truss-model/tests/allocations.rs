@@ -7,7 +7,7 @@ use std::alloc::System;
 
 use nalgebra::{DMatrix, DVector, SVD};
 use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
-use truss_model::{named, RealiseOptions, RealiseScratch, RigiditySpectrum, Truss};
+use truss_model::{named, DenseSvd, RealiseOptions, RealiseScratch, RigiditySpectrum, Truss};
 
 #[global_allocator]
 static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
@@ -113,21 +113,38 @@ fn into_variants_do_not_allocate_after_warm_up() {
         res.expect("bound");
         assert_eq!(n, 0, "{name}: rigidity_difference_bound_with");
 
-        // The spectrum: no more than nalgebra's SVD itself, plus the clone of R.
+        // The spectrum: recompute_from_matrix(&r) makes no allocation after warm-up (it was
+        // nalgebra's SVD's 12 and the clone of R); the DenseSvd alone neither, at R's shape and
+        // its transpose's (tall) and at a square one.
         let (svd_allocs, svd) = count(|| SVD::new(r.clone(), true, true));
         drop(svd);
         let mut spectrum = RigiditySpectrum::from_matrix(&t, &x0, r.clone()).expect("spectrum");
-        let (n, res) = count(|| spectrum.recompute_from_matrix(&t, &x, r.clone()));
+        spectrum
+            .recompute_from_matrix(&t, &x0, &r)
+            .expect("warm-up spectrum");
+        let (n, res) = count(|| spectrum.recompute_from_matrix(&t, &x, &r));
         res.expect("spectrum");
-        let (fresh, res) = count(|| RigiditySpectrum::from_matrix(&t, &x, r.clone()));
-        res.expect("spectrum");
-        assert!(
-            n <= svd_allocs,
-            "{name}: spectrum recompute allocated {n} times, the SVD with the clone of R {svd_allocs}"
+        assert_eq!(n, 0, "{name}: recompute_from_matrix allocated {n} times");
+        let fresh = RigiditySpectrum::from_matrix(&t, &x, r.clone()).expect("spectrum");
+        assert_eq!(
+            spectrum.sigma.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            fresh.sigma.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "{name}: recomputed spectrum"
         );
+        let (fresh_allocs, res) = count(|| RigiditySpectrum::from_matrix(&t, &x, r.clone()));
+        res.expect("spectrum");
+        let mut dense = DenseSvd::default();
+        let rt = r.transpose();
+        let square = DMatrix::from_fn(r.nrows(), r.nrows(), |i, j| r[(i, j)]);
+        for (shape, m) in [("R", &r), ("R^T", &rt), ("square", &square)] {
+            dense.compute(m).expect("warm-up svd");
+            let (n, res) = count(|| dense.compute(m));
+            res.expect("svd");
+            assert_eq!(n, 0, "{name}: DenseSvd::compute({shape}) allocated {n} times");
+        }
         report.push(format!(
-            "{name}: SVD::new(r.clone()) {svd_allocs}, recompute_from_matrix(r.clone()) {n}, \
-             from_matrix(r.clone()) {fresh}"
+            "{name}: SVD::new(r.clone()) {svd_allocs}, recompute_from_matrix(&r) {n}, \
+             from_matrix(r.clone()) {fresh_allocs}"
         ));
     }
     println!("{}", report.join("\n"));

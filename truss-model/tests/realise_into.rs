@@ -230,7 +230,7 @@ fn into_variants_equal_their_allocating_counterparts() {
                 .expect("pinv");
             assert_eq!(prr, t.roller_pinv_times_rigidity(&r0).expect("pinv"));
             spectrum
-                .recompute_from_matrix(&t, &x, r.clone())
+                .recompute_from_matrix(&t, &x, &r)
                 .expect("spectrum");
             let fresh = RigiditySpectrum::from_matrix(&t, &x, r0).expect("spectrum");
             assert_eq!(bits(&spectrum.sigma), bits(&fresh.sigma), "{name}");

@@ -416,9 +416,10 @@ impl<'a> StepContext<'a> {
         self.delta_lengths.copy_from(&self.lengths);
         self.delta_lengths -= truss.nominal_lengths();
         if with_spectrum {
-            // In place: only nalgebra's SVD allocates (RigiditySpectrum::recompute_from_matrix).
+            // In place: no allocation once warm (RigiditySpectrum::recompute_from_matrix's
+            // DenseSvd, nalgebra's SVD bit for bit).
             match &mut self.spectrum {
-                Some(spectrum) => spectrum.recompute_from_matrix(truss, &input.x, r.clone())?,
+                Some(spectrum) => spectrum.recompute_from_matrix(truss, &input.x, &r)?,
                 None => {
                     self.spectrum = Some(RigiditySpectrum::from_matrix(truss, &input.x, r.clone())?)
                 }
