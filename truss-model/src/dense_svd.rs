@@ -25,10 +25,17 @@
 //!   sorted descending with the same `sort_unstable_by` on the same `(value, index)` pairs and
 //!   U's columns and Vᵀ's rows permuted by nalgebra's cycle-following transpositions.
 //!
-//! Where nalgebra panics this returns an error: an empty matrix, and a NaN among two or more
-//! singular values (nalgebra's sort `expect`s a comparison; with one value the sort compares
-//! nothing and nalgebra returns it). Like nalgebra it does not bound the number of QR sweeps
-//! (`SVD::new` passes `max_niter = 0`).
+//! Where nalgebra fails this returns an error instead:
+//! - an empty matrix (nalgebra asserts);
+//! - a NaN or infinite entry when min(nrows, ncols) ≥ 2: the NaN enters the bidiagonal and
+//!   nalgebra's unbounded QR sweeps (`SVD::new` passes `max_niter = 0`) never converge, or
+//!   its sort panics on a NaN singular value (observed: 2 × 2 panics, 3 × 3, 9 × 12 and
+//!   12 × 9 hang). With a single singular value (one row or one column) there is no sweep
+//!   and no comparison, and nalgebra returns a NaN value: so does this, bit for bit;
+//! - a NaN among two or more singular values from finite entries (not seen; nalgebra's sort
+//!   would panic).
+//!
+//! Like nalgebra it does not bound the number of QR sweeps otherwise.
 
 use std::cmp::Ordering;
 
@@ -41,6 +48,10 @@ pub enum DenseSvdError {
     /// The matrix has no entries.
     #[error("cannot compute the SVD of an empty matrix")]
     Empty,
+    /// An entry is NaN or infinite and the matrix has at least two singular values (nalgebra
+    /// never returns there: its QR sweeps do not converge or its sort panics).
+    #[error("the matrix has a NaN or infinite entry")]
+    NonFinite,
     /// A singular value is NaN (nalgebra's sort panics on it).
     #[error("a singular value is NaN")]
     NanSingularValue,
@@ -647,6 +658,9 @@ impl DenseSvd {
             return Err(DenseSvdError::Empty);
         }
         let dim = nrows.min(ncols);
+        if dim >= 2 && matrix.iter().any(|v| !v.is_finite()) {
+            return Err(DenseSvdError::NonFinite);
+        }
 
         // The consumed copy.
         if self.uv.shape() != (nrows, ncols) {

@@ -142,7 +142,8 @@ impl RigiditySpectrum {
                         svd.u(),
                         svd.v_t(),
                     ),
-                    // nalgebra's SVD panics there (an empty R, a NaN value).
+                    // nalgebra's SVD fails there (an empty R: it panics; a non-finite
+                    // entry: it hangs or panics).
                     Err(_) => Err(ModelError::SingularPose { sigma: f64::NAN }),
                 };
                 self.svd = svd;

@@ -167,6 +167,22 @@ fn dense_svd_fails_where_nalgebra_panics() {
         svd.compute(&DMatrix::zeros(3, 0)),
         Err(DenseSvdError::Empty)
     );
+    // Non-finite entries: with one singular value nalgebra returns a NaN (matched bit for
+    // bit); with two or more it hangs or panics, and DenseSvd returns an error.
+    for &bad in &[f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for &(r, c) in &[(1usize, 1usize), (1, 5), (5, 1)] {
+            for pos in 0..r * c {
+                let mut m = DMatrix::from_fn(r, c, |i, j| (i + 2 * j) as f64 - 1.5);
+                m.as_mut_slice()[pos] = bad;
+                check(&mut svd, &m, "non-finite, one value");
+            }
+        }
+        for &(r, c) in &[(2usize, 2usize), (3, 3), (9, 12), (12, 9)] {
+            let mut m = DMatrix::from_fn(r, c, |i, j| (i + 2 * j) as f64 - 1.5);
+            m[(r - 1, 0)] = bad;
+            assert_eq!(svd.compute(&m), Err(DenseSvdError::NonFinite), "{r}x{c} {bad}");
+        }
+    }
     // Still usable afterwards.
     let m = DMatrix::from_row_slice(2, 3, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     check(&mut svd, &m, "after an error");
