@@ -9,8 +9,12 @@
 //! - `solve_raw`: the backend call alone, from zero;
 //! - `solve`: `NlpSolver::solve` = the backend call + truss-opt's verification and the owned
 //!   `Solution`;
+//! - `solve_into`: `NlpSolver::solve_into` into one `Solution` kept across steps (the
+//!   allocation-free API: the same numbers as `solve`, its buffers reused);
 //! - `controller`: `Controller::step` (all of the above plus the controller's bookkeeping),
-//!   warm-started from the previous step as in the closed loop.
+//!   warm-started from the previous step as in the closed loop, returning a new `ControlStep`;
+//! - `step_into`: `Controller::step_into` into one `ControlStep` kept across steps (the
+//!   steady state of a control loop; issue 14's target is 0 here).
 //!
 //! Cases: testbed-2d at the nominal pose and at the near-boundary pose where the DTCBF is
 //! active. Only allocations made through Rust's global allocator are seen: C code linked
@@ -23,7 +27,7 @@ use std::alloc::System;
 
 use nalgebra::DVector;
 use truss_ctl::bench::{bench_cases, BenchOptions, StepCase};
-use truss_ctl::control::controller::{Controller, ControllerConfig};
+use truss_ctl::control::controller::{ControlStep, Controller, ControllerConfig};
 use truss_model::Truss;
 
 #[global_allocator]
@@ -72,16 +76,20 @@ fn case_counts(truss: &Truss, case: &StepCase, config: &ControllerConfig, name: 
         let _ = problem.set_state(&input);
         let _ = solver.solve(&problem, None);
     }
-    let (mut set, mut raw, mut full) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut set, mut raw, mut full, mut into) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut kept = truss_opt::Solution::empty();
+    let _ = solver.solve_into(&problem, None, &mut kept);
     for _ in 0..STEPS {
         set.push(count(|| problem.set_state(&input).is_ok()).0);
         raw.push(count(|| solver.solve_raw(&problem, &zero).is_ok()).0);
         full.push(count(|| solver.solve(&problem, None).is_ok()).0);
+        into.push(count(|| solver.solve_into(&problem, None, &mut kept).is_ok()).0);
     }
     let label = case.label();
     show(name, &label, "set_state", &set);
     show(name, &label, "solve_raw", &raw);
     show(name, &label, "solve", &full);
+    show(name, &label, "solve_into", &into);
     let Ok(solver) = solvers::backend(name) else {
         return;
     };
@@ -97,6 +105,14 @@ fn case_counts(truss: &Truss, case: &StepCase, config: &ControllerConfig, name: 
         .map(|_| count(|| controller.step(&case.x, &goal).halted).0)
         .collect();
     show(name, &label, "controller", &steps);
+    let mut out = ControlStep::empty();
+    for _ in 0..WARMUP {
+        controller.step_into(&case.x, &goal, &mut out);
+    }
+    let steps: Vec<usize> = (0..STEPS)
+        .map(|_| count(|| controller.step_into(&case.x, &goal, &mut out)).0)
+        .collect();
+    show(name, &label, "step_into", &steps);
 }
 
 fn main() {

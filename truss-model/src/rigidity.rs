@@ -75,10 +75,22 @@ pub struct RigiditySpectrum {
     complete_tol: f64,
     /// Work space of the dense method's value ordering (reused by
     /// [`Self::recompute_from_matrix`]).
-    order: Vec<usize>,
+    order: Workspace<Vec<usize>>,
     /// Work space of [`Self::recompute_from_matrix`]'s SVD (nalgebra's, bit for bit, without
     /// its allocations).
-    svd: DenseSvd,
+    svd: Workspace<DenseSvd>,
+}
+
+/// Work space of a spectrum: a clone starts with an empty one (it holds nothing a later
+/// computation reads before overwriting), so cloning a spectrum copies its values and
+/// vectors only.
+#[derive(Debug, Default)]
+struct Workspace<T>(T);
+
+impl<T: Default> Clone for Workspace<T> {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
 }
 
 impl RigiditySpectrum {
@@ -132,7 +144,7 @@ impl RigiditySpectrum {
                 Ok(())
             }
             None => {
-                let mut svd = std::mem::take(&mut self.svd);
+                let mut svd = std::mem::take(&mut self.svd.0);
                 let result = match svd.compute(r) {
                     Ok(()) => self.fill_dense_from(
                         truss,
@@ -146,7 +158,7 @@ impl RigiditySpectrum {
                     // entry: it hangs or panics).
                     Err(_) => Err(ModelError::SingularPose { sigma: f64::NAN }),
                 };
-                self.svd = svd;
+                self.svd.0 = svd;
                 result
             }
         }
@@ -182,8 +194,8 @@ impl RigiditySpectrum {
                 x: x.clone(),
                 method: SpectrumMethod::Sparse,
                 complete_tol: tol,
-                order: Vec::new(),
-                svd: DenseSvd::default(),
+                order: Workspace::default(),
+                svd: Workspace::default(),
             }),
         )
     }
@@ -247,8 +259,8 @@ impl RigiditySpectrum {
             x: DVector::zeros(0),
             method: SpectrumMethod::Dense,
             complete_tol: f64::INFINITY,
-            order: Vec::new(),
-            svd: DenseSvd::default(),
+            order: Workspace::default(),
+            svd: Workspace::default(),
         };
         s.fill_dense(truss, x, r)?;
         Ok(s)
@@ -276,8 +288,8 @@ impl RigiditySpectrum {
         u: &DMatrix<f64>,
         v_t: &DMatrix<f64>,
     ) -> Result<()> {
-        Self::kept_order_into(truss, m, values, &mut self.order)?;
-        let kept = &self.order;
+        Self::kept_order_into(truss, m, values, &mut self.order.0)?;
+        let kept = &self.order.0;
         if self.sigma.len() != kept.len() {
             self.sigma = DVector::zeros(kept.len());
         }

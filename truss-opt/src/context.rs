@@ -445,7 +445,7 @@ impl<'a> StepContext<'a> {
 
     /// The checks of [`Self::with_warm_start`] on the input: a valid pose, a positive finite
     /// period and a finite target velocity of the truss's dimension.
-    fn check_input(truss: &Truss, input: &StepInput) -> Result<()> {
+    pub(crate) fn check_input(truss: &Truss, input: &StepInput) -> Result<()> {
         truss.check_pose(&input.x)?;
         if !(input.dt.is_finite() && input.dt > 0.0) {
             return Err(OptError::InvalidParameter {

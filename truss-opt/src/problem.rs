@@ -356,12 +356,16 @@ impl<'a> Problem<'a> {
 
     /// Assemble at a new state. Reuses every buffer when the dimensions are unchanged; on
     /// small trusses the step context too ([`StepContext::refresh`]: bit for bit the context
-    /// [`StepContext::new`] builds, without allocating but inside the SVD of R(x_k)). When
-    /// moving the previous context to the new state fails, the error is returned and the
-    /// problem is left without a state.
+    /// [`StepContext::new`] builds, without allocating but inside the SVD of R(x_k)). An
+    /// input that fails the context's checks (pose, period, target velocity) is rejected with
+    /// the previous state kept; when moving the previous context to an accepted input fails
+    /// later (a degenerate pose: an edge of zero length, an SVD that does not converge), the
+    /// error is returned and the problem is left without a state.
     pub fn set_state(&mut self, input: &StepInput) -> Result<()> {
         let needs_spectrum = self.pieces.iter().any(|p| p.needs_spectrum());
-        if !self.is_sparse() && !self.truss.uses_sparse() {
+        if !self.is_sparse() && !self.truss.uses_sparse() && self.state.is_some() {
+            // A rejected input leaves the previous state, as on the path below.
+            StepContext::check_input(self.truss, input)?;
             if let Some(mut st) = self.state.take() {
                 st.ctx.refresh(input, needs_spectrum)?;
                 let mut rows = std::mem::take(&mut st.rows);

@@ -162,7 +162,7 @@ impl ActiveSetQp {
             let entering = (0..m_in)
                 .filter(|k| !self.working.contains(k))
                 .filter_map(|k| {
-                    let (r, scale) = residual(a, b, m_zero + k, &x);
+                    let (r, scale) = residual(a, b, m_zero + k, x);
                     let excess = r / (1.0 + scale);
                     (excess > ACTIVITY_TOL).then_some((k, excess))
                 })

@@ -28,7 +28,7 @@ use truss_model::Truss;
 use super::cases::{barrier_of, barrier_slack, StepCase, ACTIVE_SLACK};
 use super::stats::{IterationSummary, TimeSummary};
 use super::BenchError;
-use crate::control::controller::{Controller, ControllerConfig};
+use crate::control::controller::{ControlStep, Controller, ControllerConfig};
 use crate::control::estimator::{Estimator, ForwardKinematicsEstimator, OpenLoopEstimator};
 use crate::control::path::SquarePath;
 use crate::control::plant::{Plant, SimulatedPlant};
@@ -132,10 +132,13 @@ pub fn time_case_within(
     let config = &case.controller(config);
     let mut problem = case.problem(truss, config)?;
     let input = case.input(config.dt);
+    // One solution kept across solves (`solve_into`, the steady state of a control loop: the
+    // same numbers as `solve`, without rebuilding its buffers).
+    let mut sol = Solution::empty();
     let mut warmed = 0;
     while warmed < warmup && warmup_goes_on(deadline, warmed) {
         problem.set_state(&input)?;
-        solver.solve(&problem, None)?;
+        solver.solve_into(&problem, None, &mut sol)?;
         warmed += 1;
     }
     let mut solve_us = Vec::with_capacity(count);
@@ -146,13 +149,13 @@ pub fn time_case_within(
     while step_us.len() < count && timing_goes_on(deadline, step_us.len(), MIN_TIMED_SOLVES) {
         let t0 = Instant::now();
         problem.set_state(&input)?;
-        let sol = solver.solve(&problem, None)?;
+        solver.solve_into(&problem, None, &mut sol)?;
         step_us.push(t0.elapsed().as_secs_f64() * 1e6);
         solve_us.push(sol.solve_time.as_secs_f64() * 1e6);
         iterations.push(sol.iterations);
         solved += usize::from(sol.status.is_solved());
         if first.is_none() {
-            first = Some(sol);
+            first = Some(sol.clone());
         }
     }
     let timed = step_us.len();
@@ -339,6 +342,8 @@ fn path_run(
     let mut out = PathSamples::default();
     let (mut corner, mut consecutive_halts) = (0, 0);
     let mut check = build_check(truss, config)?;
+    // One record kept across periods (`step_into`, the steady state of a control loop).
+    let mut step = ControlStep::empty();
     while out.step_us.len() < limit {
         if stop.is_some_and(|s| out.step_us.len() >= s.min_steps && Instant::now() >= s.at) {
             out.cut = true;
@@ -356,7 +361,7 @@ fn path_run(
             break;
         }
         let t0 = Instant::now();
-        let step = controller.step(&estimate, &square.corners[corner]);
+        controller.step_into(&estimate, &square.corners[corner], &mut step);
         out.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
         if let Some(sol) = &step.solution {
             out.solve_us.push(sol.solve_time.as_secs_f64() * 1e6);

@@ -221,6 +221,9 @@ fn run_inner(
     // The command in force before this period's setpoints go out (stop-all at the start).
     let mut previous_xdot = DVector::zeros(truss.num_coords());
     let mut previous_command = DVector::zeros(m);
+    // One record kept across periods: the controller's steady state allocates nothing of
+    // its own (`Controller::step_into`).
+    let mut out = crate::control::controller::ControlStep::empty();
     while r.steps < limits.max_steps {
         *step_out = r.steps;
         if interrupt.load(Ordering::Relaxed) {
@@ -289,7 +292,7 @@ fn run_inner(
         let mut xdot = DVector::zeros(truss.num_coords());
         if late.is_empty() {
             let t0 = Instant::now();
-            let out = controller.step(&estimate, goal);
+            controller.step_into(&estimate, goal, &mut out);
             let wall = t0.elapsed().as_secs_f64();
             if let Some(s) = &out.solution {
                 status = json!(s.status.to_string());
@@ -302,7 +305,9 @@ fn run_inner(
             if out.halted {
                 halt = Some((
                     HaltCause::SolveFailed,
-                    out.halt_reason.unwrap_or_else(|| "no solution".into()),
+                    out.halt_reason
+                        .clone()
+                        .unwrap_or_else(|| "no solution".into()),
                 ));
             } else if !plant.config().lockstep && wall > settings.solve_budget * period_wall {
                 halt = Some((
@@ -314,8 +319,8 @@ fn run_inner(
                     ),
                 ));
             } else {
-                command = out.command;
-                xdot = out.xdot;
+                command.copy_from(&out.command);
+                xdot.copy_from(&out.xdot);
             }
         } else {
             halt = Some((HaltCause::LateTelemetry, late.join(", ")));
