@@ -56,40 +56,46 @@ impl DenseLu {
         self.lu.copy_from(a);
         self.swaps.clear();
         self.swaps.reserve(n);
-        let lu = &mut self.lu;
+        // Column-major storage: entry (r, c) is data[c·n + r]. The loops run over contiguous
+        // column slices (no bounds checks in the inner loops); the arithmetic is nalgebra's,
+        // operation for operation.
+        let data = self.lu.as_mut_slice();
         for i in 0..n {
+            let col_i = i * n;
             // icamax: the first entry of largest modulus in column i, rows i...
             let mut piv = i;
-            let mut best = lu[(i, i)].abs();
-            for r in i + 1..n {
-                let v = lu[(r, i)].abs();
+            let mut best = data[col_i + i].abs();
+            for (r, v) in data[col_i + i + 1..col_i + n].iter().enumerate() {
+                let v = v.abs();
                 if v > best {
                     best = v;
-                    piv = r;
+                    piv = i + 1 + r;
                 }
             }
-            let diag = lu[(piv, i)];
+            let diag = data[col_i + piv];
             if diag == 0.0 {
                 continue;
             }
             if piv != i {
                 self.swaps.push((i, piv));
-                for c in 0..i {
-                    lu.swap((i, c), (piv, c));
+                for c in 0..=i {
+                    data.swap(c * n + i, c * n + piv);
                 }
-                lu.swap((i, i), (piv, i));
             }
             let inv_diag = 1.0 / diag;
-            for r in i + 1..n {
-                lu[(r, i)] *= inv_diag;
+            for v in &mut data[col_i + i + 1..col_i + n] {
+                *v *= inv_diag;
             }
             for c in i + 1..n {
+                let (left, right) = data.split_at_mut(c * n);
+                let multipliers = &left[col_i + i + 1..col_i + n];
+                let column = &mut right[..n];
                 if piv != i {
-                    lu.swap((i, c), (piv, c));
+                    column.swap(i, piv);
                 }
-                let a = -lu[(i, c)];
-                for r in i + 1..n {
-                    lu[(r, c)] += a * lu[(r, i)];
+                let a = -column[i];
+                for (x, m) in column[i + 1..].iter_mut().zip(multipliers) {
+                    *x += a * *m;
                 }
             }
         }
@@ -133,24 +139,24 @@ impl DenseLu {
         for &(i, j) in &self.swaps {
             b.swap_rows(i, j);
         }
-        let lu = &self.lu;
+        let (data, b) = (self.lu.as_slice(), b.as_mut_slice());
         for i in 0..n.saturating_sub(1) {
             let coeff = b[i] / 1.0;
             let a = -coeff;
-            for j in i + 1..n {
-                b[j] += a * lu[(j, i)];
+            for (x, l) in b[i + 1..].iter_mut().zip(&data[i * n + i + 1..(i + 1) * n]) {
+                *x += a * *l;
             }
         }
         for i in (0..n).rev() {
-            let diag = lu[(i, i)];
+            let diag = data[i * n + i];
             if diag == 0.0 {
                 return false;
             }
             let coeff = b[i] / diag;
             b[i] = coeff;
             let a = -coeff;
-            for j in 0..i {
-                b[j] += a * lu[(j, i)];
+            for (x, u) in b[..i].iter_mut().zip(&data[i * n..i * n + i]) {
+                *x += a * *u;
             }
         }
         true
