@@ -44,6 +44,9 @@ fn main() -> Result<(), Box<dyn Error>> {
         controller.step_into(&case.x, &goal, &mut out);
         halted += usize::from(out.halted);
     }
-    eprintln!("{}: {periods} periods of {backend}, {halted} halted", case.label());
+    eprintln!(
+        "{}: {periods} periods of {backend}, {halted} halted",
+        case.label()
+    );
     Ok(())
 }

@@ -31,8 +31,10 @@
 //! let solver = solvers::backend(solvers::DEFAULT_BACKEND)?;
 //! let mut controller = Controller::new(&truss, ControllerConfig::default(), solver, vec![])?;
 //! let goal = truss.target_position(plant.pose()) + nalgebra::DVector::from_vec(vec![0.05, 0.0]);
+//! // One record kept across periods: `step_into` reuses its buffers (`step` returns a new one).
+//! let mut step = truss_ctl::ControlStep::empty();
 //! for _ in 0..4 {
-//!     let step = controller.step(estimator.estimate(), &goal);
+//!     controller.step_into(estimator.estimate(), &goal, &mut step);
 //!     plant.apply(&step.command, controller.config().dt)?;
 //!     estimator.update(&step.xdot, plant.encoders(), controller.config().dt)?;
 //! }
@@ -55,8 +57,8 @@ pub mod figures;
 pub mod hardware;
 
 pub use control::{
-    Controller, ControllerConfig, DetectorConfig, DetectorError, EdgeBowing, Error, Estimator,
-    EstimatorError, FailureDetection, FailureDetector, ForwardKinematicsConfig,
+    ControlStep, Controller, ControllerConfig, DetectorConfig, DetectorError, EdgeBowing, Error,
+    Estimator, EstimatorError, FailureDetection, FailureDetector, ForwardKinematicsConfig,
     ForwardKinematicsEstimator, Integrator, OpenLoopEstimator, Plant, PlantError, SimulatedPlant,
     SimulatedPlantConfig, SpeedFactor, SpeedFactorEstimate, TimedFailure, WindowTest,
 };

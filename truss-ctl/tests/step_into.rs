@@ -56,7 +56,8 @@ fn fingerprint(s: &ControlStep) -> Vec<u64> {
 /// and ẋ those of its verified solution, and zeros when halted.
 fn check_record(truss: &Truss, estimate: &DVector<f64>, goal: &DVector<f64>, s: &ControlStep) {
     let config = ControllerConfig::default();
-    let expected_tv = if estimate.len() == truss.num_coords() && goal.iter().all(|g| g.is_finite()) {
+    let expected_tv = if estimate.len() == truss.num_coords() && goal.iter().all(|g| g.is_finite())
+    {
         let v = (goal - truss.target_position(estimate)) / config.dt;
         let speed = v.norm();
         if speed > config.target_speed {
@@ -76,11 +77,17 @@ fn check_record(truss: &Truss, estimate: &DVector<f64>, goal: &DVector<f64>, s: 
         assert_eq!(s.command.len(), truss.num_rollers());
         assert_eq!(s.xdot.len(), truss.num_coords());
     } else {
-        let sol = s.solution.as_ref().expect("a solved period keeps its solution");
+        let sol = s
+            .solution
+            .as_ref()
+            .expect("a solved period keeps its solution");
         assert!(sol.status.is_solved() && s.halt_reason.is_none());
         assert_eq!(s.xdot, sol.xdot);
         assert_eq!(s.command, sol.roller_velocities);
-        assert_eq!(sol.z.rows(0, truss.num_coords()), sol.xdot.rows(0, truss.num_coords()));
+        assert_eq!(
+            sol.z.rows(0, truss.num_coords()),
+            sol.xdot.rows(0, truss.num_coords())
+        );
     }
 }
 
@@ -133,7 +140,10 @@ fn step_into_is_step_bit_for_bit() {
                 }
             }
             // Both kinds of period were compared (the two bad estimates halt).
-            assert!(halted >= 2 && solved >= 8, "{preset}, {backend}: {halted} halted, {solved} solved");
+            assert!(
+                halted >= 2 && solved >= 8,
+                "{preset}, {backend}: {halted} halted, {solved} solved"
+            );
             assert_eq!(a.halts(), b.halts());
         }
     }

@@ -696,7 +696,8 @@ impl DenseSvd {
             *d = raw.abs();
         }
         self.off_diagonal.clear();
-        self.off_diagonal.extend(self.off_raw.iter().map(|e| e.abs()));
+        self.off_diagonal
+            .extend(self.off_raw.iter().map(|e| e.abs()));
 
         {
             let mut sweep = Sweep {
@@ -883,8 +884,12 @@ impl DenseSvd {
         }
 
         self.sorted.clear();
-        self.sorted
-            .extend(self.singular_values.iter().enumerate().map(|(r, &e)| (e, r)));
+        self.sorted.extend(
+            self.singular_values
+                .iter()
+                .enumerate()
+                .map(|(r, &e)| (e, r)),
+        );
         self.sorted
             .sort_unstable_by(|(a, _), (b, _)| b.partial_cmp(a).unwrap_or(Ordering::Equal));
 

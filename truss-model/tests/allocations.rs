@@ -127,7 +127,11 @@ fn into_variants_do_not_allocate_after_warm_up() {
         assert_eq!(n, 0, "{name}: recompute_from_matrix allocated {n} times");
         let fresh = RigiditySpectrum::from_matrix(&t, &x, r.clone()).expect("spectrum");
         assert_eq!(
-            spectrum.sigma.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            spectrum
+                .sigma
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>(),
             fresh.sigma.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             "{name}: recomputed spectrum"
         );
@@ -140,7 +144,10 @@ fn into_variants_do_not_allocate_after_warm_up() {
             dense.compute(m).expect("warm-up svd");
             let (n, res) = count(|| dense.compute(m));
             res.expect("svd");
-            assert_eq!(n, 0, "{name}: DenseSvd::compute({shape}) allocated {n} times");
+            assert_eq!(
+                n, 0,
+                "{name}: DenseSvd::compute({shape}) allocated {n} times"
+            );
         }
         report.push(format!(
             "{name}: SVD::new(r.clone()) {svd_allocs}, recompute_from_matrix(&r) {n}, \

@@ -20,7 +20,11 @@ fn bits(m: &DMatrix<f64>) -> Vec<u64> {
 fn check(svd: &mut DenseSvd, m: &DMatrix<f64>, what: &str) {
     let reference = SVD::new(m.clone(), true, true);
     svd.compute(m).expect("dense svd");
-    let sv_ref: Vec<u64> = reference.singular_values.iter().map(|v| v.to_bits()).collect();
+    let sv_ref: Vec<u64> = reference
+        .singular_values
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
     let sv: Vec<u64> = svd.singular_values().iter().map(|v| v.to_bits()).collect();
     assert_eq!(sv, sv_ref, "{what}: singular values of {m}");
     let u = reference.u.expect("u");
@@ -180,7 +184,11 @@ fn dense_svd_fails_where_nalgebra_panics() {
         for &(r, c) in &[(2usize, 2usize), (3, 3), (9, 12), (12, 9)] {
             let mut m = DMatrix::from_fn(r, c, |i, j| (i + 2 * j) as f64 - 1.5);
             m[(r - 1, 0)] = bad;
-            assert_eq!(svd.compute(&m), Err(DenseSvdError::NonFinite), "{r}x{c} {bad}");
+            assert_eq!(
+                svd.compute(&m),
+                Err(DenseSvdError::NonFinite),
+                "{r}x{c} {bad}"
+            );
         }
     }
     // Still usable afterwards.

@@ -289,11 +289,7 @@ impl BoundMemo {
             }
             _ => {
                 *guard = Some(BoundEntry {
-                    key: MemoKey::new(
-                        prediction,
-                        cluster_tol,
-                        DVector::from_column_slice(xdot),
-                    ),
+                    key: MemoKey::new(prediction, cluster_tol, DVector::from_column_slice(xdot)),
                     sigma_lower,
                     live: true,
                 });
@@ -398,10 +394,7 @@ impl<'a> StepContext<'a> {
         Self::check_input(truss, input)?;
         truss.unit_edge_vectors_into(&input.x, &mut self.units)?;
         truss.edge_lengths_into(&input.x, &mut self.lengths)?;
-        let mut r = self
-            .rigidity
-            .take()
-            .unwrap_or_else(|| DMatrix::zeros(0, 0));
+        let mut r = self.rigidity.take().unwrap_or_else(|| DMatrix::zeros(0, 0));
         truss.rigidity_matrix_into(&input.x, &mut r)?;
         let mut ik = self
             .inverse_kinematics

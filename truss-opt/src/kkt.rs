@@ -38,7 +38,12 @@ pub struct Stationarity {
 
 impl Stationarity {
     /// The public result from what the workspace-based measure wrote.
-    fn from_parts(residual: f64, active: usize, multipliers: Multipliers, ws: KktWorkspace) -> Self {
+    fn from_parts(
+        residual: f64,
+        active: usize,
+        multipliers: Multipliers,
+        ws: KktWorkspace,
+    ) -> Self {
         Self {
             residual,
             active,
@@ -141,7 +146,12 @@ impl KktWorkspace {
     /// Evaluate the problem's data at `z` (what was `Point::at`); `false` when z, the
     /// gradient or a row is not finite. The buffers are zeroed as the fresh `zeros` they
     /// replace were, so the values are the same bit for bit.
-    fn load(&mut self, problem: &dyn NlpProblem, z: &DVector<f64>, active_tol: f64) -> Result<bool> {
+    fn load(
+        &mut self,
+        problem: &dyn NlpProblem,
+        z: &DVector<f64>,
+        active_tol: f64,
+    ) -> Result<bool> {
         let n = problem.num_vars();
         if z.len() != n || z.iter().any(|v| !v.is_finite()) {
             return Ok(false);
@@ -336,7 +346,11 @@ impl KktWorkspace {
 
 /// The measure at a non-finite z, gradient or row, written into `out`: +∞, no active row,
 /// zero multipliers of the problem's sizes.
-fn not_finite_into(problem: &dyn NlpProblem, ws: &mut KktWorkspace, out: &mut Multipliers) -> (f64, usize) {
+fn not_finite_into(
+    problem: &dyn NlpProblem,
+    ws: &mut KktWorkspace,
+    out: &mut Multipliers,
+) -> (f64, usize) {
     zeroed_vec(&mut out.eq, problem.num_eq());
     zeroed_vec(&mut out.ineq, problem.num_ineq());
     zeroed_vec(&mut out.nonlinear, problem.num_nonlinear());

@@ -59,9 +59,8 @@ fn verification_into_a_reused_solution_does_not_allocate_once_warm() {
             .solve_raw(&p, &DVector::zeros(p.num_vars()))
             .expect("raw");
         // The allocating form, for the record (its count is printed, not asserted).
-        let (fresh, a) = count(|| {
-            Solution::verified_with(&p, raw.clone(), d, backend.name(), tol, kkt_tol)
-        });
+        let (fresh, a) =
+            count(|| Solution::verified_with(&p, raw.clone(), d, backend.name(), tol, kkt_tol));
         let a = a.expect("verified_with");
         // verified_with evaluated the rows memo at this z: redo the backend's last
         // evaluation so that the counted call sees what the first one saw.
@@ -101,9 +100,16 @@ fn verification_into_a_reused_solution_does_not_allocate_once_warm() {
             Solution::verified_with_into(&p, raw, d, backend.name(), tol, kkt_tol, &mut out)
         });
         r.expect("verified_with_into");
-        assert!(out.status.is_solved(), "no barrier, step {k}: {}", out.status);
+        assert!(
+            out.status.is_solved(),
+            "no barrier, step {k}: {}",
+            out.status
+        );
         counts.push(c);
     }
     eprintln!("without the barrier: {counts:?}");
-    assert!(counts[1..].iter().all(|&c| c == 0), "without the barrier: {counts:?}");
+    assert!(
+        counts[1..].iter().all(|&c| c == 0),
+        "without the barrier: {counts:?}"
+    );
 }

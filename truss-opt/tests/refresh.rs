@@ -75,7 +75,9 @@ fn rejected_input_keeps_the_state_and_a_degenerate_pose_clears_it() {
     let before = data(&p);
     // A NaN pose fails the context's checks: the previous state stays.
     let nan = DVector::from_element(t.num_coords(), f64::NAN);
-    assert!(p.set_state(&StepInput::new(nan, DVector::zeros(2))).is_err());
+    assert!(p
+        .set_state(&StepInput::new(nan, DVector::zeros(2)))
+        .is_err());
     assert!(p.is_assembled());
     assert_eq!(data(&p), before);
     // A pose with two coincident vertices passes the checks but has an edge of zero length:

@@ -29,7 +29,11 @@ fn assert_same(a: &Solution, b: &Solution, what: &str) {
         bits(&b.roller_velocities),
         "{what}: roller velocities"
     );
-    assert_eq!(a.objective.to_bits(), b.objective.to_bits(), "{what}: objective");
+    assert_eq!(
+        a.objective.to_bits(),
+        b.objective.to_bits(),
+        "{what}: objective"
+    );
     assert_eq!(a.iterations, b.iterations, "{what}: iterations");
     assert_eq!(
         a.multipliers.as_ref().map(mult_bits),
@@ -78,16 +82,18 @@ fn solve_into_a_reused_solution_equals_solve_bit_for_bit() {
         for (k, &mode) in modes.iter().enumerate() {
             state(&mut p, k + 10 * ti);
             let what = format!("{} #{ti} step {k} {mode:?}", t.name());
-            let fresh = Fixed::new(mode)
-                .solve(&p, warm.as_ref())
-                .expect("solve");
+            let fresh = Fixed::new(mode).solve(&p, warm.as_ref()).expect("solve");
             Fixed::new(mode)
                 .solve_into(&p, warm.as_ref(), &mut reused)
                 .expect("solve_into");
             // Every field but the wall time (which differs between two calls).
             assert_same(&fresh, &reused, &what);
             statuses.push(fresh.status);
-            warm = fresh.z.iter().all(|v| v.is_finite()).then(|| fresh.z.clone());
+            warm = fresh
+                .z
+                .iter()
+                .all(|v| v.is_finite())
+                .then(|| fresh.z.clone());
         }
     }
     // The cases reach the verifier's different verdicts.

@@ -306,8 +306,7 @@ pub(super) fn kkt_point(
     sized_vector(&mut sc.y, m);
     sc.y.gemm(1.0, a, &sc.minv_r, 0.0);
     sc.y -= b;
-    let Some(schur) = Cholesky::new(std::mem::replace(&mut sc.schur, DMatrix::zeros(0, 0)))
-    else {
+    let Some(schur) = Cholesky::new(std::mem::replace(&mut sc.schur, DMatrix::zeros(0, 0))) else {
         return false;
     };
     schur.solve_mut(&mut sc.y);
@@ -593,6 +592,9 @@ mod tests {
                 declined += 1;
             }
         }
-        assert!(accepted >= 40 && declined >= 20, "{accepted} accepted, {declined} declined");
+        assert!(
+            accepted >= 40 && declined >= 20,
+            "{accepted} accepted, {declined} declined"
+        );
     }
 }

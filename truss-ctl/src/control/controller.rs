@@ -362,7 +362,12 @@ impl<'a> Controller<'a> {
     /// across periods allocates nothing in the controller's own bookkeeping once warm
     /// (docs/performance.md, "Allocations per step", says what still allocates). A halted
     /// period writes its reason, a `String`.
-    pub fn step_into(&mut self, estimate: &DVector<f64>, goal: &DVector<f64>, out: &mut ControlStep) {
+    pub fn step_into(
+        &mut self,
+        estimate: &DVector<f64>,
+        goal: &DVector<f64>,
+        out: &mut ControlStep,
+    ) {
         let index = self.steps;
         self.steps += 1;
         let m = self.truss.num_rollers();

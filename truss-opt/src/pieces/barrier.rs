@@ -689,7 +689,10 @@ impl ConstraintSet for Barrier {
         // This ẋ's inactivity certificate, if the barrier proved one this step (module docs,
         // "Inactivity certificate"): σ_crit(x⁺) ≥ bound ≥ c, so the violation is exactly 0.
         let xdot_slice = &z.as_slice()[vars.xdot.clone()];
-        if let Some(lower) = ctx.bound_memo.get(self.prediction, self.cluster_tol, xdot_slice) {
+        if let Some(lower) = ctx
+            .bound_memo
+            .get(self.prediction, self.cluster_tol, xdot_slice)
+        {
             if lower >= c {
                 return Ok(Some(0.0));
             }

@@ -25,8 +25,8 @@ pub fn default_problem(t: &Truss) -> Problem<'_> {
 pub fn state(p: &mut Problem, k: usize) {
     let t = p.truss();
     let n = t.num_coords();
-    let x = t.nominal_pose()
-        + DVector::from_fn(n, |i, _| 0.004 * ((i * 7 + 3 * k + 1) as f64).sin());
+    let x =
+        t.nominal_pose() + DVector::from_fn(n, |i, _| 0.004 * ((i * 7 + 3 * k + 1) as f64).sin());
     let v = DVector::from_fn(t.dim(), |i, _| 0.01 * ((i + 2 * k + 1) as f64).cos());
     p.set_state(&StepInput::new(x, v)).expect("state");
 }
