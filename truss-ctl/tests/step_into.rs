@@ -6,7 +6,7 @@
 //!   the wrong size) and recoveries, on testbed-2d and octahedron-3d, with every backend; and
 //!   each record says what is measured independently of the controller (the target velocity
 //!   from the goal, ẋ and the command of its verified solution, zeros when halted).
-//! - Its steady state allocates only what is left in third-party code: this binary installs
+//! - Its steady state allocates nothing: this binary installs
 //!   a counting allocator (`stats_alloc`; the workspace forbids the unsafe code of a
 //!   `GlobalAlloc` of its own) and counts the allocation calls of nominal periods after
 //!   warm-up with sqp-clarabel.
@@ -149,15 +149,27 @@ fn step_into_is_step_bit_for_bit() {
     }
 }
 
-/// Allocation calls left per nominal period of sqp-clarabel on testbed-2d after warm-up
-/// (docs/performance.md, "Allocations per step"): one, matrixmultiply's packing buffer in
-/// the product A M⁻¹Aᵀ of sqp-clarabel's fast path (nalgebra hands products with every
-/// dimension above 5 to matrixmultiply, which allocates it per call; computing the product
-/// otherwise changes its last bits).
-const LEFT_IN_THIRD_PARTY_CODE: usize = 1;
+/// Allocation calls per nominal period of sqp-clarabel on testbed-2d after warm-up
+/// (docs/performance.md, "Allocations per step"): none. One exception, by machine: the fast
+/// path's product A M⁻¹Aᵀ reproduces matrixmultiply's fused kernels without its packing
+/// buffer only where matrixmultiply uses them (x86-64 with AVX2 + FMA, or AVX-512); elsewhere
+/// nalgebra's own product runs and allocates that buffer once per period.
+fn expected_allocations() -> usize {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let fused = std::arch::is_x86_feature_detected!("avx512f")
+            || (std::arch::is_x86_feature_detected!("fma")
+                && std::arch::is_x86_feature_detected!("avx2"));
+        usize::from(!fused)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        1
+    }
+}
 
 #[test]
-fn steady_state_allocates_only_in_third_party_code() {
+fn steady_state_allocates_nothing() {
     let _serial = serial();
     let truss = truss_model::named("testbed-2d").expect("preset");
     let mut c = controller(&truss, "sqp-clarabel");
@@ -179,14 +191,15 @@ fn steady_state_allocates_only_in_third_party_code() {
         })
         .collect();
     assert!(!out.halted);
+    let expected = expected_allocations();
     assert!(
-        counts.iter().all(|&k| k == LEFT_IN_THIRD_PARTY_CODE),
-        "allocation calls per period: {counts:?} (expected {LEFT_IN_THIRD_PARTY_CODE})"
+        counts.iter().all(|&k| k == expected),
+        "allocation calls per period: {counts:?} (expected {expected})"
     );
     // For comparison, `step` (a new record per period) allocates its vectors and the
     // verification's buffers every time.
     let region = Region::new(GLOBAL);
     let _ = c.step(&x, &goal);
     let s = region.change();
-    assert!(s.allocations + s.reallocations > LEFT_IN_THIRD_PARTY_CODE);
+    assert!(s.allocations + s.reallocations > expected);
 }

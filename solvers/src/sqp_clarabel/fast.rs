@@ -217,6 +217,51 @@ pub(super) fn sized_matrix(m: &mut DMatrix<f64>, r: usize, c: usize) {
     }
 }
 
+/// nalgebra's `DMatrix` product `a * b` into `out` (sized by the caller), bit for bit,
+/// without allocating.
+///
+/// nalgebra hands a product whose four dimensions all exceed 5 to matrixmultiply, which
+/// allocates a packing buffer on every call. Its x86-64 FMA kernels (AVX2 + FMA, and
+/// AVX-512) compute each entry as one fused multiply-add chain over k in order, from +0,
+/// when k is at most its depth block (256) and the output is not scaled (α = 1, β = 0):
+/// `acc = a[i,k].mul_add(b[k,j], acc)`, which is what is done here on such a machine (the
+/// same run-time detection as matrixmultiply). Anywhere else (another architecture, no FMA,
+/// deeper products) nalgebra's own product runs, allocation included. Tested bit for bit
+/// against `a * b` (`tests::product_into_is_nalgebras_product_bit_for_bit`).
+pub(super) fn product_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    let (m, k, p) = (a.nrows(), a.ncols(), b.ncols());
+    let packed = m > 5 && k > 5 && p > 5;
+    if packed && k <= 256 && fma_kernels() && b.nrows() == k && out.shape() == (m, p) {
+        for j in 0..p {
+            let column = &b.as_slice()[j * k..(j + 1) * k];
+            for i in 0..m {
+                let mut acc = 0.0_f64;
+                for (l, &bl) in column.iter().enumerate() {
+                    acc = a[(i, l)].mul_add(bl, acc);
+                }
+                out[(i, j)] = acc;
+            }
+        }
+    } else {
+        out.gemm(1.0, a, b, 0.0);
+    }
+}
+
+/// Whether matrixmultiply's f64 kernels on this machine are its fused ones (module
+/// documentation of [`product_into`]).
+fn fma_kernels() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+            || (std::arch::is_x86_feature_detected!("fma")
+                && std::arch::is_x86_feature_detected!("avx2"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// The KKT point (z*, y) of min ½zᵀPz + qᵀz s.t. A z = b, when P + ρAᵀA is positive
 /// definite with margin and A has full row rank (module documentation): true with the
 /// answer in `sc.z`, `sc.y`; false otherwise.
@@ -294,7 +339,7 @@ pub(super) fn kkt_point(
     sc.sym = chol.unpack_dirty();
     // The Schur complement A M⁻¹Aᵀ, symmetrised entry by entry (as `(&s + s.transpose()) * 0.5`).
     sized_matrix(&mut sc.schur, m, m);
-    sc.schur.gemm(1.0, a, &sc.minv_at, 0.0);
+    product_into(a, &sc.minv_at, &mut sc.schur);
     for j in 0..m {
         for i in 0..j {
             let v = (sc.schur[(i, j)] + sc.schur[(j, i)]) * 0.5;
@@ -567,6 +612,43 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        /// [`product_into`] is nalgebra's `a * b` bit for bit, on both sides of nalgebra's
+        /// matrixmultiply threshold (dimensions 1..40) and with entries of mixed scales.
+        #[test]
+        fn product_into_is_nalgebras_product_bit_for_bit(
+            (m, k, p) in (1usize..40, 1usize..40, 1usize..40),
+            seed in any::<u64>(),
+        ) {
+            let entry = |i: usize, j: usize, salt: u64| {
+                let h = (i as u64 * 0x9E37_79B9 + j as u64 * 0x85EB_CA6B + salt + seed)
+                    .wrapping_mul(0xC2B2_AE35);
+                let unit = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                unit * 10f64.powi(((h >> 3) % 7) as i32 - 3)
+            };
+            let a = DMatrix::from_fn(m, k, |i, j| entry(i, j, 1));
+            let b = DMatrix::from_fn(k, p, |i, j| entry(i, j, 2));
+            let want = &a * &b;
+            let mut got = DMatrix::from_element(m, p, f64::NAN);
+            product_into(&a, &b, &mut got);
+            prop_assert_eq!(
+                got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
+        }
+    }
+
+    /// On this machine the fused path is the one taken (else the property above would only
+    /// compare nalgebra with itself): matrixmultiply's f64 kernels are its FMA ones.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_fused_path_is_exercised_where_the_machine_has_fma() {
+        if std::arch::is_x86_feature_detected!("fma") {
+            assert!(fma_kernels());
         }
     }
 
