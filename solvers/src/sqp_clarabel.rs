@@ -175,7 +175,7 @@ impl SqpClarabel {
             fast_path_taken: 0,
             fast_path: true,
             fast_symbolic: None,
-            kkt: fast::KktScratch::default(),
+            kkt: fast::KktScratch::allocation_free(),
             spare: None,
             curvature_free: false,
             active: active::ActiveSetQp::default(),

@@ -6,26 +6,13 @@
 //!   the wrong size) and recoveries, on testbed-2d and octahedron-3d, with every backend; and
 //!   each record says what is measured independently of the controller (the target velocity
 //!   from the goal, ẋ and the command of its verified solution, zeros when halted).
-//! - Its steady state allocates nothing: this binary installs
-//!   a counting allocator (`stats_alloc`; the workspace forbids the unsafe code of a
-//!   `GlobalAlloc` of its own) and counts the allocation calls of nominal periods after
-//!   warm-up with sqp-clarabel.
+//!
+//! Its steady state's allocation count is tested in `step_into_allocations.rs` (a binary of
+//! its own, so that no other test allocates while it counts).
 
 use nalgebra::DVector;
-use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
-use std::alloc::System;
 use truss_ctl::control::controller::{ControlStep, Controller, ControllerConfig};
 use truss_model::Truss;
-
-#[global_allocator]
-static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
-
-/// The counter is global: the tests of this binary run one at a time.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// Every number of a period, as bits (the solve time excepted).
 fn fingerprint(s: &ControlStep) -> Vec<u64> {
@@ -100,7 +87,6 @@ fn controller<'a>(truss: &'a Truss, backend: &str) -> Controller<'a> {
 /// starts from a new pose), with a NaN estimate at period 4 and a short one at period 7.
 #[test]
 fn step_into_is_step_bit_for_bit() {
-    let _serial = serial();
     for preset in ["testbed-2d", "octahedron-3d"] {
         let truss = truss_model::named(preset).expect("preset");
         let dim = truss.dim();
@@ -147,59 +133,4 @@ fn step_into_is_step_bit_for_bit() {
             assert_eq!(a.halts(), b.halts());
         }
     }
-}
-
-/// Allocation calls per nominal period of sqp-clarabel on testbed-2d after warm-up
-/// (docs/performance.md, "Allocations per step"): none. One exception, by machine: the fast
-/// path's product A M⁻¹Aᵀ reproduces matrixmultiply's fused kernels without its packing
-/// buffer only where matrixmultiply uses them (x86-64 with AVX2 + FMA, or AVX-512); elsewhere
-/// nalgebra's own product runs and allocates that buffer once per period.
-fn expected_allocations() -> usize {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let fused = std::arch::is_x86_feature_detected!("avx512f")
-            || (std::arch::is_x86_feature_detected!("fma")
-                && std::arch::is_x86_feature_detected!("avx2"));
-        usize::from(!fused)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        1
-    }
-}
-
-#[test]
-fn steady_state_allocates_nothing() {
-    let _serial = serial();
-    let truss = truss_model::named("testbed-2d").expect("preset");
-    let mut c = controller(&truss, "sqp-clarabel");
-    let x = truss.nominal_pose().clone();
-    let mut goal = truss.target_position(&x);
-    goal[0] += 0.02;
-    goal[1] += 0.01;
-    let mut out = ControlStep::empty();
-    for _ in 0..5 {
-        c.step_into(&x, &goal, &mut out);
-    }
-    assert!(!out.halted, "{:?}", out.halt_reason);
-    let counts: Vec<usize> = (0..20)
-        .map(|_| {
-            let region = Region::new(GLOBAL);
-            c.step_into(&x, &goal, &mut out);
-            let s = region.change();
-            s.allocations + s.reallocations
-        })
-        .collect();
-    assert!(!out.halted);
-    let expected = expected_allocations();
-    assert!(
-        counts.iter().all(|&k| k == expected),
-        "allocation calls per period: {counts:?} (expected {expected})"
-    );
-    // For comparison, `step` (a new record per period) allocates its vectors and the
-    // verification's buffers every time.
-    let region = Region::new(GLOBAL);
-    let _ = c.step(&x, &goal);
-    let s = region.change();
-    assert!(s.allocations + s.reallocations > expected);
 }

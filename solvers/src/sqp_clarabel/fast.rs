@@ -183,6 +183,21 @@ pub(super) struct KktScratch {
     /// The KKT point: z* (n) and the equality multipliers y (m_eq).
     pub(super) z: DVector<f64>,
     pub(super) y: DVector<f64>,
+    /// Whether the Schur product is computed by [`product_into`] (no allocation, about
+    /// 1 µs slower on the testbed than matrixmultiply's kernels, which allocate per call):
+    /// on for the fast path, the routine step; off for the active-set solves of the
+    /// barrier-binding steps, which allocate elsewhere anyway.
+    in_place_product: bool,
+}
+
+impl KktScratch {
+    /// Empty buffers, the Schur product computed without allocating (the fast path's).
+    pub(super) fn allocation_free() -> Self {
+        Self {
+            in_place_product: true,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for KktScratch {
@@ -198,6 +213,7 @@ impl Default for KktScratch {
             tmp: DVector::zeros(0),
             z: DVector::zeros(0),
             y: DVector::zeros(0),
+            in_place_product: false,
         }
     }
 }
@@ -232,14 +248,23 @@ pub(super) fn product_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix
     let (m, k, p) = (a.nrows(), a.ncols(), b.ncols());
     let packed = m > 5 && k > 5 && p > 5;
     if packed && k <= 256 && fma_kernels() && b.nrows() == k && out.shape() == (m, p) {
+        // Column j of the output accumulates a's columns in k order, so each entry's chain
+        // runs over k in order as in the kernel. A zero a[i, l] against a finite b[l, j]
+        // adds ±0 to an accumulator that is never −0 (it starts at +0, and a sum that
+        // rounds to zero is +0), which leaves it unchanged: that term is skipped (A holds
+        // the equality rows, mostly zeros).
+        let (a, b, out) = (a.as_slice(), b.as_slice(), out.as_mut_slice());
         for j in 0..p {
-            let column = &b.as_slice()[j * k..(j + 1) * k];
-            for i in 0..m {
-                let mut acc = 0.0_f64;
-                for (l, &bl) in column.iter().enumerate() {
-                    acc = a[(i, l)].mul_add(bl, acc);
+            let acc = &mut out[j * m..(j + 1) * m];
+            acc.fill(0.0);
+            for (l, &blj) in b[j * k..(j + 1) * k].iter().enumerate() {
+                let column = &a[l * m..(l + 1) * m];
+                let finite = blj.is_finite();
+                for (x, &ail) in acc.iter_mut().zip(column) {
+                    if ail != 0.0 || !finite {
+                        *x = ail.mul_add(blj, *x);
+                    }
                 }
-                out[(i, j)] = acc;
             }
         }
     } else {
@@ -339,7 +364,11 @@ pub(super) fn kkt_point(
     sc.sym = chol.unpack_dirty();
     // The Schur complement A M⁻¹Aᵀ, symmetrised entry by entry (as `(&s + s.transpose()) * 0.5`).
     sized_matrix(&mut sc.schur, m, m);
-    product_into(a, &sc.minv_at, &mut sc.schur);
+    if sc.in_place_product {
+        product_into(a, &sc.minv_at, &mut sc.schur);
+    } else {
+        sc.schur.gemm(1.0, a, &sc.minv_at, 0.0);
+    }
     for j in 0..m {
         for i in 0..j {
             let v = (sc.schur[(i, j)] + sc.schur[(j, i)]) * 0.5;
@@ -568,7 +597,7 @@ mod tests {
     /// `m` rows (a repeated row makes it rank deficient, declined).
     fn qp_data() -> impl Strategy<Value = (DMatrix<f64>, DVector<f64>, DMatrix<f64>, DVector<f64>)>
     {
-        (1usize..14, 0usize..6, -0.5f64..2.0, any::<bool>()).prop_flat_map(
+        (1usize..14, 0usize..10, -0.5f64..2.0, any::<bool>()).prop_flat_map(
             |(n, m, shift, repeat)| {
                 let m = m.min(n);
                 (
@@ -600,15 +629,18 @@ mod tests {
         fn buffered_equality_qp_is_the_allocating_one_bit_for_bit(
             cases in proptest::collection::vec(qp_data(), 1..4)
         ) {
-            let mut sc = KktScratch::default();
-            for (p, q, a, b) in &cases {
-                let want = reference(p, q, a, b);
-                for _ in 0..2 {
-                    let got = equality_qp(p, q, a, b, &mut sc);
-                    prop_assert_eq!(got, want.is_some());
-                    if let Some((z, y)) = &want {
-                        prop_assert_eq!(bits(&sc.z), bits(z));
-                        prop_assert_eq!(bits(&sc.y), bits(y));
+            // Both products: nalgebra's (the active-set solves) and the in-place one (the
+            // fast path).
+            for mut sc in [KktScratch::default(), KktScratch::allocation_free()] {
+                for (p, q, a, b) in &cases {
+                    let want = reference(p, q, a, b);
+                    for _ in 0..2 {
+                        let got = equality_qp(p, q, a, b, &mut sc);
+                        prop_assert_eq!(got, want.is_some());
+                        if let Some((z, y)) = &want {
+                            prop_assert_eq!(bits(&sc.z), bits(z));
+                            prop_assert_eq!(bits(&sc.y), bits(y));
+                        }
                     }
                 }
             }
@@ -630,7 +662,10 @@ mod tests {
                 let unit = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
                 unit * 10f64.powi(((h >> 3) % 7) as i32 - 3)
             };
-            let a = DMatrix::from_fn(m, k, |i, j| entry(i, j, 1));
+            // About half of a's entries zero (as in the equality rows it multiplies).
+            let a = DMatrix::from_fn(m, k, |i, j| {
+                if entry(i, j, 3) > 0.0 { entry(i, j, 1) } else { 0.0 }
+            });
             let b = DMatrix::from_fn(k, p, |i, j| entry(i, j, 2));
             let want = &a * &b;
             let mut got = DMatrix::from_element(m, p, f64::NAN);
