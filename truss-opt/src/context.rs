@@ -383,15 +383,23 @@ impl<'a> StepContext<'a> {
     ///
     /// The barrier's memos are cleared in place when this context holds the only reference to
     /// them, and replaced by fresh ones when a clone shares them (a clone keeps its own
-    /// step's entries). On an error the context is left in an unspecified state: rebuild it
-    /// (as [`crate::Problem::set_state`] does) before using it again.
+    /// step's entries). An input that fails the checks of [`Self::with_warm_start`] (pose,
+    /// period, target velocity) leaves the context unchanged; on a later error it is left in
+    /// an unspecified state: rebuild it (as [`crate::Problem::set_state`] does) before using
+    /// it again.
     pub fn refresh(&mut self, input: &StepInput, with_spectrum: bool) -> Result<()> {
+        Self::check_input(self.truss, input)?;
+        self.refresh_checked(input, with_spectrum)
+    }
+
+    /// [`Self::refresh`] for an input that passed [`Self::check_input`] (the caller checked
+    /// it, before giving up anything it would keep on a rejected input).
+    pub(crate) fn refresh_checked(&mut self, input: &StepInput, with_spectrum: bool) -> Result<()> {
         let truss = self.truss;
         if truss.uses_sparse() || self.x.len() != truss.num_coords() {
             *self = Self::new(truss, input, with_spectrum)?;
             return Ok(());
         }
-        Self::check_input(truss, input)?;
         truss.unit_edge_vectors_into(&input.x, &mut self.units)?;
         truss.edge_lengths_into(&input.x, &mut self.lengths)?;
         let mut r = self.rigidity.take().unwrap_or_else(|| DMatrix::zeros(0, 0));

@@ -367,7 +367,7 @@ impl<'a> Problem<'a> {
             // A rejected input leaves the previous state, as on the path below.
             StepContext::check_input(self.truss, input)?;
             if let Some(mut st) = self.state.take() {
-                st.ctx.refresh(input, needs_spectrum)?;
+                st.ctx.refresh_checked(input, needs_spectrum)?;
                 let mut rows = std::mem::take(&mut st.rows);
                 let (n, eq, ineq, nl) = self.layout(&st.ctx, &mut rows)?;
                 if st.n == n

@@ -523,9 +523,6 @@ impl SqpClarabel {
 
 /// `dst` = `src`, reusing `dst`'s storage when the lengths agree.
 fn copy_into(dst: &mut DVector<f64>, src: &DVector<f64>) {
-    if dst.len() == src.len() {
-        dst.copy_from(src);
-    } else {
-        *dst = src.clone();
-    }
+    super::fast::sized_vector(dst, src.len());
+    dst.copy_from(src);
 }
